@@ -1,0 +1,23 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>force_analysis</name>
+  <version>0.1.0</version>
+  <description>Offline tools: closed-loop runner, batch sweeps, the paper's error metrics and significance tests, the Table II reproduction and its plots.</description>
+  <maintainer email="maintainer@earforce.dev">Ear force-control maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>ear_force_common</exec_depend>
+  <exec_depend>force_controller</exec_depend>
+  <exec_depend>membrane_sim</exec_depend>
+  <exec_depend>trajectory_server</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

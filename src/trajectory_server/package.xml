@@ -1,0 +1,18 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>trajectory_server</name>
+  <version>0.1.0</version>
+  <description>Desired contact-force profiles (S-curve eqs. 51-52, raised-cosine sine eq. 53, step, ramp, hold, CSV, sequence) as a pure core, and the trajectory_server node.</description>
+  <maintainer email="maintainer@earforce.dev">Ear force-control maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>ear_force_common</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,36 @@
+"""Shared fixtures: the default plant parameters and the paper's profiles."""
+
+from __future__ import annotations
+
+import pytest
+
+from membrane_sim.plant import PlantParams
+from trajectory_server.profiles import RaisedCosineSine, SCurve
+
+
+@pytest.fixture(scope='session')
+def plant_params() -> PlantParams:
+    """The calibrated default plant of config/membrane_sim.yaml."""
+    return PlantParams.from_file()
+
+
+@pytest.fixture(scope='session')
+def ideal_params(plant_params: PlantParams) -> PlantParams:
+    """The nominal model (48) exactly: no friction, disturbance, delay, contact or sensor errors."""
+    return plant_params.replace(
+        stage_damping=248.4, stage_stiffness=202.0, stage_gain=4940.0, stage_mass=1.0,
+        friction_coulomb_v=0.0, friction_static_v=0.0, disturbance_amplitude_v=0.0,
+        actuator_delay_samples=0, membrane_contact_position_mm=1e6, membrane_contact_spread_mm=0.0,
+        sensor_noise_rms_n=0.0, sensor_offset_spread_n=0.0, encoder_resolution_mm=0.0)
+
+
+@pytest.fixture(scope='session')
+def scurve() -> SCurve:
+    """The paper's S-curve, (51)-(52): a = 0.6 s, b = 1.6 s, A = 0.2 N, 3 s long."""
+    return SCurve(amplitude_n=0.2, start_s=0.6, end_s=1.6, duration_s=3.0)
+
+
+@pytest.fixture(scope='session')
+def sine_1hz() -> RaisedCosineSine:
+    """Eq. (53) at 1 Hz, 3 s."""
+    return RaisedCosineSine(amplitude_n=0.2, frequency_hz=1.0, duration_s=3.0)
