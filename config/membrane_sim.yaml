@@ -58,8 +58,13 @@ membrane_sim:
       # paper's 0.2 N at 0.6 mm penetration (0.5-0.7 mm expected).
       stiffness: 0.556
       exponent: 2.0
-      # L [N s/mm^3]: L/K = 0.09 s/mm, i.e. +9 % force at 1 mm/s, a mild
-      # viscoelastic loss for PE at these rates.
+      # L [N s/mm^3]: the viscous part. PE's loss tangent near 1 Hz is about
+      # 0.05; for a 1 Hz sine of 0.3 mm amplitude (peak rate 1.9 mm/s) that is
+      # L/K = 0.05 / 1.9 = 0.026 s/mm, L = 0.015. Hunt-Crossley's L is the same
+      # at every frequency while a polymer's tan(delta) is roughly flat, so the
+      # model overstates the loss at chatter frequencies (100-300 Hz): if anything
+      # pessimistic for the sliding-mode laws. The most influential calibration
+      # choice for them (docs/sim-calibration.md).
       damping: 0.015
     sensor:
       # FS1500NS behind an amplifier and the DS1104's 16-bit +-10 V ADC.

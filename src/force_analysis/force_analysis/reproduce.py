@@ -161,12 +161,16 @@ def markdown(rows: list[dict[str, Any]], sig: list[dict[str, Any]], seeds: list[
               'Welch t-test on per-sample |e_f| pooled over seeds (what a mean ± SEM chart compares; '
               'samples are autocorrelated, so p is optimistic), and Welch t-test on per-run e_rms '
               'across seeds (runs as the unit).', '',
-              '| case | law | mean abs e AITSMFC [mN] | mean abs e law [mN] | p per sample | p across runs |',
-              '|---|---|---|---|---|---|']
+              '| case | law | mean abs e AITSMFC [mN] | mean abs e law [mN] | lower | p per sample '
+              '| p across runs |',
+              '|---|---|---|---|---|---|---|']
     for s in sig:
         across = (f'{s["p_across_runs"]:.2g} {s["stars_across_runs"]}' if 'p_across_runs' in s else '—')
+        lower = ('AITSMFC' if s['mean_abs_aitsmfc_n'] < s['mean_abs_other_n']
+                 else LAW_LABELS[s['law']].split(' ')[0])
         lines.append(f'| {s["case"]} | {LAW_LABELS[s["law"]]} | {s["mean_abs_aitsmfc_n"] * 1e3:.2f} | '
-                     f'{s["mean_abs_other_n"] * 1e3:.2f} | {s["p_per_sample"]:.2g} {s["stars_per_sample"]} | '
+                     f'{s["mean_abs_other_n"] * 1e3:.2f} | {lower} | '
+                     f'{s["p_per_sample"]:.2g} {s["stars_per_sample"]} | '
                      f'{across} |')
     return '\n'.join(lines) + '\n'
 
