@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from ear_force_common.params import ParamError
 from force_analysis import reproduce
 from force_analysis.cases import CASE_BY_KEY, CASES
 from force_analysis.metrics import error_stats
@@ -45,7 +46,8 @@ def test_run_meta_records_what_made_it(plant_params: PlantParams) -> None:
     r = run_one('aitsmfc', SHORT, plant_params, seed=2, law_params={'sigma2': 400.0})
     assert r.meta['law'] == 'aitsmfc' and r.meta['seed'] == 2
     assert r.meta['law_params']['sigma2'] == 400.0 and r.meta['law_params']['P_m'] == 100.0
-    assert r.meta['profile']['kind'] == 'sine' and r.meta['plant']['stage.damping'] == plant_params.stage_damping
+    assert r.meta['profile']['kind'] == 'sine'
+    assert r.meta['plant']['stage.damping'] == plant_params.stage_damping
     assert r.t_s[-1] == pytest.approx(1.0) and r.t_s.size == 1001
     assert set(r.state) == {'e_f', 's', 'lambda_hat', 'm_hat', 'b_hat', 'k_hat'}
 
@@ -91,3 +93,15 @@ def test_sensitivity_rows_are_valid_plants(plant_params: PlantParams) -> None:
         p = plant_params.replace(**r.changes)
         depth = (0.2 / p.membrane_stiffness) ** (1 / p.membrane_exponent)
         assert depth == pytest.approx((0.2 / plant_params.membrane_stiffness) ** 0.5, rel=1e-12)
+
+
+def test_batch_sweeps_gains(plant_params: PlantParams) -> None:
+    """A batch may give one gain per run: run i equals a single run with gain i."""
+    sigma2 = np.array([300.0, 500.0, 700.0])
+    batch = run_batch('aitsmfc', SHORT, plant_params, [1, 1, 1], law_params={'sigma2': sigma2})
+    for i, value in enumerate(sigma2):
+        single = run_one('aitsmfc', SHORT, plant_params, seed=1, law_params={'sigma2': float(value)})
+        np.testing.assert_allclose(batch.run(i).command_v, single.command_v, rtol=0, atol=1e-9)
+    assert not np.allclose(batch.run(0).command_v, batch.run(2).command_v)
+    with pytest.raises(ParamError, match='one number for the whole batch'):
+        run_batch('pi', SHORT, plant_params, [1, 2], law_params={'b_n': [200.0, 300.0]})

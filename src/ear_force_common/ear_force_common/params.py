@@ -39,6 +39,8 @@ class ParamSpec:
         lo_open, hi_open: whether the bound itself is excluded.
         live: may be changed while the loop runs (else read-only in the node).
         choices: for string parameters, the allowed values.
+        per_run: a batch may give one value per run (an array); False for values
+            that shape the computation itself (sample time, a discretised model).
     """
 
     name: str
@@ -51,6 +53,7 @@ class ParamSpec:
     hi_open: bool = False
     live: bool = True
     choices: tuple[str, ...] = ()
+    per_run: bool = True
 
     def range_text(self) -> str:
         """The allowed range as interval text, e.g. ``(0, 1)`` or ``[0, inf)``."""
@@ -79,6 +82,8 @@ class ParamSpec:
                 raise ParamError(f'{self.name} = {value!r} must be true or false')
             return bool(value)
         if isinstance(value, (list, tuple, np.ndarray)):
+            if not self.per_run:
+                raise ParamError(f'{self.name} must be one number for the whole batch, got {value!r}')
             arr = np.asarray(value, dtype=float)
             for v in arr.ravel():
                 self._check_number(float(v))

@@ -55,7 +55,7 @@ def common_specs() -> tuple[ParamSpec, ...]:
     """Parameters every law has: timing, output limit and the nominal model (48)."""
     return (
         ParamSpec('sample_time_s', 0.001, 's', 'control period t_s (the paper samples at 1 ms)',
-                  lo=0.0, lo_open=True, hi=0.1, live=False),
+                  lo=0.0, lo_open=True, hi=0.1, live=False, per_run=False),
         ParamSpec('voltage_limit_v', 10.0, 'V', 'command clamp; the C-867 analog input takes +-10 V',
                   lo=0.0, lo_open=True, hi=10.0),
         ParamSpec('T', NOMINAL_T, 'mm/s^2/V', 'electromechanical gain T of the nominal model, eq. (48)',
@@ -67,9 +67,11 @@ def model_specs() -> tuple[ParamSpec, ...]:
     """The nominal model's m_n, b_n, k_n of eq. (48) (mass normalised to 1)."""
     return (
         ParamSpec('m_n', NOMINAL_M, '-', 'nominal mass m_n, eq. (48) (normalised)', lo=0.0, lo_open=True,
-                  live=False),
-        ParamSpec('b_n', NOMINAL_B, '1/s', 'nominal damping b_n, eq. (48)', lo=0.0, live=False),
-        ParamSpec('k_n', NOMINAL_K, '1/s^2', 'nominal stiffness k_n, eq. (48)', lo=0.0, live=False),
+                  live=False, per_run=False),
+        ParamSpec('b_n', NOMINAL_B, '1/s', 'nominal damping b_n, eq. (48)', lo=0.0, live=False,
+                  per_run=False),
+        ParamSpec('k_n', NOMINAL_K, '1/s^2', 'nominal stiffness k_n, eq. (48)', lo=0.0, live=False,
+                  per_run=False),
     )
 
 

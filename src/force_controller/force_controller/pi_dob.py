@@ -46,7 +46,7 @@ SCHEMA = Schema('pi', (
     ParamSpec('kp', 8.0, 'V/N', 'proportional gain K_p', lo=0.0),
     ParamSpec('ki', 0.05, 'V/(N s)', 'integral gain K_i (continuous time)', lo=0.0),
     ParamSpec('dob_bandwidth_hz', 150.0, 'Hz', 'disturbance-observer low-pass bandwidth (0 disables the DOB)',
-              lo=0.0, hi=500.0, live=False),
+              lo=0.0, hi=500.0, live=False, per_run=False),
 ))
 
 
