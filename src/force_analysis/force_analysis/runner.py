@@ -31,7 +31,7 @@ class ProfileLike(Protocol):
     @property
     def duration_s(self) -> float: ...
 
-    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    def evaluate(self, t: float) -> tuple[float, float]: ...
 
 
 STATE_KEYS = ('e_f', 's', 'lambda_hat', 'm_hat', 'b_hat', 'k_hat')
@@ -90,8 +90,13 @@ def simulate(law: ForceLaw, plant: Plant, profile: ProfileLike,
         raise ValueError(f'law sample time {law.ts} s != plant sample time {ts} s')
     n = int(round(profile.duration_s / ts)) + 1
     t = np.arange(n) * ts
-    fd, fd_dot = profile.sample(t)
-    fd_l, fdd_l, t_l = fd.tolist(), fd_dot.tolist(), t.tolist()
+    t_l = t.tolist()
+    # Profile.evaluate (math), not sample (numpy), so the values are bit for bit the ones the
+    # trajectory_server node publishes at the same sample times (k * t_s).
+    pairs = [profile.evaluate(tk) for tk in t_l]
+    fd_l = [p[0] for p in pairs]
+    fdd_l = [p[1] for p in pairs]
+    fd = np.array(fd_l)
     shape = (n,) if plant.batch is None else (n, plant.batch)
     out = {k: np.zeros(shape) for k in ('f_meas', 'f_true', 'x', 'u')}
     st0 = law.state()

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from ear_force_common.ops import Ops, ops_for
-from ear_force_common.params import ParamSpec, Schema
+from ear_force_common.params import ParamError, ParamSpec, Schema
 from ear_force_common.units import mm_from_m
 
 
@@ -137,6 +137,33 @@ class ForceLaw(ABC):
     def state(self) -> dict[str, Any]:
         """Internal signals for logging (Fig. 5): at least ``u``; ITSM laws add e_f, s, ..."""
         return {'u': self.u}
+
+    def set_params(self, changes: Mapping[str, Any]) -> None:
+        """Change live parameters (gains) while running, keeping the state and the output continuous.
+
+        Raises:
+            ParamError: an unknown name, a value out of range, or a parameter that may
+                not change while the loop runs (``live=False``: sample time, RED, model).
+        """
+        checked = {}
+        for key, value in changes.items():
+            spec = self.schema[key]
+            if not spec.live:
+                raise ParamError(f'{self.name}.{key} cannot be changed while the loop runs')
+            checked[key] = spec.check(value)
+        self.params.update(checked)
+        self.u_limit = self.params['voltage_limit_v']
+        self._on_params()
+        if not self.incremental:
+            self._handover_from = self.u     # the next output equals the last one; the step decays
+
+    def _on_params(self) -> None:
+        """Hook for laws that keep copies of parameters (e.g. in their sliding manifold)."""
+        manifold = getattr(self, 'manifold', None)
+        if manifold is not None:
+            manifold.sigma1 = self.params['sigma1']
+            manifold.sigma2 = self.params['sigma2']
+            manifold.rho = self.params['rho']
 
     @abstractmethod
     def _reset(self) -> None:

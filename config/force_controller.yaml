@@ -1,0 +1,9 @@
+# ROS 2 parameter file of the force_controller node (ros2 run force_controller force_controller
+# --ros-args --params-file config/force_controller.yaml). Every law's gains default to the
+# paper's Table I through the law's schema (src/force_controller/force_controller/<law>.py);
+# set a value here only to depart from it, e.g. aitsmfc: {sigma2: 400.0}.
+force_controller:
+  ros__parameters:
+    # pi | mb_itsmfc | mf_itsmfc | aitsmfc
+    law: aitsmfc
+    enabled: true

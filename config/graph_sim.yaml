@@ -1,0 +1,22 @@
+# The `sim` profile of the graph, for `python -m ear_force_bringup.launch` (not a ROS parameter
+# file: it lists the nodes and, per mode, the parameters that make them run together).
+# Relative paths are relative to the workspace root.
+profile: sim
+nodes:
+  - {package: membrane_sim, executable: membrane_sim, node: membrane_sim,
+     class: membrane_sim.node:MembraneSimNode, params: [config/membrane_sim.yaml]}
+  - {package: trajectory_server, executable: trajectory_server, node: trajectory_server,
+     class: trajectory_server.node:TrajectoryServerNode, params: [config/trajectory_server.yaml]}
+  - {package: force_controller, executable: force_controller, node: force_controller,
+     class: force_controller.node:ForceControllerNode, params: [config/force_controller.yaml]}
+modes:
+  # Deterministic: membrane_sim owns /clock and advances a sample only when its command is in.
+  lockstep:
+    membrane_sim: {mode: lockstep, autostart: false, use_sim_time: false}
+    trajectory_server: {sync: clock, autostart: true, use_sim_time: true}
+    force_controller: {sync: stamp, use_sim_time: true}
+  # Wall clock at 1 kHz; the launcher starts the profile once every topic flows.
+  realtime:
+    membrane_sim: {mode: realtime, use_sim_time: false}
+    trajectory_server: {sync: timer, autostart: false, use_sim_time: false}
+    force_controller: {sync: latest, use_sim_time: false}

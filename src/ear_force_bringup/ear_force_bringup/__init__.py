@@ -1,0 +1,1 @@
+"""Start the force-control graph, run an experiment to its end, shut down cleanly."""

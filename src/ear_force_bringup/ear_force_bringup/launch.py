@@ -1,0 +1,467 @@
+"""Start the graph, wait until every topic flows, run one experiment to its end, shut down.
+
+Usage::
+
+    python -m ear_force_bringup.launch [--graph config/graph_sim.yaml] [--mode lockstep|realtime]
+        [--law aitsmfc] [--set node.param=value ...] [--at T:node.param=value ...]
+        [--compose] [--executor events|single] [--seed N] [--run-dir DIR]
+
+Exit status: 0 when the profile finished and every node exited cleanly; 1 when
+a node failed, the graph did not come up, or the experiment timed out; 130 on
+Ctrl-C (after a clean shutdown). The run folder (default
+``log/graph/<date>_<law>_<profile>/``) holds one log per process, the
+parameter overrides, ``trace.npz`` (what the launcher saw: stamps, desired
+and measured force, position, command) and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+import yaml
+from geometry_msgs.msg import WrenchStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from rclpy.task import Future
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from ear_force_common import interfaces as itf
+from ear_force_common.params import ParamError, load_ros_params
+from ear_force_common.ros import qos, stamp_ns
+
+from .graph import MODES, Graph, GraphSpec
+
+PERIOD_I = itf.STATE_CHANNELS.index('period_s')
+LATENESS_I = itf.STATE_CHANNELS.index('lateness_s')
+MONITOR_DEPTH = 100_000
+"""The launcher's own readers keep a deep queue: they must not lose samples while busy."""
+
+
+def _deep(topic: itf.Topic) -> QoSProfile:
+    profile = qos(topic)
+    profile.depth = MONITOR_DEPTH
+    return profile
+
+
+class Monitor(Node):
+    """The launcher's node: watches the graph's topics and records what it needs."""
+
+    def __init__(self, use_sim_time: bool) -> None:
+        super().__init__('launcher', parameter_overrides=[Parameter('use_sim_time', value=use_sim_time)])
+        self.force: dict[int, float] = {}
+        self.desired: dict[int, float] = {}
+        self.position: dict[int, float] = {}
+        self.command: dict[int, float] = {}
+        self.status = ''
+        self.create_subscription(WrenchStamped, itf.WRENCH.name, self.on_force, _deep(itf.WRENCH))
+        self.create_subscription(JointState, itf.DESIRED.name, self.on_desired, _deep(itf.DESIRED))
+        self.create_subscription(JointState, itf.JOINT_STATES.name, self.on_joint, _deep(itf.JOINT_STATES))
+        self.create_subscription(JointState, itf.COMMAND.name, self.on_command, _deep(itf.COMMAND))
+        self.create_subscription(String, itf.TRAJECTORY_STATUS.name, self.on_status, qos(itf.TRAJECTORY_STATUS))
+        self.period: list[float] = []
+        self.lateness: list[float] = []
+        if not use_sim_time:     # timing is only meaningful on the wall clock
+            self.create_subscription(JointState, itf.CONTROLLER_STATE.name, self.on_state,
+                                     _deep(itf.CONTROLLER_STATE))
+        self.start_client = self.create_client(Trigger, itf.SRV_TRAJ_START)
+        self.sim_start_client = self.create_client(Trigger, itf.SRV_SIM_START)
+        self.first_wall: float | None = None
+        self.latest_ns = -1
+        self.start_ns = 0
+        self.lockstep = use_sim_time
+
+    def on_force(self, msg: WrenchStamped) -> None:
+        ns = stamp_ns(msg.header.stamp)
+        if self.first_wall is None:
+            self.first_wall = time.monotonic()
+        self.force[ns] = msg.wrench.force.z
+        self.latest_ns = max(self.latest_ns, ns)
+
+    def on_desired(self, msg: JointState) -> None:
+        self.desired[stamp_ns(msg.header.stamp)] = msg.position[0]
+
+    def on_joint(self, msg: JointState) -> None:
+        self.position[stamp_ns(msg.header.stamp)] = msg.position[0]
+
+    def on_state(self, msg: JointState) -> None:
+        if self.status == 'running':
+            self.period.append(msg.position[PERIOD_I])
+            self.lateness.append(msg.position[LATENESS_I])
+
+    def on_command(self, msg: JointState) -> None:
+        self.command[stamp_ns(msg.header.stamp)] = msg.position[0]
+
+    def on_status(self, msg: String) -> None:
+        self.status = msg.data.split(':', 1)[0]
+        if ' @ ' in msg.data:
+            self.start_ns = int(msg.data.rsplit(' @ ', 1)[1])
+        self.get_logger().info(f'trajectory_server: {msg.data}')
+
+    def timing(self) -> dict[str, float]:
+        """Real-time step timing seen in the controller's state: periods and sensor-to-command latency."""
+        per = np.array([p for p in self.period if np.isfinite(p)])
+        lat = np.array(self.lateness)
+        if per.size < 10:
+            return {}
+        return {'steps': int(per.size), 'period_p50_ms': float(np.median(per) * 1e3),
+                'period_max_ms': float(per.max() * 1e3), 'on_time_fraction': float(np.mean(per <= 1.5e-3)),
+                'gaps_over_1.5ms': int(np.sum(per > 1.5e-3)),
+                'latency_p50_ms': float(np.median(lat) * 1e3), 'latency_p99_ms': float(np.percentile(lat, 99) * 1e3),
+                'latency_max_ms': float(lat.max() * 1e3)}
+
+    def matched(self) -> bool:
+        """Every reader of the launcher has found its publisher (so nothing from the start is missed)."""
+        return all(s.get_publisher_count() > 0 for s in self.subscriptions)
+
+    def flowing(self) -> bool:
+        return all((self.force, self.desired, self.position, self.command))
+
+    def trace(self) -> dict[str, np.ndarray]:
+        """Force samples that were answered, by stamp: t (since the profile's start), f_d, f_e, x, u.
+
+        In lockstep every stream shares the stamps; in real time the desired force is the
+        latest one published at or before the force sample (what the controller used).
+        """
+        stamps = sorted(set(self.force) & set(self.position) & set(self.command))
+        d_stamps = np.array(sorted(self.desired), dtype=np.int64)
+        d_values = np.array([self.desired[s] for s in d_stamps])
+        if self.lockstep:
+            t = [itf.sample_time_s(itf.sample_index(s - self.start_ns)) for s in stamps]
+            fd = [self.desired.get(s, np.nan) for s in stamps]
+        else:
+            t = [(s - self.start_ns) * 1e-9 for s in stamps]
+            idx = np.searchsorted(d_stamps, np.array(stamps, dtype=np.int64), side='right') - 1
+            fd = np.where(idx >= 0, d_values[np.maximum(idx, 0)], np.nan) if d_stamps.size else [np.nan] * len(t)
+        return {
+            'stamp_ns': np.array(stamps, dtype=np.int64),
+            't_s': np.array(t, dtype=float),
+            'desired_force_n': np.asarray(fd, dtype=float),
+            'measured_force_n': np.array([self.force[s] for s in stamps]),
+            'position_m': np.array([self.position[s] for s in stamps]),
+            'command_v': np.array([self.command[s] for s in stamps]),
+        }
+
+
+@dataclass
+class Scheduled:
+    """A parameter change at a time (seconds since the first sample)."""
+
+    at_s: float
+    node: str
+    name: str
+    value: Any
+    done: bool = False
+
+
+def _parse_value(text: str) -> Any:
+    return yaml.safe_load(text)
+
+
+def _parse_set(item: str) -> tuple[str, str, Any]:
+    """'node.param=value' -> (node, param, value)."""
+    key, sep, value = item.partition('=')
+    node, dot, name = key.partition('.')
+    if not sep or not dot or not name:
+        raise ParamError(f'--set {item!r}: expected node.param=value, e.g. force_controller.law=pi')
+    return node, name, _parse_value(value)
+
+
+def _parse_at(item: str) -> Scheduled:
+    """'T:node.param=value' -> Scheduled."""
+    at, sep, rest = item.partition(':')
+    try:
+        t = float(at)
+    except ValueError:
+        raise ParamError(f'--at {item!r}: expected T:node.param=value with T in seconds') from None
+    node, name, value = _parse_set(rest)
+    return Scheduled(t, node, name, value)
+
+
+def stats_window(profile_params: dict[str, Any]) -> tuple[float, float, str]:
+    """The paper's statistics window for a profile: S-curve after b, otherwise the whole run."""
+    from trajectory_server.profiles import make_profile
+
+    profile = make_profile(profile_params)
+    d = profile.describe()
+    if d.get('kind') == 'scurve':
+        return float(d['end_s']), profile.duration_s, f'steady state, {d["end_s"]:g}-{profile.duration_s:g} s'
+    return -1.0, profile.duration_s, f'whole run, 0-{profile.duration_s:g} s'
+
+
+def paper_case(profile_params: dict[str, Any]) -> str | None:
+    """The paper's case key for a profile, if the paper ran it."""
+    from force_analysis.paper import PAPER
+    from trajectory_server.profiles import make_profile
+
+    d = make_profile(profile_params).describe()
+    if d.get('kind') == 'scurve':
+        return 'scurve'
+    if d.get('kind') == 'sine':
+        key = f'sine_{d["frequency_hz"]:g}hz'
+        return key if key in PAPER else None
+    return None
+
+
+def _set_remote(node: Node, target: str, name: str, value: Any, timeout_s: float = 5.0) -> str:
+    """Set a parameter on another node; returns '' on success, else the reason."""
+    from rclpy.parameter_client import AsyncParameterClient
+
+    client = AsyncParameterClient(node, target)
+    if not client.wait_for_services(timeout_sec=timeout_s):
+        return f'{target} has no parameter services'
+    future = client.set_parameters([Parameter(name, value=value)])
+    rclpy.spin_until_future_complete(node, future, timeout_sec=timeout_s)
+    if not future.done():
+        return f'{target}: no answer to set {name}'
+    result = future.result().results[0]
+    return '' if result.successful else result.reason
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run one experiment; returns the exit status."""
+    root = Path(args.root).resolve()
+    spec = GraphSpec.from_yaml(args.graph, root=root)
+    overrides: dict[str, dict[str, Any]] = {}
+    for item in args.set or []:
+        node, name, value = _parse_set(item)
+        overrides.setdefault(node, {})[name] = value
+    if args.law:
+        overrides.setdefault('force_controller', {})['law'] = args.law
+    if args.seed is not None:
+        overrides.setdefault('membrane_sim', {})['seed'] = args.seed
+    schedule = [_parse_at(a) for a in args.at or []]
+    # The profile the trajectory_server will run: its parameter file plus our overrides.
+    traj_files = [e for e in spec.nodes if e.node == 'trajectory_server']
+    profile_params: dict[str, Any] = {}
+    for f in spec.param_files(traj_files[0]) if traj_files else []:
+        profile_params.update(load_ros_params(f, 'trajectory_server'))
+    profile_params.update(overrides.get('trajectory_server', {}))
+    lo, hi, window_text = stats_window(profile_params)
+    law = overrides.get('force_controller', {}).get('law') or _law_from_files(spec)
+    stamp = time.strftime('%Y%m%d-%H%M%S')
+    run_dir = Path(args.run_dir) if args.run_dir else root / 'log' / 'graph' / (
+        f'{stamp}_{law}_{profile_params.get("profile", "scurve")}_{args.mode}')
+    graph = Graph(spec, args.mode, run_dir, compose=args.compose, executor=args.executor, overrides=overrides)
+    print(f'[launch] {spec.profile} graph, {args.mode}, law {law}, '
+          f'{"composed in one process" if args.compose else "one process per node"}, '
+          f'{args.executor} executor; logs in {run_dir}', flush=True)
+    rclpy.init()
+    monitor = Monitor(use_sim_time=(args.mode == 'lockstep'))
+    from rclpy.experimental import EventsExecutor
+
+    executor = EventsExecutor()
+    executor.add_node(monitor)
+    status, reason = 1, ''
+    t_wall0 = time.monotonic()
+    cpu_start: dict[str, float] = {}
+    cpu_wall0 = t_wall0
+    try:
+        graph.start()
+        deadline = time.monotonic() + args.startup_timeout_s
+        idle = Future()
+        if args.mode == 'lockstep':
+            _call(executor, monitor, monitor.sim_start_client, 'membrane_sim/start', args.startup_timeout_s,
+                  lambda: monitor.matched(), graph)
+        while rclpy.ok() and not monitor.flowing():
+            executor.spin_until_future_complete(idle, timeout_sec=0.1)
+            if graph.failed():
+                raise RuntimeError(f'node exited during start-up: {graph.failed()}')
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'the graph did not come up within {args.startup_timeout_s:g} s')
+        print(f'[launch] every topic flows ({time.monotonic() - t_wall0:.1f} s)', flush=True)
+        if args.mode == 'realtime':
+            _call(executor, monitor, monitor.start_client, 'trajectory_server/start', 10.0, lambda: True, graph)
+        first_ns = None
+        deadline = time.monotonic() + args.timeout_s
+        while rclpy.ok():
+            executor.spin_until_future_complete(idle, timeout_sec=0.05)
+            if first_ns is None and monitor.force:
+                first_ns = min(monitor.force)
+                cpu_start, cpu_wall0 = graph.cpu_seconds(), time.monotonic()
+            for item in schedule:
+                if not item.done and first_ns is not None and (monitor.latest_ns - first_ns) * 1e-9 >= item.at_s:
+                    item.done = True
+                    why = _set_remote(monitor, item.node, item.name, item.value)
+                    print(f'[launch] t = {item.at_s:g} s: {item.node}.{item.name} = {item.value!r}'
+                          f'{" rejected: " + why if why else ""}', flush=True)
+            if monitor.status in ('finished', 'stopped'):
+                status = 0 if monitor.status == 'finished' else 1
+                reason = monitor.status
+                _drain_to(executor, monitor, first_ns, hi)
+                break
+            if graph.failed():
+                raise RuntimeError(f'node exited during the run: {graph.failed()}')
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'the experiment did not finish within {args.timeout_s:g} s')
+        else:
+            status, reason = 130, 'interrupted'
+    except (KeyboardInterrupt, ExternalShutdownException):
+        status, reason = 130, 'interrupted'
+    except (RuntimeError, ParamError) as exc:
+        status, reason = 1, str(exc)
+        print(f'[launch] ERROR: {exc}', file=sys.stderr, flush=True)
+    cpu_end = graph.cpu_seconds()
+    wall = time.monotonic() - t_wall0
+    run_wall = time.monotonic() - monitor.first_wall if monitor.first_wall is not None else wall
+    # Drain what is still queued, then stop the graph.
+    try:
+        executor.spin_until_future_complete(Future(), timeout_sec=0.2)
+    except Exception:  # noqa: BLE001 - after Ctrl-C the context may be gone already
+        pass
+    codes = graph.stop()
+    executor.remove_node(monitor)
+    trace = monitor.trace()
+    monitor_timing = monitor.timing()
+    seen = {'force': monitor.force, 'desired': monitor.desired, 'position': monitor.position,
+            'command': monitor.command}
+    received = {k: {'count': len(v), 'first_s': min(v, default=0) * 1e-9, 'last_s': max(v, default=0) * 1e-9}
+                for k, v in seen.items()}
+    monitor.destroy_node()
+    rclpy.try_shutdown()
+    bad = {n: c for n, c in codes.items() if c != 0}
+    if bad and status == 0:
+        status, reason = 1, f'node exit codes {bad}'
+    if bad:
+        print(f'[launch] node exit codes: {codes} (logs: {run_dir})', file=sys.stderr, flush=True)
+    np.savez(run_dir / 'trace.npz', **trace)
+    summary = _summarise(trace, lo, hi, window_text, law, profile_params, args, run_wall, reason, codes)
+    summary['total_wall_time_s'] = wall
+    span = max(time.monotonic() - cpu_wall0, 1e-9) if cpu_start else 0.0
+    if cpu_start and span:
+        summary['cpu_percent'] = {n: 100.0 * (cpu_end.get(n, 0.0) - cpu_start.get(n, 0.0)) / span for n in cpu_start}
+        summary['cpu_percent_graph'] = sum(summary['cpu_percent'].values())
+    summary['timing'] = monitor_timing
+    summary['received'] = received
+    (run_dir / 'summary.json').write_text(json.dumps(summary, indent=1))
+    _print_summary(summary)
+    print(f'[launch] {reason or "done"}; exit {status}; run folder {run_dir}', flush=True)
+    return status
+
+
+def _call(executor: Any, monitor: Monitor, client: Any, what: str, timeout_s: float, ready: Any,
+          graph: Graph) -> None:
+    """Wait for ``ready()`` and the service, call it (std_srvs/Trigger), and insist on success."""
+    idle = Future()
+    deadline = time.monotonic() + timeout_s
+    while not (ready() and client.service_is_ready()):
+        executor.spin_until_future_complete(idle, timeout_sec=0.05)
+        if graph.failed():
+            raise RuntimeError(f'node exited during start-up: {graph.failed()}')
+        if time.monotonic() > deadline:
+            raise RuntimeError(f'{what}: the graph was not matched within {timeout_s:g} s')
+    future = client.call_async(Trigger.Request())
+    executor.spin_until_future_complete(future, timeout_sec=10.0)
+    if not future.done() or not future.result().success:
+        raise RuntimeError(f'{what} failed: {future.result().message if future.done() else "no answer"}')
+
+
+def _drain_to(executor: Any, monitor: Monitor, first_ns: int | None, end_s: float, limit_s: float = 2.0) -> None:
+    """After 'finished', keep reading until the command for the profile's last sample is in."""
+    if first_ns is None:
+        return
+    end_ns = first_ns + int(round(end_s * 1e9))
+    deadline = time.monotonic() + limit_s
+    idle = Future()
+    while time.monotonic() < deadline and rclpy.ok() and max(monitor.command, default=-1) < end_ns:
+        executor.spin_until_future_complete(idle, timeout_sec=0.02)
+
+
+def _law_from_files(spec: GraphSpec) -> str:
+    for e in spec.nodes:
+        if e.node == 'force_controller':
+            for f in spec.param_files(e):
+                law = load_ros_params(f, 'force_controller').get('law')
+                if law:
+                    return str(law)
+    return 'aitsmfc'
+
+
+def _summarise(trace: dict[str, np.ndarray], lo: float, hi: float, window_text: str, law: str,
+               profile_params: dict[str, Any], args: argparse.Namespace, wall: float, reason: str,
+               codes: dict[str, int]) -> dict[str, Any]:
+    from force_analysis.metrics import error_stats
+    from force_analysis.paper import PAPER
+
+    t = trace['t_s']
+    out: dict[str, Any] = {'law': law, 'mode': args.mode, 'compose': args.compose, 'executor': args.executor,
+                           'profile': profile_params, 'samples': int(t.size), 'wall_time_s': wall,
+                           'end': reason, 'exit_codes': codes, 'window': window_text}
+    if t.size:
+        out['steps_per_wall_s'] = t.size / max(wall, 1e-9)
+        k = np.rint(t / (itf.SAMPLE_TIME_NS / 1e9)).astype(np.int64)
+        out['missing_samples'] = int(k[-1] - k[0] + 1 - k.size)
+    try:
+        st = error_stats(t, trace['desired_force_n'] - trace['measured_force_n'], (lo, hi))
+        out['stats'] = st.as_dict()
+    except ValueError as exc:
+        out['stats_error'] = str(exc)
+    case = paper_case(profile_params)
+    if case:
+        out['paper'] = {'case': case, **PAPER[case].get(law, {})}
+    return out
+
+
+def _print_summary(s: dict[str, Any]) -> None:
+    if 'stats' not in s:
+        print(f'[launch] no statistics: {s.get("stats_error", "no samples")}', flush=True)
+        return
+    st = s['stats']
+    paper = s.get('paper', {})
+
+    def mn(v: float | None) -> str:
+        return '—' if v is None else f'{v * 1e3:.2f} mN'
+
+    print(f'[launch] {s["law"]} on {s["profile"].get("profile", "scurve")} ({s["window"]}), '
+          f'{s["samples"]} samples, {s.get("steps_per_wall_s", 0):.0f} steps per wall second', flush=True)
+    print(f'         e_rms {mn(st["e_rms"])} (paper {mn(paper.get("e_rms"))}), '
+          f'e_max {mn(st["e_max"])} (paper {mn(paper.get("e_max"))})', flush=True)
+    tm = s.get('timing') or {}
+    if tm:
+        print(f'         steps on time (<= 1.5 ms) {100 * tm["on_time_fraction"]:.2f} %, sensor-to-command latency '
+              f'p50 {tm["latency_p50_ms"]:.3f} ms, p99 {tm["latency_p99_ms"]:.3f} ms', flush=True)
+    if 'cpu_percent_graph' in s:
+        print(f'         graph CPU {s["cpu_percent_graph"]:.0f} % of one core', flush=True)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog='launch_graph', description=__doc__.split('\n')[0])
+    ap.add_argument('--graph', default='config/graph_sim.yaml', help='graph profile (default: sim)')
+    ap.add_argument('--root', default='.', help='workspace root (relative paths in the profile)')
+    ap.add_argument('--mode', choices=MODES, default='lockstep')
+    ap.add_argument('--law', help='force_controller law (pi, mb_itsmfc, mf_itsmfc, aitsmfc)')
+    ap.add_argument('--seed', type=int, help='membrane_sim noise seed')
+    ap.add_argument('--set', action='append', metavar='NODE.PARAM=VALUE', help='a parameter override')
+    ap.add_argument('--at', action='append', metavar='T:NODE.PARAM=VALUE',
+                    help='change a parameter T seconds into the run (e.g. 2.0:force_controller.law=pi)')
+    ap.add_argument('--compose', action='store_true', help='all nodes in one process, one executor')
+    ap.add_argument('--executor', choices=('events', 'single'), default='events')
+    ap.add_argument('--run-dir', help='run folder (default log/graph/<date>_<law>_<profile>_<mode>)')
+    ap.add_argument('--startup-timeout-s', type=float, default=60.0)
+    ap.add_argument('--timeout-s', type=float, default=600.0, help='wall-time limit of the experiment')
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return run(args)
+    except ParamError as exc:
+        print(f'launch_graph: {exc}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,22 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>ear_force_bringup</name>
+  <version>0.1.0</version>
+  <description>Starts the ear-surgery force-control graph from a YAML profile (sim now, hardware later) as separate processes or composed in one, runs an experiment to its end and shuts everything down cleanly.</description>
+  <maintainer email="maintainer@earforce.dev">Ear force-control maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>ear_force_common</exec_depend>
+  <exec_depend>force_controller</exec_depend>
+  <exec_depend>membrane_sim</exec_depend>
+  <exec_depend>trajectory_server</exec_depend>
+  <exec_depend>force_analysis</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

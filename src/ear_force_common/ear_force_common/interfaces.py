@@ -1,0 +1,116 @@
+"""The graph's interfaces in one place: topic names, message types, QoS, units, channel names.
+
+Pure data (no rclpy import): the nodes turn the QoS entries into rclpy
+profiles through :mod:`ear_force_common.ros`, the recorder (issue 4) and the
+docs read the same table.
+
+Only standard interfaces are used (common_interfaces, std_srvs,
+diagnostic_msgs, rosgraph_msgs). Where a stamped scalar signal has no standard
+message of its own (the desired force and its rate, the voltage command, the
+controller's internal state), ``sensor_msgs/JointState`` is used as a *named,
+stamped vector*: ``name[i]`` names the channel (with its unit), ``position[i]``
+holds its value and ``velocity[i]``, where present, its time derivative. Every
+plotting tool (PlotJuggler, Foxglove) shows such channels by name.
+
+All values are SI: m, m/s, N, N/s, V, s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    """A QoS profile as data: reliability, durability and history depth."""
+
+    reliability: str = 'reliable'      # 'reliable' | 'best_effort'
+    durability: str = 'volatile'       # 'volatile' | 'transient_local'
+    depth: int = 100
+
+
+STREAM = QosSpec('reliable', 'volatile', 100)
+"""1 kHz sample streams: reliable (lockstep must lose nothing), a 100 ms queue."""
+LATCHED = QosSpec('reliable', 'transient_local', 1)
+"""State that a late joiner must still get (active law, profile status)."""
+DIAGNOSTICS = QosSpec('reliable', 'volatile', 10)
+CLOCK = QosSpec('reliable', 'volatile', 10)
+"""/clock as published by membrane_sim in lockstep (rclpy's own /clock reader is best effort: compatible)."""
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the graph."""
+
+    name: str
+    type: str
+    qos: QosSpec
+    rate_hz: float | None
+    publisher: str
+    description: str
+
+
+JOINT_STATES = Topic(
+    'stage/joint_states', 'sensor_msgs/msg/JointState', STREAM, 1000.0, 'usm_driver | membrane_sim',
+    "stage encoder: name ['stage'], position [m] (positive towards the membrane), velocity [m/s] "
+    '(backward difference of the encoder); stamp = sample time')
+WRENCH = Topic(
+    'force/wrench', 'geometry_msgs/msg/WrenchStamped', STREAM, 1000.0, 'force_sensor | membrane_sim',
+    'measured contact force: force.z [N] along the tool axis, pushing positive, frame_id "tool"; '
+    'stamp = sample time')
+DESIRED = Topic(
+    'force/desired', 'sensor_msgs/msg/JointState', STREAM, 1000.0, 'trajectory_server',
+    "desired force: name ['desired_force_n'], position [N], velocity [N/s] (analytic rate); "
+    'stamp = the time it is desired for')
+COMMAND = Topic(
+    'stage/command', 'sensor_msgs/msg/JointState', STREAM, 1000.0, 'force_controller',
+    "voltage command: name ['voltage_v'], position [V] for the C-867 analog input; stamp = the stamp "
+    'of the force sample it answers (end-to-end latency, lockstep step matching)')
+CONTROLLER_STATE = Topic(
+    'force_controller/state', 'sensor_msgs/msg/JointState', STREAM, 1000.0, 'force_controller',
+    'controller internals per step, channels STATE_CHANNELS; stamp = the force sample')
+CONTROLLER_LAW = Topic(
+    'force_controller/law', 'std_msgs/msg/String', LATCHED, None, 'force_controller',
+    'the active law (pi | mb_itsmfc | mf_itsmfc | aitsmfc), latched')
+TRAJECTORY_STATUS = Topic(
+    'trajectory_server/status', 'std_msgs/msg/String', LATCHED, None, 'trajectory_server',
+    'idle | running | finished | stopped, and the profile, as "status: profile"; latched')
+DIAGNOSTICS_TOPIC = Topic(
+    '/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', DIAGNOSTICS, 1.0, 'every node',
+    'OK/WARN/ERROR with achieved rate, deadline misses, timeouts, trips')
+CLOCK_TOPIC = Topic(
+    '/clock', 'rosgraph_msgs/msg/Clock', CLOCK, 1000.0, 'membrane_sim (lockstep only)',
+    'simulation time; advanced one sample at a time in lockstep')
+
+TOPICS: tuple[Topic, ...] = (JOINT_STATES, WRENCH, DESIRED, COMMAND, CONTROLLER_STATE, CONTROLLER_LAW,
+                             TRAJECTORY_STATUS, DIAGNOSTICS_TOPIC, CLOCK_TOPIC)
+
+STAGE_JOINT = 'stage'
+TOOL_FRAME = 'tool'
+DESIRED_CHANNEL = 'desired_force_n'
+COMMAND_CHANNEL = 'voltage_v'
+STATE_CHANNELS: tuple[str, ...] = (
+    'e_f_n', 'e_f_dot_n_per_s', 's', 'lambda_hat', 'm_hat', 'b_hat', 'k_hat', 'u_v',
+    'enabled', 'period_s', 'compute_s', 'lateness_s')
+"""force_controller/state channels: the law's signals (NaN where a law has none: PI has no s),
+whether the output is enabled, and per-step timing: wall time since the previous step, the
+law's compute time, and wall time from the sample stamp to the command (real time only)."""
+
+# Services (std_srvs) and their names, relative to the node.
+SRV_ENABLE = 'force_controller/enable'        # std_srvs/SetBool: False -> 0 V
+SRV_TRAJ_START = 'trajectory_server/start'    # std_srvs/Trigger
+SRV_TRAJ_STOP = 'trajectory_server/stop'      # std_srvs/Trigger
+SRV_SIM_START = 'membrane_sim/start'          # std_srvs/Trigger: lockstep start (autostart: false)
+
+SAMPLE_TIME_NS = 1_000_000
+"""The graph's sample period: 1 ms (the paper's dSPACE loop)."""
+
+
+def sample_index(stamp_ns: int, period_ns: int = SAMPLE_TIME_NS) -> int:
+    """The sample number of a stamp (sim time starts at sample 0 = 0 ns)."""
+    return (stamp_ns + period_ns // 2) // period_ns
+
+
+def sample_time_s(k: int, period_s: float = SAMPLE_TIME_NS / 1e9) -> float:
+    """Sample k's time in seconds, computed exactly as the offline runner does (k * t_s)."""
+    return k * period_s

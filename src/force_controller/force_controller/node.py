@@ -1,0 +1,223 @@
+"""force_controller: one node, the ``law`` parameter selects PI+DOB, MBITSMFC, MFITSMFC or AITSMFC.
+
+Event driven, like the paper's sampled dSPACE loop: it steps the law once per
+force sample, with the latest encoder position and desired force, and
+publishes the voltage command stamped with that force sample's stamp. With
+``sync: stamp`` (lockstep) it waits until the encoder sample and the desired
+force for that same stamp have arrived too, so runs are deterministic.
+
+Parameters: ``law``, ``enabled``, ``sync``, and every law's gains under its own
+prefix (``aitsmfc.sigma2`` ...), declared from the law's schema with
+descriptors. Invalid values are rejected with the schema's reason; parameters
+that may not change while running are read-only. Switching law or changing
+gains is bumpless (see :class:`force_controller.core.ForceLaw`).
+
+Service ``force_controller/enable`` (std_srvs/SetBool): disabled means 0 V and
+a law that is reset when enabled again.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import SetBool
+
+from ear_force_common import interfaces as itf
+from ear_force_common.params import ParamError
+from ear_force_common.ros import (
+    Diagnostics,
+    RateMeter,
+    check_parameters,
+    declare_schema,
+    guarded,
+    qos,
+    read_schema,
+    run_nodes,
+    stamp_ns,
+)
+
+from .core import ForceLaw, Measurement
+from .laws import LAW_NAMES, LAWS, make_law
+
+SYNC_MODES = ('latest', 'stamp')
+NAN = math.nan
+
+
+class ForceControllerNode(Node):
+    """Wires a force law to the encoder, force and desired-force topics."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('force_controller', **kwargs)
+        self.declare_parameter('law', 'aitsmfc', ParameterDescriptor(
+            description='active force law', additional_constraints='allowed: ' + ', '.join(LAW_NAMES)))
+        self.declare_parameter('enabled', True, ParameterDescriptor(description='false: command 0 V'))
+        self.declare_parameter('sync', 'latest', ParameterDescriptor(
+            read_only=True, description='latest: step on each force sample with the latest position and '
+            'desired force; stamp: wait until all three share the stamp (lockstep)'))
+        for name, cls in LAWS.items():
+            declare_schema(self, cls.schema, prefix=name + '.')
+        self.schemas = {name + '.': cls.schema for name, cls in LAWS.items()}
+        self.sync = self.get_parameter('sync').value
+        if self.sync not in SYNC_MODES:
+            raise ParamError(f'force_controller: sync = {self.sync!r} is unknown; allowed: {", ".join(SYNC_MODES)}')
+        law_name = self.get_parameter('law').value
+        if law_name not in LAWS:
+            raise ParamError(f'force_controller: law = {law_name!r} is unknown; allowed: {", ".join(LAW_NAMES)}')
+        self.enabled = bool(self.get_parameter('enabled').value)
+        self.law: ForceLaw = make_law(law_name, read_schema(self, LAWS[law_name].schema, law_name + '.'))
+        self.add_on_set_parameters_callback(self.validate_parameters)
+        self.add_post_set_parameters_callback(guarded(self, self.apply_parameters))
+
+        self.joint: tuple[int, float] | None = None
+        self.desired: tuple[int, float, float] | None = None
+        self.force: tuple[int, float] | None = None
+        self.desired_by_stamp: dict[int, tuple[int, float, float]] = {}
+        self.last_step_ns = -1
+        self.steps = 0
+        self.last_step_wall: float | None = None
+        self.meas = Measurement(0.0, 0.0, 0.0, 0.0, 0.0)
+        self.rate = RateMeter(itf.SAMPLE_TIME_NS * 1e-9)
+        self.max_compute_s = 0.0
+
+        self.cmd_msg = JointState(name=[itf.COMMAND_CHANNEL], position=[0.0])
+        self.state_msg = JointState(name=list(itf.STATE_CHANNELS), position=[0.0] * len(itf.STATE_CHANNELS))
+        self.pub_cmd = self.create_publisher(JointState, itf.COMMAND.name, qos(itf.COMMAND))
+        self.pub_state = self.create_publisher(JointState, itf.CONTROLLER_STATE.name, qos(itf.CONTROLLER_STATE))
+        self.pub_law = self.create_publisher(String, itf.CONTROLLER_LAW.name, qos(itf.CONTROLLER_LAW))
+        self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.on_force), qos(itf.WRENCH))
+        self.create_subscription(JointState, itf.JOINT_STATES.name, guarded(self, self.on_joint),
+                                 qos(itf.JOINT_STATES))
+        self.create_subscription(JointState, itf.DESIRED.name, guarded(self, self.on_desired), qos(itf.DESIRED))
+        self.create_service(SetBool, itf.SRV_ENABLE, guarded(self, self.on_enable))
+        self.diag = Diagnostics(self)
+        self.create_timer(1.0, guarded(self, self.report))
+        self.pub_law.publish(String(data=self.law.name))
+        self.get_logger().info(f'law {self.law.name}, sync {self.sync}, {"enabled" if self.enabled else "disabled"}')
+
+    # -- parameters ---------------------------------------------------------------------------------
+    def validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Reject invalid values with the schema's reason (the node keeps running)."""
+        for p in params:
+            if p.name == 'law' and p.value not in LAWS:
+                return SetParametersResult(successful=False,
+                                           reason=f'law = {p.value!r} is unknown; allowed: {", ".join(LAW_NAMES)}')
+            if p.name == 'enabled' and not isinstance(p.value, bool):
+                return SetParametersResult(successful=False, reason='enabled must be true or false')
+        return check_parameters(params, self.schemas)
+
+    def apply_parameters(self, params: list[Parameter]) -> None:
+        """Apply accepted changes: a law switch or gain change hands over bumplessly."""
+        names = {p.name for p in params}
+        if 'enabled' in names:
+            self._set_enabled(bool(self.get_parameter('enabled').value))
+        current = self.law.name
+        if 'law' in names and self.get_parameter('law').value != current:
+            self._switch(self.get_parameter('law').value)
+            return
+        prefix = current + '.'
+        gains = {p.name[len(prefix):]: p.value for p in params if p.name.startswith(prefix)}
+        if gains:
+            self.law.set_params(gains)
+            self.get_logger().info(f'{current}: {gains}')
+
+    def _switch(self, name: str) -> None:
+        new = make_law(name, read_schema(self, LAWS[name].schema, name + '.'))
+        new.reset(u_start=self.law.u if self.enabled else None)
+        self.get_logger().info(f'law {self.law.name} -> {name} at u = {float(self.law.u):.4f} V (bumpless)')
+        self.law = new
+        self.pub_law.publish(String(data=name))
+
+    def _set_enabled(self, on: bool) -> None:
+        if on and not self.enabled:
+            self.law.reset(u_start=0.0)
+        self.enabled = on
+
+    def on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        self.set_parameters([Parameter('enabled', value=bool(request.data))])
+        response.success = True
+        response.message = f'{"enabled" if self.enabled else "disabled (0 V)"}: {self.law.name}'
+        return response
+
+    # -- samples ------------------------------------------------------------------------------------
+    def on_joint(self, msg: JointState) -> None:
+        self.joint = (stamp_ns(msg.header.stamp), msg.position[0])
+        if self.sync == 'stamp':
+            self._try_step()
+
+    def on_desired(self, msg: JointState) -> None:
+        d = (stamp_ns(msg.header.stamp), msg.position[0], msg.velocity[0])
+        if self.sync == 'stamp':
+            self.desired_by_stamp[d[0]] = d
+            self._try_step()
+        else:
+            self.desired = d
+
+    def on_force(self, msg: WrenchStamped) -> None:
+        self.force = (stamp_ns(msg.header.stamp), msg.wrench.force.z)
+        self._try_step()
+
+    def _try_step(self) -> None:
+        force, joint, desired = self.force, self.joint, self.desired
+        if force is None or joint is None or force[0] <= self.last_step_ns:
+            return
+        if self.sync == 'stamp':
+            desired = self.desired_by_stamp.get(force[0])
+            if desired is None or force[0] != joint[0]:
+                return
+            for ns in [ns for ns in self.desired_by_stamp if ns <= force[0]]:
+                del self.desired_by_stamp[ns]
+        self._step(force[0], force[1], joint[1], desired)
+
+    def _step(self, ns: int, f_n: float, x_m: float, desired: tuple[int, float, float] | None) -> None:
+        period = self.rate.tick()
+        m = self.meas
+        k = itf.sample_index(ns)
+        m.time_s, m.position_m, m.force_n = itf.sample_time_s(k), x_m, f_n
+        m.desired_force_n, m.desired_force_rate_n_per_s = (desired[1], desired[2]) if desired else (0.0, 0.0)
+        t0 = time.perf_counter()
+        u = self.law.step(m) if self.enabled else 0.0
+        compute = time.perf_counter() - t0
+        self.max_compute_s = max(self.max_compute_s, compute)
+        self.last_step_ns = ns
+        self.steps += 1
+        sec, nsec = divmod(ns, 1_000_000_000)
+        cmd, state = self.cmd_msg, self.state_msg      # built once, refilled (see membrane_sim.node)
+        cmd.header.stamp.sec, cmd.header.stamp.nanosec = sec, nsec
+        cmd.position[0] = float(u)
+        self.pub_cmd.publish(cmd)
+        lateness = (self.get_clock().now().nanoseconds - ns) * 1e-9
+        st = self.law.state()
+        state.header.stamp.sec, state.header.stamp.nanosec = sec, nsec
+        state.position = [
+            float(st.get('e_f', m.desired_force_n - f_n)), float(st.get('e_f_dot', NAN)), float(st.get('s', NAN)),
+            float(st.get('lambda_hat', NAN)), float(st.get('m_hat', NAN)), float(st.get('b_hat', NAN)),
+            float(st.get('k_hat', NAN)), float(u), 1.0 if self.enabled else 0.0, period, compute, lateness]
+        self.pub_state.publish(state)
+
+    def report(self) -> None:
+        rate, misses = self.rate.report()
+        level, msg = DiagnosticStatus.OK, f'{self.law.name} {"enabled" if self.enabled else "disabled"}'
+        if self.steps and misses:
+            level = DiagnosticStatus.WARN
+        self.diag.publish(level, msg, {'law': self.law.name, 'enabled': self.enabled, 'rate_hz': rate,
+                                       'gaps_over_1.5_periods': misses, 'steps': self.steps,
+                                       'max_compute_s': self.max_compute_s, 'sync': self.sync})
+        self.max_compute_s = 0.0
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run force_controller force_controller``."""
+    return run_nodes([ForceControllerNode], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,249 @@
+"""membrane_sim: the simulated stage + membrane + sensor, behind the hardware nodes' topics.
+
+Publishes ``stage/joint_states`` and ``force/wrench`` exactly as usm_driver and
+force_sensor will, and takes ``stage/command``, so swapping sim for hardware
+changes nothing downstream. The plant is :mod:`membrane_sim.plant`; this node
+only wires it to topics and time.
+
+Modes (parameter ``mode``):
+
+* ``lockstep``: the node owns ``/clock`` (every other node runs with
+  use_sim_time). It publishes sample k (clock, encoder, force, all stamped
+  t_k) and advances to k + 1 only when the command stamped t_k has arrived.
+  It starts when the controller is matched (and, with ``autostart: false``,
+  once the ``membrane_sim/start`` service has been called: the launcher does
+  that when its own readers are matched, so nothing is missed).
+  Until the first command it re-publishes sample 0 every ``resend_period_s``
+  (late joiners). If no command arrives within ``lockstep_timeout_s`` it logs
+  a warning, counts a timeout (diagnostics: ERROR) and advances with 0 V.
+* ``realtime``: a 1 kHz wall-clock timer; each tick integrates one sample with
+  the latest command and publishes. A command that has not arrived for the
+  previous sample counts as a deadline miss (the plant then sees the older
+  command one sample longer).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from ear_force_common import interfaces as itf
+from ear_force_common.params import find_config
+from ear_force_common.ros import Diagnostics, RateMeter, guarded, qos, run_nodes, stamp_ns
+
+from .plant import CONFIG_FILE, Plant, PlantParams
+
+MODES = ('lockstep', 'realtime')
+
+
+def rclpy_ok(node: Node) -> bool:
+    """The node's context is still up."""
+    return node.context.ok()
+SRV_SIM_START = itf.SRV_SIM_START
+
+
+class MembraneSimNode(Node):
+    """The plant core behind the usm_driver/force_sensor topics."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('membrane_sim', **kwargs)
+        ro = ParameterDescriptor(read_only=True)
+        self.mode = self.declare_parameter(
+            'mode', 'lockstep', ParameterDescriptor(read_only=True, description='lockstep | realtime')).value
+        if self.mode not in MODES:
+            raise ValueError(f'membrane_sim: mode = {self.mode!r} is unknown; allowed: {", ".join(MODES)}')
+        self.seed = int(self.declare_parameter('seed', 0, ro).value)
+        self.timeout_s = float(self.declare_parameter('lockstep_timeout_s', 2.0, ro).value)
+        self.resend_s = float(self.declare_parameter('resend_period_s', 0.1, ro).value)
+        self.autostart = bool(self.declare_parameter('autostart', True, ParameterDescriptor(
+            read_only=True, description='lockstep: start as soon as the graph is matched; false: wait for '
+            'the membrane_sim/start service (the launcher starts once its own readers are matched)')).value)
+        self.go = self.autostart
+        self.min_subscribers = int(self.declare_parameter('min_subscribers', 1, ParameterDescriptor(
+            read_only=True, description='lockstep starts when this many readers of force/wrench are matched '
+            '(the controller, plus the launcher and a recorder if they must see sample 0)')).value)
+        # Plant parameters: config/membrane_sim.yaml's values are the defaults; a params file overrides.
+        defaults = PlantParams.from_file(find_config(CONFIG_FILE)).as_flat()
+        flat = {}
+        for name, value in defaults.items():
+            desc = ParameterDescriptor(read_only=True, dynamic_typing=True,
+                                       description='plant parameter, see config/membrane_sim.yaml')
+            flat[name] = self.declare_parameter(name, value, desc).value
+        self.params = PlantParams.from_flat(flat)
+        self.plant = Plant(self.params, seed=self.seed)
+        self.ts_ns = int(round(self.params.timing_sample_time_s * 1e9))
+        self.k = 0
+        self.prev_x_m: float | None = None
+        self.u_latest = 0.0
+        self.u_stamp_ns = -1
+        self.timeouts = 0
+        self.misses = 0
+        self.stale = 0
+        self.overruns = 0
+        self.started = False
+        self.last_publish = 0.0
+        self.last_sample_ns = -1
+        js = JointState(name=[itf.STAGE_JOINT], position=[0.0], velocity=[0.0])
+        w = WrenchStamped()
+        w.header.frame_id = itf.TOOL_FRAME
+        self._sample: tuple[Clock, JointState, WrenchStamped] = (Clock(), js, w)
+
+        self.pub_joint = self.create_publisher(JointState, itf.JOINT_STATES.name, qos(itf.JOINT_STATES))
+        self.pub_wrench = self.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
+        self.pub_clock = (self.create_publisher(Clock, itf.CLOCK_TOPIC.name, qos(itf.CLOCK_TOPIC))
+                          if self.mode == 'lockstep' else None)
+        self.create_subscription(JointState, itf.COMMAND.name, guarded(self, self.on_command), qos(itf.COMMAND))
+        self.create_service(Trigger, SRV_SIM_START, guarded(self, self.on_start))
+        self.diag = Diagnostics(self)
+        self.rate = RateMeter(self.ts_ns * 1e-9)
+        self.create_timer(1.0, guarded(self, self.report))
+        if self.mode == 'lockstep':
+            self.create_timer(min(self.resend_s, 0.05), guarded(self, self.watch_lockstep))
+        elif self.declare_parameter('realtime_clock', 'timer', ParameterDescriptor(
+                read_only=True, description='timer: an rclpy wall timer; thread: a thread with absolute '
+                'deadlines (see docs/benchmarks.md for which keeps time better)')).value == 'timer':
+            self.create_timer(self.ts_ns * 1e-9, guarded(self, self.tick_realtime))
+        else:
+            # A dedicated thread with absolute deadlines; commands are still taken in the executor.
+            self._stop = threading.Event()
+            self._thread = threading.Thread(target=guarded(self, self._realtime_loop), name='membrane_sim_1khz',
+                                            daemon=True)
+            self._thread.start()
+        self.get_logger().info(f'{self.mode}, seed {self.seed}, contact at {self.plant.contact_mm:.4f} mm')
+
+    # -- sample publication -------------------------------------------------------------------------
+    def publish_sample(self, stamp_ns_: int) -> None:
+        """Read the sensors (one noise draw) and publish clock (lockstep), encoder and force at a stamp."""
+        # The outgoing messages are built once and refilled: rclpy serialises on publish, and a
+        # rosidl message costs ~20 us to construct in Python (a fifth of a sample's budget here).
+        clock, js, w = self._sample
+        sec, nsec = divmod(stamp_ns_, 1_000_000_000)
+        x_m, f_n = self.plant.measure()
+        v = 0.0 if self.prev_x_m is None else (x_m - self.prev_x_m) / self.params.timing_sample_time_s
+        self.prev_x_m = x_m
+        for stamp in (clock.clock, js.header.stamp, w.header.stamp):
+            stamp.sec, stamp.nanosec = sec, nsec
+        js.position[0], js.velocity[0] = x_m, v
+        w.wrench.force.z = f_n
+        self.rate.tick()
+        self._send()
+
+    def _send(self) -> None:
+        """Publish the current sample's messages (again, for a late joiner at start-up)."""
+        clock, js, w = self._sample
+        if self.pub_clock is not None:
+            self.pub_clock.publish(clock)
+        self.pub_joint.publish(js)
+        self.pub_wrench.publish(w)
+        self.last_publish = time.monotonic()
+
+    # -- lockstep -----------------------------------------------------------------------------------
+    def _ready(self) -> bool:
+        n = self.min_subscribers
+        return (self.count_subscribers(itf.WRENCH.name) >= n and self.count_subscribers(itf.JOINT_STATES.name) >= n
+                and self.count_publishers(itf.COMMAND.name) > 0 and self.count_subscribers(itf.CLOCK_TOPIC.name) > 0)
+
+    def watch_lockstep(self) -> None:
+        """Start when the controller is there; re-send sample 0 until answered; time out, loudly."""
+        if not self.started:
+            if self.go and self._ready():
+                self.started = True
+                self.publish_sample(0)
+            return
+        waited = time.monotonic() - self.last_publish
+        if self.k == 0 and waited > self.resend_s:
+            self._send()
+        elif self.k > 0 and waited > self.timeout_s:
+            self.timeouts += 1
+            self.get_logger().warning(
+                f'lockstep: no command for t = {self.k * self.ts_ns * 1e-9:.3f} s within {self.timeout_s} s; '
+                f'advancing with 0 V (timeout {self.timeouts})')
+            self._advance(0.0)
+
+    def _advance(self, u: float) -> None:
+        self.plant.step(u)
+        self.k += 1
+        self.publish_sample(self.k * self.ts_ns)
+
+    def on_command(self, msg: JointState) -> None:
+        ns = stamp_ns(msg.header.stamp)
+        u = float(msg.position[0]) if msg.position else 0.0
+        if self.mode == 'lockstep':
+            if not self.started or ns != self.k * self.ts_ns:
+                self.stale += 1          # a duplicate of an answered sample, or before start
+                return
+            self._advance(u)
+        else:
+            self.u_latest, self.u_stamp_ns = u, ns
+
+    def on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.go = True
+        response.success = True
+        response.message = 'started' if self.started else 'starting when the graph is matched'
+        return response
+
+    # -- real time ----------------------------------------------------------------------------------
+    def _realtime_loop(self) -> None:
+        period = self.ts_ns
+        deadline = time.monotonic_ns()
+        while not self._stop.is_set():
+            deadline += period
+            delay = deadline - time.monotonic_ns()
+            if delay > 0:
+                time.sleep(delay * 1e-9)
+            elif delay < -period:
+                self.overruns += 1           # more than a period late: skip ahead, do not burst
+                deadline = time.monotonic_ns()
+            if not rclpy_ok(self):
+                break
+            self.tick_realtime()
+
+    def close(self) -> None:
+        """Stop the real-time thread (called by run_nodes before the node is destroyed)."""
+        stop = getattr(self, '_stop', None)
+        if stop is not None:
+            stop.set()
+            self._thread.join(timeout=1.0)
+
+    def tick_realtime(self) -> None:
+        now_ns = self.get_clock().now().nanoseconds
+        if self.started:
+            if self.u_stamp_ns != self.last_sample_ns:
+                self.misses += 1         # the answer to the previous sample is not here yet
+            self.plant.step(self.u_latest)
+        self.started = True
+        self.last_sample_ns = now_ns
+        self.publish_sample(now_ns)
+
+    # -- diagnostics --------------------------------------------------------------------------------
+    def report(self) -> None:
+        rate, gaps = self.rate.report()
+        level = DiagnosticStatus.OK
+        msg = 'running' if self.started else 'waiting for the controller'
+        if self.timeouts:
+            level, msg = DiagnosticStatus.ERROR, f'{self.timeouts} lockstep timeouts'
+        elif self.mode == 'realtime' and (gaps or self.misses):
+            level, msg = DiagnosticStatus.WARN, 'deadline misses'
+        self.diag.publish(level, msg, {
+            'mode': self.mode, 'sample': self.k, 'sim_time_s': self.k * self.ts_ns * 1e-9,
+            'rate_hz': rate, 'gaps_over_1.5_periods': gaps, 'late_commands': self.misses,
+            'lockstep_timeouts': self.timeouts, 'stale_commands': self.stale, 'overruns': self.overruns,
+            'seed': self.seed})
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run membrane_sim membrane_sim``."""
+    return run_nodes([MembraneSimNode], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,164 @@
+"""trajectory_server: publishes the desired contact force f_d and its rate from a profile.
+
+The profile and its parameters are ROS parameters (``profile: scurve``,
+``scurve.amplitude_n`` ..., see :data:`trajectory_server.profiles.PROFILE_SCHEMA`);
+they may be changed while no profile runs. Services ``trajectory_server/start``
+and ``trajectory_server/stop`` (std_srvs/Trigger); the latched
+``trajectory_server/status`` says ``idle``, ``running``, ``finished`` or
+``stopped`` with the profile's kind and, once started, the stamp [ns] of the
+profile's t = 0 (``running: scurve @ 1765671234000000000``). Before a start and after a stop the
+desired force is 0 N; after the profile ends its final value is held.
+
+Timing (parameter ``sync``): ``clock`` (lockstep) answers every ``/clock``
+message t_k with the desired force for t_k and for the next sample t_k+1, so
+the desired value is already at the controller when sample k+1's sensor data
+arrive and the lockstep round trip is only sim -> controller -> sim (the
+controller matches by stamp and ignores repeats); ``timer`` publishes at
+``rate_hz`` on the node's clock (real time).
+``autostart: true`` starts the profile at the first sample.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from ear_force_common import interfaces as itf
+from ear_force_common.params import ParamError
+from ear_force_common.ros import (
+    Diagnostics,
+    RateMeter,
+    check_parameters,
+    declare_schema,
+    guarded,
+    qos,
+    read_schema,
+    run_nodes,
+    stamp_ns,
+)
+
+from .profiles import PROFILE_SCHEMA, Profile, make_profile
+
+
+class TrajectoryServerNode(Node):
+    """Desired-force profiles on ``force/desired``."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('trajectory_server', **kwargs)
+        ro = ParameterDescriptor(read_only=True)
+        self.sync = self.declare_parameter('sync', 'timer', ro).value
+        if self.sync not in ('clock', 'timer'):
+            raise ParamError(f'trajectory_server: sync = {self.sync!r} is unknown; allowed: clock, timer')
+        self.autostart = bool(self.declare_parameter('autostart', False, ro).value)
+        rate_hz = float(self.declare_parameter('rate_hz', 1000.0, ro).value)
+        declare_schema(self, PROFILE_SCHEMA, read_only=False)
+        self.add_on_set_parameters_callback(self.validate_parameters)
+        self.profile: Profile = make_profile(read_schema(self, PROFILE_SCHEMA))   # fail early on bad params
+        self.status = 'idle'
+        self.start_k: int | None = None
+        self.start_ns = 0
+        self.pending_start = self.autostart
+        self.samples = 0
+        self.msg = JointState(name=[itf.DESIRED_CHANNEL], position=[0.0], velocity=[0.0])
+        self.period_ns = itf.SAMPLE_TIME_NS
+        self.last_ns = -1
+        self.rate = RateMeter(1.0 / rate_hz)
+        self.pub = self.create_publisher(JointState, itf.DESIRED.name, qos(itf.DESIRED))
+        self.pub_status = self.create_publisher(String, itf.TRAJECTORY_STATUS.name, qos(itf.TRAJECTORY_STATUS))
+        self.create_service(Trigger, itf.SRV_TRAJ_START, guarded(self, self.on_start))
+        self.create_service(Trigger, itf.SRV_TRAJ_STOP, guarded(self, self.on_stop))
+        if self.sync == 'clock':
+            self.create_subscription(Clock, itf.CLOCK_TOPIC.name, guarded(self, self.on_clock), qos(itf.CLOCK_TOPIC))
+        else:
+            self.create_timer(1.0 / rate_hz, guarded(self, self.on_timer))
+        self.diag = Diagnostics(self)
+        self.create_timer(1.0, guarded(self, self.report))
+        self._set_status('idle')
+
+    def validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        if self.status == 'running' and any(p.name in PROFILE_SCHEMA for p in params):
+            return SetParametersResult(successful=False, reason='cannot change the profile while it runs; stop first')
+        return check_parameters(params, {'': PROFILE_SCHEMA})
+
+    def _set_status(self, status: str) -> None:
+        self.status = status
+        start = '' if self.start_k is None else f' @ {self.start_ns}'
+        self.pub_status.publish(String(data=f'{status}: {self.profile.describe().get("kind", "?")}{start}'))
+        self.get_logger().info(f'{status} ({self.profile.describe()})')
+
+    def on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self.status == 'running':
+            response.success, response.message = False, 'already running'
+            return response
+        try:
+            self.profile = make_profile(read_schema(self, PROFILE_SCHEMA))
+        except ParamError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        self.pending_start = True
+        response.success = True
+        response.message = f'starting {self.profile.describe()["kind"]} ({self.profile.duration_s:g} s)'
+        return response
+
+    def on_stop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        was = self.status
+        self.pending_start = False
+        if was == 'running':
+            self._set_status('stopped')
+        response.success, response.message = True, f'stopped (was {was})'
+        return response
+
+    def on_clock(self, msg: Clock) -> None:
+        ns = stamp_ns(msg.clock)
+        for target in (ns, ns + self.period_ns):       # this sample (if not sent yet) and the next one
+            if target > self.last_ns:
+                self._publish(target)
+
+    def on_timer(self) -> None:
+        self._publish(self.get_clock().now().nanoseconds)
+
+    def _publish(self, ns: int) -> None:
+        k = itf.sample_index(ns)
+        if self.pending_start:
+            self.pending_start = False
+            self.start_k = k
+            self.start_ns = ns
+            self._set_status('running')
+        fd, fd_dot = 0.0, 0.0
+        if self.status in ('running', 'finished') and self.start_k is not None:
+            t = itf.sample_time_s(k - self.start_k)
+            fd, fd_dot = self.profile.evaluate(t)
+            if self.status == 'running' and t >= self.profile.duration_s:
+                self._set_status('finished')
+        msg = self.msg                      # built once, refilled (see membrane_sim.node)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        msg.position[0], msg.velocity[0] = fd, fd_dot
+        self.pub.publish(msg)
+        self.last_ns = ns
+        self.samples += 1
+        self.rate.tick()
+
+    def report(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticStatus
+
+        rate, misses = self.rate.report()
+        self.diag.publish(DiagnosticStatus.OK, self.status, {
+            'status': self.status, 'profile': self.profile.describe().get('kind', '?'),
+            'duration_s': self.profile.duration_s, 'rate_hz': rate, 'gaps_over_1.5_periods': misses,
+            'samples': self.samples, 'sync': self.sync})
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run trajectory_server trajectory_server``."""
+    return run_nodes([TrajectoryServerNode], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
