@@ -72,3 +72,31 @@ def test_ament_index_lists_every_package():
     for pkg in PACKAGES:
         assert pkg in index, f'{pkg} is not in the ament index'
         assert Path(index[pkg]).resolve() == (INSTALL / pkg).resolve(), f'{pkg} is found in {index[pkg]}'
+
+
+def _console_scripts(pkg: str) -> list[str]:
+    """The executables setup.py declares (name = module:function)."""
+    import re
+
+    text = (ROOT / 'src' / pkg / 'setup.py').read_text()
+    return re.findall(r"'([A-Za-z_][\w-]*) = [\w.]+:\w+'", text)
+
+
+EXECUTABLES = [(pkg, exe) for pkg in PACKAGES for exe in _console_scripts(pkg)]
+
+
+def test_the_graph_has_its_executables():
+    names = set(EXECUTABLES)
+    for pair in [('membrane_sim', 'membrane_sim'), ('force_controller', 'force_controller'),
+                 ('trajectory_server', 'trajectory_server'), ('ear_force_bringup', 'launch_graph')]:
+        assert pair in names, pair
+
+
+@pytest.mark.parametrize('pkg, exe', EXECUTABLES)
+def test_ros2_run_finds_every_executable(pkg, exe):
+    """What `ros2 run <pkg> <exe>` does: the package prefix from the ament index, then lib/<pkg>/<exe>."""
+    require_install()
+    from ament_index_python.packages import get_package_prefix
+
+    path = Path(get_package_prefix(pkg)) / 'lib' / pkg / exe
+    assert path.is_file() and os.access(path, os.X_OK), f'{path} is missing or not executable'

@@ -39,7 +39,7 @@ from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError, load_ros_params
-from ear_force_common.ros import qos, stamp_ns
+from ear_force_common.ros import STOP, handle_sigterm, qos, stamp_ns
 
 from .graph import MODES, Graph, GraphSpec
 
@@ -214,19 +214,23 @@ def paper_case(profile_params: dict[str, Any]) -> str | None:
     return None
 
 
-def _set_remote(node: Node, target: str, name: str, value: Any, timeout_s: float = 5.0) -> str:
-    """Set a parameter on another node; returns '' on success, else the reason."""
+def _set_remote(executor: Any, node: Node, target: str, name: str, value: Any, timeout_s: float = 5.0) -> str:
+    """Set a parameter on another node (spinning the launcher's own executor); '' or the reason."""
     from rclpy.parameter_client import AsyncParameterClient
 
-    client = AsyncParameterClient(node, target)
+    clients = _PARAM_CLIENTS.setdefault(id(node), {})
+    client = clients.get(target) or clients.setdefault(target, AsyncParameterClient(node, target))
     if not client.wait_for_services(timeout_sec=timeout_s):
         return f'{target} has no parameter services'
     future = client.set_parameters([Parameter(name, value=value)])
-    rclpy.spin_until_future_complete(node, future, timeout_sec=timeout_s)
+    executor.spin_until_future_complete(future, timeout_sec=timeout_s)
     if not future.done():
         return f'{target}: no answer to set {name}'
     result = future.result().results[0]
     return '' if result.successful else result.reason
+
+
+_PARAM_CLIENTS: dict[int, dict[str, Any]] = {}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -258,6 +262,7 @@ def run(args: argparse.Namespace) -> int:
           f'{"composed in one process" if args.compose else "one process per node"}, '
           f'{args.executor} executor; logs in {run_dir}', flush=True)
     rclpy.init()
+    handle_sigterm()
     monitor = Monitor(use_sim_time=(args.mode == 'lockstep'))
     from rclpy.experimental import EventsExecutor
 
@@ -274,18 +279,20 @@ def run(args: argparse.Namespace) -> int:
         if args.mode == 'lockstep':
             _call(executor, monitor, monitor.sim_start_client, 'membrane_sim/start', args.startup_timeout_s,
                   lambda: monitor.matched(), graph)
-        while rclpy.ok() and not monitor.flowing():
+        while rclpy.ok() and not STOP['requested'] and not monitor.flowing():
             executor.spin_until_future_complete(idle, timeout_sec=0.1)
             if graph.failed():
                 raise RuntimeError(f'node exited during start-up: {graph.failed()}')
             if time.monotonic() > deadline:
                 raise RuntimeError(f'the graph did not come up within {args.startup_timeout_s:g} s')
+        if STOP['requested']:
+            raise KeyboardInterrupt
         print(f'[launch] every topic flows ({time.monotonic() - t_wall0:.1f} s)', flush=True)
         if args.mode == 'realtime':
             _call(executor, monitor, monitor.start_client, 'trajectory_server/start', 10.0, lambda: True, graph)
         first_ns = None
         deadline = time.monotonic() + args.timeout_s
-        while rclpy.ok():
+        while rclpy.ok() and not STOP['requested']:
             executor.spin_until_future_complete(idle, timeout_sec=0.05)
             if first_ns is None and monitor.force:
                 first_ns = min(monitor.force)
@@ -293,7 +300,7 @@ def run(args: argparse.Namespace) -> int:
             for item in schedule:
                 if not item.done and first_ns is not None and (monitor.latest_ns - first_ns) * 1e-9 >= item.at_s:
                     item.done = True
-                    why = _set_remote(monitor, item.node, item.name, item.value)
+                    why = _set_remote(executor, monitor, item.node, item.name, item.value)
                     print(f'[launch] t = {item.at_s:g} s: {item.node}.{item.name} = {item.value!r}'
                           f'{" rejected: " + why if why else ""}', flush=True)
             if monitor.status in ('finished', 'stopped'):
@@ -309,10 +316,21 @@ def run(args: argparse.Namespace) -> int:
             status, reason = 130, 'interrupted'
     except (KeyboardInterrupt, ExternalShutdownException):
         status, reason = 130, 'interrupted'
-    except (RuntimeError, ParamError) as exc:
-        status, reason = 1, str(exc)
-        print(f'[launch] ERROR: {exc}', file=sys.stderr, flush=True)
+    except Exception as exc:  # noqa: BLE001 - whatever happens, the graph is stopped below
+        if STOP['requested']:      # an interrupt that surfaced through pybind11
+            status, reason = 130, 'interrupted'
+        else:
+            status, reason = 1, str(exc)
+            if not isinstance(exc, (RuntimeError, ParamError)):
+                import traceback
+
+                traceback.print_exc()
+            print(f'[launch] ERROR: {exc}', file=sys.stderr, flush=True)
     cpu_end = graph.cpu_seconds()
+    try:
+        topics = {name: types for name, types in monitor.get_topic_names_and_types()}
+    except Exception:  # noqa: BLE001 - after Ctrl-C the context may be gone already
+        topics = {}
     wall = time.monotonic() - t_wall0
     run_wall = time.monotonic() - monitor.first_wall if monitor.first_wall is not None else wall
     # Drain what is still queued, then stop the graph.
@@ -338,6 +356,8 @@ def run(args: argparse.Namespace) -> int:
     np.savez(run_dir / 'trace.npz', **trace)
     summary = _summarise(trace, lo, hi, window_text, law, profile_params, args, run_wall, reason, codes)
     summary['total_wall_time_s'] = wall
+    summary['topics'] = topics
+    summary['pids'] = graph.pids()
     span = max(time.monotonic() - cpu_wall0, 1e-9) if cpu_start else 0.0
     if cpu_start and span:
         summary['cpu_percent'] = {n: 100.0 * (cpu_end.get(n, 0.0) - cpu_start.get(n, 0.0)) / span for n in cpu_start}
@@ -356,6 +376,8 @@ def _call(executor: Any, monitor: Monitor, client: Any, what: str, timeout_s: fl
     idle = Future()
     deadline = time.monotonic() + timeout_s
     while not (ready() and client.service_is_ready()):
+        if STOP['requested']:
+            raise KeyboardInterrupt
         executor.spin_until_future_complete(idle, timeout_sec=0.05)
         if graph.failed():
             raise RuntimeError(f'node exited during start-up: {graph.failed()}')

@@ -188,9 +188,9 @@ def guarded(node: Node, fn: Callable[..., Any]) -> Callable[..., Any]:
         try:
             return fn(*args, **kwargs)
         except KeyboardInterrupt:
-            return None          # SIGINT while in a callback: rclpy is shutting the context down
+            return None          # a stop request: spin() sees STOP within 0.2 s
         except Exception as exc:  # noqa: BLE001 - a node must not die inside the executor
-            if not node.context.ok():
+            if STOP['requested'] or not node.context.ok():
                 return None      # the context went down under this callback (shutdown): not a failure
             FAILURE.fail(node, getattr(fn, '__qualname__', repr(fn)), exc)
             return None
@@ -222,12 +222,12 @@ def spin(nodes: Iterable[Node], executor_kind: str = 'events', done: Future | No
     future = done if done is not None else Future()
     FAILURE.future = future
     try:
-        while rclpy.ok() and not future.done() and not FAILURE.failed:
+        while rclpy.ok() and not future.done() and not FAILURE.failed and not STOP['requested']:
             executor.spin_until_future_complete(future, timeout_sec=0.2)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass                     # SIGINT/SIGTERM: rclpy has shut the context down; a clean end
     except Exception as exc:  # noqa: BLE001
-        if nodes:
+        if nodes and not STOP['requested'] and rclpy.ok():
             FAILURE.fail(nodes[0], 'executor', exc)
     finally:
         for node in nodes:
@@ -242,6 +242,31 @@ def spin(nodes: Iterable[Node], executor_kind: str = 'events', done: Future | No
     return not FAILURE.failed
 
 
+STOP = {'requested': False}
+"""Set by SIGINT/SIGTERM: from then on an exception out of the executor is part of shutting down."""
+
+
+def _stop_requested(signum: int, frame: Any) -> None:
+    STOP['requested'] = True
+    raise KeyboardInterrupt
+
+
+def handle_sigterm() -> None:
+    """Make SIGINT and SIGTERM end the process cleanly.
+
+    rclpy's own handlers only shut the context down, and the EventsExecutor of rclpy
+    7.1.6 then keeps spinning inside C++ forever (measured: a node at 38 % CPU after
+    SIGTERM). Python-level handlers raise KeyboardInterrupt instead, which does leave
+    the executor; the nodes are then destroyed and the context shut down in order.
+    An interrupt that lands inside the executor's C++ -> Python call can surface as a
+    pybind11 RuntimeError; :func:`spin` treats any error after a stop request as clean.
+    """
+    import signal
+
+    signal.signal(signal.SIGTERM, _stop_requested)
+    signal.signal(signal.SIGINT, _stop_requested)
+
+
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
               executor_kind: str | None = None) -> int:
     """``main()`` body: init, build the nodes, spin, destroy, shut down; returns the exit status.
@@ -252,6 +277,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
 
     executor_kind = executor_kind or os.environ.get('EAR_FORCE_EXECUTOR', 'events')
     rclpy.init(args=args)
+    handle_sigterm()
     nodes: list[Node] = []
     ok = False
     try:

@@ -132,7 +132,8 @@ class ForceControllerNode(Node):
     def _switch(self, name: str) -> None:
         new = make_law(name, read_schema(self, LAWS[name].schema, name + '.'))
         new.reset(u_start=self.law.u if self.enabled else None)
-        self.get_logger().info(f'law {self.law.name} -> {name} at u = {float(self.law.u):.4f} V (bumpless)')
+        self.get_logger().info(f'law {self.law.name} -> {name} (bumpless) after the sample stamped '
+                               f'{self.last_step_ns} ns, at u = {float(self.law.u):.6f} V')
         self.law = new
         self.pub_law.publish(String(data=name))
 

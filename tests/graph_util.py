@@ -1,0 +1,93 @@
+"""Helpers for the node-graph tests: isolated DDS domains, stale Fast DDS files, running the launcher."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+_domains = itertools.count()
+
+
+def ros_env() -> dict[str, str]:
+    """The environment of one graph run: its own DDS domain, discovery on localhost only."""
+    domain = 110 + (os.getpid() * 7 + next(_domains)) % 100      # 110..209, away from env.sh's 1..101
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                RMW_IMPLEMENTATION='rmw_fastrtps_cpp', PYTHONUNBUFFERED='1')
+
+
+def clean_stale_fastdds_shm() -> list[str]:
+    """Remove Fast DDS shared-memory files in /dev/shm that no living process has open or mapped.
+
+    A SIGKILLed participant leaves them behind; they are harmless but pile up.
+    """
+    shm = Path('/dev/shm')
+    if not shm.is_dir():
+        return []
+    in_use: set[str] = set()
+    for proc in Path('/proc').iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            for line in (proc / 'maps').read_text().splitlines():
+                if '/dev/shm/' in line:
+                    in_use.add(line.split()[-1])
+            for fd in (proc / 'fd').iterdir():
+                target = os.readlink(fd)
+                if target.startswith('/dev/shm/'):
+                    in_use.add(target)
+        except OSError:
+            continue
+    removed = []
+    for f in shm.iterdir():
+        if 'fastrtps' in f.name and str(f) not in in_use:
+            try:
+                f.unlink()
+                removed.append(f.name)
+            except OSError:
+                pass
+    return removed
+
+
+def launch(run_dir: Path, *args: str, timeout_s: float = 180.0) -> tuple[subprocess.CompletedProcess, dict[str, Any]]:
+    """Run ``python -m ear_force_bringup.launch`` to its end; returns the process and its summary."""
+    cmd = [sys.executable, '-m', 'ear_force_bringup.launch', '--root', str(ROOT), '--run-dir', str(run_dir), *args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ros_env(), cwd=ROOT)
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.terminate()                 # the launcher stops its nodes on SIGTERM
+        try:
+            out, err = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, err = proc.communicate()
+        raise AssertionError(f'launcher did not finish within {timeout_s} s:\n{out}\n{err}') from None
+    proc = subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+    summary_path = run_dir / 'summary.json'
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+    return proc, summary
+
+
+def trace(run_dir: Path) -> dict[str, np.ndarray]:
+    with np.load(run_dir / 'trace.npz') as data:
+        return {k: data[k] for k in data.files}
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie is dead for our purpose.
+    try:
+        return Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0] != 'Z'
+    except OSError:
+        return False
