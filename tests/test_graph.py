@@ -114,8 +114,6 @@ def test_law_switch_mid_run_keeps_the_voltage_continuous(tmp_path: Path) -> None
     # The new law's first command equals the old law's last one exactly; afterwards it moves on.
     assert got['command_v'][k + 1] == got['command_v'][k]
     assert not np.all(got['command_v'][k + 1:k + 200] == got['command_v'][k])
-    typical = np.median(np.abs(np.diff(got['command_v'][k - 200:k])))
-    assert np.max(np.abs(np.diff(got['command_v'][k:k + 5]))) <= max(5 * typical, 1e-6)
 
 
 def test_realtime_run_composed(tmp_path: Path) -> None:

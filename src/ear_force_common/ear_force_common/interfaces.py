@@ -114,3 +114,24 @@ def sample_index(stamp_ns: int, period_ns: int = SAMPLE_TIME_NS) -> int:
 def sample_time_s(k: int, period_s: float = SAMPLE_TIME_NS / 1e9) -> float:
     """Sample k's time in seconds, computed exactly as the offline runner does (k * t_s)."""
     return k * period_s
+
+
+def markdown() -> str:
+    """The interface table of docs/interfaces.md, generated from this module."""
+    lines = ['| topic | type | QoS | rate | publisher | content |', '|---|---|---|---|---|---|']
+    for t in TOPICS:
+        q = f'{t.qos.reliability}, {t.qos.durability}, depth {t.qos.depth}'
+        rate = '—' if t.rate_hz is None else f'{t.rate_hz:g} Hz'
+        lines.append(f'| `{t.name}` | `{t.type}` | {q} | {rate} | {t.publisher} | {t.description} |')
+    lines += ['', '`force_controller/state` channels, in order: ' + ', '.join(f'`{c}`' for c in STATE_CHANNELS)
+              + '.', '', '| service | type | what |', '|---|---|---|',
+              f'| `{SRV_ENABLE}` | `std_srvs/srv/SetBool` | false: the controller commands 0 V; true: the law '
+              'restarts from 0 V |',
+              f'| `{SRV_TRAJ_START}` | `std_srvs/srv/Trigger` | start the profile set by the parameters |',
+              f'| `{SRV_TRAJ_STOP}` | `std_srvs/srv/Trigger` | stop it (desired force 0 N) |',
+              f'| `{SRV_SIM_START}` | `std_srvs/srv/Trigger` | lockstep with `autostart: false`: start stepping |']
+    return '\n'.join(lines) + '\n'
+
+
+if __name__ == '__main__':
+    print(markdown(), end='')
