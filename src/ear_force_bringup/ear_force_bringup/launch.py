@@ -246,6 +246,10 @@ def run(args: argparse.Namespace) -> int:
     if args.seed is not None:
         overrides.setdefault('membrane_sim', {})['seed'] = args.seed
     schedule = [_parse_at(a) for a in args.at or []]
+    if args.mode == 'lockstep':
+        # Every writer waits for its node's reader and the launcher's before the first sample.
+        for node in ('membrane_sim', 'trajectory_server', 'force_controller'):
+            overrides.setdefault(node, {}).setdefault('min_subscribers', 2)
     # The profile the trajectory_server will run: its parameter file plus our overrides.
     traj_files = [e for e in spec.nodes if e.node == 'trajectory_server']
     profile_params: dict[str, Any] = {}

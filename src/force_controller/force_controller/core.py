@@ -125,12 +125,15 @@ class ForceLaw(ABC):
         """Advance one sample and return the command voltage [V], clamped to the limit."""
         raw = self._compute(m.time_s, mm_from_m(m.position_m), m.force_n, m.desired_force_n,
                             m.desired_force_rate_n_per_s)
-        if self._handover_from is not None:
-            if not self.incremental:
-                self._offset = self._handover_from - raw
+        if self._handover_from is not None and not self.incremental:
+            # The first output is exactly the previous voltage; the difference decays from here.
+            self._offset = self._handover_from - raw
+            self.u = self.ops.clip(self.ops.full(self.batch, 0.0) + self._handover_from, -self.u_limit,
+                                   self.u_limit)
             self._handover_from = None
-        else:
-            self._offset = self._offset * self._decay
+            return self.u
+        self._handover_from = None
+        self._offset = self._offset * self._decay
         self.u = self.ops.clip(raw + self._offset, -self.u_limit, self.u_limit)
         return self.u
 

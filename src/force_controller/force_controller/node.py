@@ -66,6 +66,9 @@ class ForceControllerNode(Node):
         for name, cls in LAWS.items():
             declare_schema(self, cls.schema, prefix=name + '.')
         self.schemas = {name + '.': cls.schema for name, cls in LAWS.items()}
+        self.min_subscribers = int(self.declare_parameter('min_subscribers', 1, ParameterDescriptor(
+            read_only=True, description='stamp sync: take the first step only once this many readers are matched '
+            'to stage/command (lockstep re-sends the first sample until then)')).value)
         self.sync = self.get_parameter('sync').value
         if self.sync not in SYNC_MODES:
             raise ParamError(f'force_controller: sync = {self.sync!r} is unknown; allowed: {", ".join(SYNC_MODES)}')
@@ -174,6 +177,8 @@ class ForceControllerNode(Node):
             desired = self.desired_by_stamp.get(force[0])
             if desired is None or force[0] != joint[0]:
                 return
+            if self.steps == 0 and self.pub_cmd.get_subscription_count() < self.min_subscribers:
+                return                # not every reader of the command is matched yet
             for ns in [ns for ns in self.desired_by_stamp if ns <= force[0]]:
                 del self.desired_by_stamp[ns]
         self._step(force[0], force[1], joint[1], desired)

@@ -148,9 +148,10 @@ class MembraneSimNode(Node):
 
     # -- lockstep -----------------------------------------------------------------------------------
     def _ready(self) -> bool:
+        # Writer-side matches (what delivery depends on), not graph discovery.
         n = self.min_subscribers
-        return (self.count_subscribers(itf.WRENCH.name) >= n and self.count_subscribers(itf.JOINT_STATES.name) >= n
-                and self.count_publishers(itf.COMMAND.name) > 0 and self.count_subscribers(itf.CLOCK_TOPIC.name) > 0)
+        return (self.pub_wrench.get_subscription_count() >= n and self.pub_joint.get_subscription_count() >= n
+                and self.count_publishers(itf.COMMAND.name) > 0 and self.pub_clock.get_subscription_count() > 0)
 
     def watch_lockstep(self) -> None:
         """Start when the controller is there; re-send sample 0 until answered; time out, loudly."""

@@ -58,6 +58,9 @@ class TrajectoryServerNode(Node):
             raise ParamError(f'trajectory_server: sync = {self.sync!r} is unknown; allowed: clock, timer')
         self.autostart = bool(self.declare_parameter('autostart', False, ro).value)
         rate_hz = float(self.declare_parameter('rate_hz', 1000.0, ro).value)
+        self.min_subscribers = int(self.declare_parameter('min_subscribers', 1, ParameterDescriptor(
+            read_only=True, description='clock sync: answer /clock only once this many readers are matched to '
+            'force/desired (lockstep re-sends the first sample until then)')).value)
         declare_schema(self, PROFILE_SCHEMA, read_only=False)
         self.add_on_set_parameters_callback(self.validate_parameters)
         self.profile: Profile = make_profile(read_schema(self, PROFILE_SCHEMA))   # fail early on bad params
@@ -117,6 +120,8 @@ class TrajectoryServerNode(Node):
 
     def on_clock(self, msg: Clock) -> None:
         ns = stamp_ns(msg.clock)
+        if self.last_ns < 0 and self.pub.get_subscription_count() < self.min_subscribers:
+            return                                     # not every reader is matched yet: wait for a re-send
         for target in (ns, ns + self.period_ns):       # this sample (if not sent yet) and the next one
             if target > self.last_ns:
                 self._publish(target)
