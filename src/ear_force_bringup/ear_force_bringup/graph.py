@@ -40,6 +40,10 @@ class NodeEntry:
     params: tuple[str, ...]
 
 
+RECORDER = NodeEntry('ear_force_recorder', 'recorder', 'recorder', 'ear_force_recorder.node:RecorderNode', ())
+"""The recorder, added by ``launch --record``."""
+
+
 @dataclass
 class GraphSpec:
     """A graph profile read from YAML."""
@@ -109,6 +113,8 @@ class Graph:
     compose: bool = False
     executor: str = 'events'
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
+    standalone: list[NodeEntry] = field(default_factory=list)
+    """Nodes that always get their own process (the recorder), started before and stopped after the rest."""
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     logs: dict[str, Path] = field(default_factory=dict)
 
@@ -117,7 +123,7 @@ class Graph:
             raise ParamError(f'graph {self.spec.profile} has no mode {self.mode!r}; '
                              f'it has: {", ".join(self.spec.modes)}')
         doc: dict[str, Any] = {}
-        for entry in self.spec.nodes:
+        for entry in [*self.spec.nodes, *self.standalone]:
             values = dict(self.spec.modes[self.mode].get(entry.node, {}))
             values.update(self.overrides.get(entry.node, {}))
             doc[entry.node] = {'ros__parameters': values}
@@ -132,6 +138,8 @@ class Graph:
         env = dict(os.environ, EAR_FORCE_EXECUTOR=self.executor, ROS_LOG_DIR=str(self.run_dir / 'ros'),
                    PYTHONUNBUFFERED='1', EAR_FORCE_CONFIG_DIR=str(self.spec.root / 'config'))
         groups: list[tuple[str, list[str], list[Path]]] = []
+        for e in self.standalone:
+            groups.append((e.node, _executable(e), self.spec.param_files(e)))
         if self.compose:
             files = [f for e in self.spec.nodes for f in self.spec.param_files(e)]
             cmd = [sys.executable, '-m', 'ear_force_bringup.compose', *[e.cls for e in self.spec.nodes]]
@@ -171,9 +179,18 @@ class Graph:
         return [p.pid for p in self.procs.values()]
 
     def stop(self, timeout_s: float = 10.0) -> dict[str, int]:
-        """SIGINT every process, then SIGTERM, then SIGKILL; returns the exit codes."""
+        """Stop the graph's nodes, then the standalone ones (a recorder gets everything).
+
+        Each group gets SIGINT, then SIGTERM, then SIGKILL; returns every exit code.
+        """
+        last = {e.node for e in self.standalone}
+        self._stop([p for n, p in self.procs.items() if n not in last], timeout_s)
+        self._stop([p for n, p in self.procs.items() if n in last], timeout_s)
+        return {n: p.wait() for n, p in self.procs.items()}
+
+    def _stop(self, procs: list[subprocess.Popen], timeout_s: float) -> None:
         for sig, wait_s in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
-            alive = [p for p in self.procs.values() if p.poll() is None]
+            alive = [p for p in procs if p.poll() is None]
             if not alive:
                 break
             for p in alive:
@@ -184,4 +201,3 @@ class Graph:
             deadline = time.monotonic() + wait_s
             while time.monotonic() < deadline and any(p.poll() is None for p in alive):
                 time.sleep(0.05)
-        return {n: p.wait() for n, p in self.procs.items()}

@@ -40,8 +40,9 @@ from std_srvs.srv import Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError, load_ros_params
 from ear_force_common.ros import STOP, handle_sigterm, qos, stamp_ns
+from force_analysis.traces import align, paper_case, stats_window
 
-from .graph import MODES, Graph, GraphSpec
+from .graph import MODES, RECORDER, Graph, GraphSpec
 
 PERIOD_I = itf.STATE_CHANNELS.index('period_s')
 LATENESS_I = itf.STATE_CHANNELS.index('lateness_s')
@@ -70,6 +71,8 @@ class Monitor(Node):
         self.create_subscription(JointState, itf.JOINT_STATES.name, self.on_joint, _deep(itf.JOINT_STATES))
         self.create_subscription(JointState, itf.COMMAND.name, self.on_command, _deep(itf.COMMAND))
         self.create_subscription(String, itf.TRAJECTORY_STATUS.name, self.on_status, qos(itf.TRAJECTORY_STATUS))
+        self.recorder = ''
+        self.create_subscription(String, 'recorder/status', self.on_recorder, qos(itf.LATCHED))
         self.period: list[float] = []
         self.lateness: list[float] = []
         if not use_sim_time:     # timing is only meaningful on the wall clock
@@ -103,6 +106,9 @@ class Monitor(Node):
     def on_command(self, msg: JointState) -> None:
         self.command[stamp_ns(msg.header.stamp)] = msg.position[0]
 
+    def on_recorder(self, msg: String) -> None:
+        self.recorder = msg.data.split(':', 1)[0]
+
     def on_status(self, msg: String) -> None:
         self.status = msg.data.split(':', 1)[0]
         if ' @ ' in msg.data:
@@ -123,35 +129,15 @@ class Monitor(Node):
 
     def matched(self) -> bool:
         """Every reader of the launcher has found its publisher (so nothing from the start is missed)."""
-        return all(s.get_publisher_count() > 0 for s in self.subscriptions)
+        return all(s.get_publisher_count() > 0 for s in self.subscriptions
+                   if s.topic_name not in ('/recorder/status', '/force_controller/state'))
 
     def flowing(self) -> bool:
         return all((self.force, self.desired, self.position, self.command))
 
     def trace(self) -> dict[str, np.ndarray]:
-        """Force samples that were answered, by stamp: t (since the profile's start), f_d, f_e, x, u.
-
-        In lockstep every stream shares the stamps; in real time the desired force is the
-        latest one published at or before the force sample (what the controller used).
-        """
-        stamps = sorted(set(self.force) & set(self.position) & set(self.command))
-        d_stamps = np.array(sorted(self.desired), dtype=np.int64)
-        d_values = np.array([self.desired[s] for s in d_stamps])
-        if self.lockstep:
-            t = [itf.sample_time_s(itf.sample_index(s - self.start_ns)) for s in stamps]
-            fd = [self.desired.get(s, np.nan) for s in stamps]
-        else:
-            t = [(s - self.start_ns) * 1e-9 for s in stamps]
-            idx = np.searchsorted(d_stamps, np.array(stamps, dtype=np.int64), side='right') - 1
-            fd = np.where(idx >= 0, d_values[np.maximum(idx, 0)], np.nan) if d_stamps.size else [np.nan] * len(t)
-        return {
-            'stamp_ns': np.array(stamps, dtype=np.int64),
-            't_s': np.array(t, dtype=float),
-            'desired_force_n': np.asarray(fd, dtype=float),
-            'measured_force_n': np.array([self.force[s] for s in stamps]),
-            'position_m': np.array([self.position[s] for s in stamps]),
-            'command_v': np.array([self.command[s] for s in stamps]),
-        }
+        """The aligned trace of what the launcher received (see force_analysis.traces.align)."""
+        return align(self.force, self.desired, self.position, self.command, self.start_ns, self.lockstep)
 
 
 @dataclass
@@ -189,31 +175,6 @@ def _parse_at(item: str) -> Scheduled:
     return Scheduled(t, node, name, value)
 
 
-def stats_window(profile_params: dict[str, Any]) -> tuple[float, float, str]:
-    """The paper's statistics window for a profile: S-curve after b, otherwise the whole run."""
-    from trajectory_server.profiles import make_profile
-
-    profile = make_profile(profile_params)
-    d = profile.describe()
-    if d.get('kind') == 'scurve':
-        return float(d['end_s']), profile.duration_s, f'steady state, {d["end_s"]:g}-{profile.duration_s:g} s'
-    return -1.0, profile.duration_s, f'whole run, 0-{profile.duration_s:g} s'
-
-
-def paper_case(profile_params: dict[str, Any]) -> str | None:
-    """The paper's case key for a profile, if the paper ran it."""
-    from force_analysis.paper import PAPER
-    from trajectory_server.profiles import make_profile
-
-    d = make_profile(profile_params).describe()
-    if d.get('kind') == 'scurve':
-        return 'scurve'
-    if d.get('kind') == 'sine':
-        key = f'sine_{d["frequency_hz"]:g}hz'
-        return key if key in PAPER else None
-    return None
-
-
 def _set_remote(executor: Any, node: Node, target: str, name: str, value: Any, timeout_s: float = 5.0) -> str:
     """Set a parameter on another node (spinning the launcher's own executor); '' or the reason."""
     from rclpy.parameter_client import AsyncParameterClient
@@ -247,21 +208,34 @@ def run(args: argparse.Namespace) -> int:
         overrides.setdefault('membrane_sim', {})['seed'] = args.seed
     schedule = [_parse_at(a) for a in args.at or []]
     if args.mode == 'lockstep':
-        # Every writer waits for its node's reader and the launcher's before the first sample.
+        # Every writer waits for its node's reader, the launcher's and the recorder's before the first sample.
         for node in ('membrane_sim', 'trajectory_server', 'force_controller'):
-            overrides.setdefault(node, {}).setdefault('min_subscribers', 2)
+            overrides.setdefault(node, {}).setdefault('min_subscribers', 3 if args.record else 2)
     # The profile the trajectory_server will run: its parameter file plus our overrides.
     traj_files = [e for e in spec.nodes if e.node == 'trajectory_server']
     profile_params: dict[str, Any] = {}
     for f in spec.param_files(traj_files[0]) if traj_files else []:
         profile_params.update(load_ros_params(f, 'trajectory_server'))
+    from trajectory_server.profiles import PROFILE_SCHEMA
+
     profile_params.update(overrides.get('trajectory_server', {}))
+    profile_params = {k: v for k, v in profile_params.items() if k in PROFILE_SCHEMA}
     lo, hi, window_text = stats_window(profile_params)
     law = overrides.get('force_controller', {}).get('law') or _law_from_files(spec)
     stamp = time.strftime('%Y%m%d-%H%M%S')
     run_dir = Path(args.run_dir) if args.run_dir else root / 'log' / 'graph' / (
         f'{stamp}_{law}_{profile_params.get("profile", "scurve")}_{args.mode}')
-    graph = Graph(spec, args.mode, run_dir, compose=args.compose, executor=args.executor, overrides=overrides)
+    bag_path = None
+    standalone = []
+    if args.record:
+        bag_path = (Path(args.bag_dir) if args.bag_dir else root / 'bags') / run_dir.name
+        meta = run_metadata(spec, root, overrides, profile_params, law, args)
+        overrides['recorder'] = {'bag_path': str(bag_path), 'compression': args.compression,
+                                 'run_metadata': json.dumps(meta, sort_keys=True, default=str),
+                                 'use_sim_time': args.mode == 'lockstep'}
+        standalone.append(RECORDER)
+    graph = Graph(spec, args.mode, run_dir, compose=args.compose, executor=args.executor, overrides=overrides,
+                  standalone=standalone)
     print(f'[launch] {spec.profile} graph, {args.mode}, law {law}, '
           f'{"composed in one process" if args.compose else "one process per node"}, '
           f'{args.executor} executor; logs in {run_dir}', flush=True)
@@ -280,9 +254,10 @@ def run(args: argparse.Namespace) -> int:
         graph.start()
         deadline = time.monotonic() + args.startup_timeout_s
         idle = Future()
+        ready = (lambda: monitor.matched() and monitor.recorder == 'recording') if args.record else monitor.matched
         if args.mode == 'lockstep':
             _call(executor, monitor, monitor.sim_start_client, 'membrane_sim/start', args.startup_timeout_s,
-                  lambda: monitor.matched(), graph)
+                  ready, graph)
         while rclpy.ok() and not STOP['requested'] and not monitor.flowing():
             executor.spin_until_future_complete(idle, timeout_sec=0.1)
             if graph.failed():
@@ -293,7 +268,8 @@ def run(args: argparse.Namespace) -> int:
             raise KeyboardInterrupt
         print(f'[launch] every topic flows ({time.monotonic() - t_wall0:.1f} s)', flush=True)
         if args.mode == 'realtime':
-            _call(executor, monitor, monitor.start_client, 'trajectory_server/start', 10.0, lambda: True, graph)
+            _call(executor, monitor, monitor.start_client, 'trajectory_server/start', args.startup_timeout_s,
+                  ready, graph)
         first_ns = None
         deadline = time.monotonic() + args.timeout_s
         while rclpy.ok() and not STOP['requested']:
@@ -361,6 +337,7 @@ def run(args: argparse.Namespace) -> int:
     summary = _summarise(trace, lo, hi, window_text, law, profile_params, args, run_wall, reason, codes)
     summary['total_wall_time_s'] = wall
     summary['topics'] = topics
+    summary['bag'] = str(bag_path) if bag_path else None
     summary['pids'] = graph.pids()
     span = max(time.monotonic() - cpu_wall0, 1e-9) if cpu_start else 0.0
     if cpu_start and span:
@@ -370,6 +347,8 @@ def run(args: argparse.Namespace) -> int:
     summary['received'] = received
     (run_dir / 'summary.json').write_text(json.dumps(summary, indent=1))
     _print_summary(summary)
+    if bag_path:
+        print(f'[launch] bag: {bag_path}', flush=True)
     print(f'[launch] {reason or "done"}; exit {status}; run folder {run_dir}', flush=True)
     return status
 
@@ -402,6 +381,42 @@ def _drain_to(executor: Any, monitor: Monitor, first_ns: int | None, end_s: floa
     idle = Future()
     while time.monotonic() < deadline and rclpy.ok() and max(monitor.command, default=-1) < end_ns:
         executor.spin_until_future_complete(idle, timeout_sec=0.02)
+
+
+def run_metadata(spec: GraphSpec, root: Path, overrides: dict[str, dict[str, Any]],
+                 profile_params: dict[str, Any], law: str, args: argparse.Namespace) -> dict[str, Any]:
+    """What a bag needs to be read without the lab notebook: law and parameters, profile, plant, commit."""
+    import subprocess
+
+    from force_controller.laws import law_params_from_ros, law_schema
+    from membrane_sim.plant import PlantParams
+
+    def files_of(node: str) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for e in spec.nodes:
+            if e.node == node:
+                for f in spec.param_files(e):
+                    out.update(load_ros_params(f, node))
+        out.update(overrides.get(node, {}))
+        return out
+
+    ctrl = files_of('force_controller')
+    law_params = law_schema(law).resolve(law_params_from_ros(ctrl, law))
+    sim = files_of('membrane_sim')
+    plant_over = {k: v for k, v in sim.items() if k.split('.', 1)[0] in ('stage', 'friction', 'disturbance',
+                  'actuator', 'membrane', 'sensor', 'encoder', 'timing')}
+    plant = PlantParams.from_file(overrides=plant_over).as_flat()
+    try:
+        commit = subprocess.run(['git', '-C', str(root), 'rev-parse', 'HEAD'], capture_output=True, text=True,
+                                timeout=5).stdout.strip() or 'unknown'
+        dirty = bool(subprocess.run(['git', '-C', str(root), 'status', '--porcelain', '--untracked-files=no'],
+                                    capture_output=True, text=True, timeout=5).stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        commit, dirty = 'unknown', False
+    return {'law': law, 'law_params': law_params, 'profile': profile_params, 'plant': plant,
+            'seed': sim.get('seed', 0), 'mode': args.mode, 'compose': args.compose, 'executor': args.executor,
+            'graph': spec.profile, 'git_commit': commit, 'git_dirty': dirty,
+            'start_time': time.strftime('%Y-%m-%dT%H:%M:%S%z'), 'hardware': 'simulation (membrane_sim)'}
 
 
 def _law_from_files(spec: GraphSpec) -> str:
@@ -474,6 +489,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--compose', action='store_true', help='all nodes in one process, one executor')
     ap.add_argument('--executor', choices=('events', 'single'), default='events')
     ap.add_argument('--run-dir', help='run folder (default log/graph/<date>_<law>_<profile>_<mode>)')
+    ap.add_argument('--record', action='store_true', help='record every topic to an MCAP bag')
+    ap.add_argument('--bag-dir', help='where bags go (default bags/); the bag is named like the run folder')
+    ap.add_argument('--compression', choices=('none', 'zstd'), default='none', help='MCAP chunk compression')
     ap.add_argument('--startup-timeout-s', type=float, default=60.0)
     ap.add_argument('--timeout-s', type=float, default=600.0, help='wall-time limit of the experiment')
     return ap

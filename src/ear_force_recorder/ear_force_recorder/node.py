@@ -1,0 +1,116 @@
+"""recorder: subscribes raw (serialized CDR, no decode) to the graph's topics and writes one MCAP bag.
+
+Parameters: ``bag_path`` (the bag folder to create; required), ``topics``
+(names; default every topic of :data:`ear_force_common.interfaces.TOPICS`),
+``compression`` (none | zstd), ``flush_period_s``, ``run_metadata`` (JSON
+stored in the bag's custom_data). Each subscription uses the QoS of its
+publisher as ``interfaces`` records it (a reliable reader receives nothing
+from a best-effort writer). The latched ``recorder/status`` says
+``recording`` once every subscription has found its publisher (the launcher
+starts a lockstep run only then), and ``closed`` at the end. On SIGINT or
+SIGTERM the bag is closed with its metadata; after a SIGKILL see
+``python -m ear_force_recorder.recover``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+from typing import Any
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from ear_force_common import interfaces as itf
+from ear_force_common.params import ParamError
+from ear_force_common.ros import guarded, qos, run_nodes
+
+from .bag import BagError, BagWriter
+
+STATUS = itf.Topic('recorder/status', 'std_msgs/msg/String', itf.LATCHED, None, 'recorder',
+                   'waiting | recording | closed: <bag path>, latched')
+_BY_NAME = {t.name.lstrip('/'): t for t in itf.TOPICS}
+OPTIONAL = ('/clock', '/diagnostics')
+"""Topics that need not have a publisher before 'recording' is announced (no /clock in real time)."""
+
+
+def message_class(type_name: str) -> Any:
+    """'sensor_msgs/msg/JointState' -> the Python message class."""
+    pkg, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+class RecorderNode(Node):
+    """Raw subscriptions -> :class:`BagWriter`."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('recorder', **kwargs)
+        ro = ParameterDescriptor(read_only=True)
+        path = self.declare_parameter('bag_path', '', ro).value
+        if not path:
+            raise ParamError('recorder: bag_path must name the bag folder to create')
+        names = list(self.declare_parameter('topics', [t.name for t in itf.TOPICS], ro).value)
+        compression = self.declare_parameter('compression', 'none', ro).value
+        flush_s = float(self.declare_parameter('flush_period_s', 0.2, ro).value)
+        meta_text = self.declare_parameter('run_metadata', '{}', ro).value
+        try:
+            self.run_metadata = json.loads(meta_text)
+        except json.JSONDecodeError as exc:
+            raise ParamError(f'recorder: run_metadata is not JSON ({exc})') from None
+        unknown = [n for n in names if n.lstrip('/') not in _BY_NAME]
+        if unknown:
+            raise ParamError(f'recorder: unknown topics {unknown}; known: {", ".join(sorted(_BY_NAME))}')
+        try:
+            self.bag = BagWriter(path, compression=compression, flush_period_s=flush_s)
+        except BagError as exc:
+            raise ParamError(str(exc)) from None
+        self.subs = []
+        for name in names:
+            topic = _BY_NAME[name.lstrip('/')]
+            recorded = '/' + topic.name.lstrip('/')
+            self.bag.add_topic(recorded, topic.type, topic.qos)
+            self.subs.append(self.create_subscription(
+                message_class(topic.type), topic.name, guarded(self, self._writer_for(recorded)),
+                qos(topic), raw=True))
+        self.pub_status = self.create_publisher(String, STATUS.name, qos(STATUS))
+        self.recording = False
+        # A wall-clock timer: in lockstep sim time does not move until recording has been announced.
+        self.create_timer(0.05, guarded(self, self.watch), clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._publish_status('waiting')
+        self.get_logger().info(f'recording {len(names)} topics to {path} ({compression})')
+
+    def _writer_for(self, topic: str) -> Any:
+        clock = self.get_clock()
+        write = self.bag.write
+
+        def on_message(data: bytes) -> None:
+            write(topic, clock.now().nanoseconds, data)
+
+        return on_message
+
+    def _publish_status(self, status: str) -> None:
+        self.pub_status.publish(String(data=f'{status}: {self.bag.path}'))
+
+    def watch(self) -> None:
+        """Announce 'recording' once every reader has found its writer (topics that have one)."""
+        if not self.recording and all(s.get_publisher_count() > 0 for s in self.subs
+                                      if s.topic_name not in OPTIONAL):
+            self.recording = True
+            self._publish_status('recording')
+
+    def close(self) -> None:
+        """Close the bag with its metadata and receive counts (called on shutdown)."""
+        if not self.bag.closed:
+            self.bag.close(self.run_metadata)
+            self.get_logger().info(f'closed {self.bag.path}: {self.bag.received}')
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run ear_force_recorder recorder --ros-args -p bag_path:=bags/run1``."""
+    return run_nodes([RecorderNode], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,19 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>ear_force_recorder</name>
+  <version>0.1.0</version>
+  <description>Records every topic of the force-control graph, raw, to rosbag2 bags with MCAP storage (rosbags writer), with the run metadata and per-topic receive counts.</description>
+  <maintainer email="maintainer@earforce.dev">Ear force-control maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>ear_force_common</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- rosbags (PyPI) writes the bags; see requirements.txt -->
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,179 @@
+"""Recording to MCAP and the offline analysis of bags (issue 4, first part)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from graph_util import ROOT, clean_stale_fastdds_shm, launch
+
+from ear_force_common import interfaces as itf
+from ear_force_recorder.bag import BagError, BagWriter
+from force_analysis import analyze
+from force_analysis.bags import read_run
+from force_analysis.metrics import error_stats
+from force_analysis.runner import run_one
+from membrane_sim.plant import PlantParams
+from trajectory_server.profiles import SCurve
+
+SEED = 7
+
+
+@pytest.fixture(scope='module')
+def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    clean_stale_fastdds_shm()
+    run_dir = tmp_path_factory.mktemp('run')
+    bag_dir = tmp_path_factory.mktemp('bags')
+    proc, summary = launch(run_dir, '--mode', 'lockstep', '--law', 'mb_itsmfc', '--seed', str(SEED), '--record',
+                           '--bag-dir', str(bag_dir), '--set', 'trajectory_server.scurve.duration_s=2.0')
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return Path(summary['bag']), summary
+
+
+@pytest.mark.ros
+def test_lockstep_bag_analysis_equals_the_offline_runner(recorded, tmp_path: Path) -> None:
+    """Experiment -> bag -> analyze gives the offline runner's statistics for the same seed (to 1e-9)."""
+    bag, _ = recorded
+    assert analyze.main([str(bag), '--out', str(tmp_path)]) == 0
+    row = json.loads((tmp_path / 'analysis.json').read_text())[0]
+    ref = run_one('mb_itsmfc', SCurve(duration_s=2.0), PlantParams.from_file(), seed=SEED)
+    expected = error_stats(ref.t_s, ref.error_n, (1.6, 2.0))
+    for key in ('e_rms', 'e_max', 'e_std', 'e_sem', 'e_mean_abs'):
+        assert row[key] == pytest.approx(getattr(expected, key), abs=1e-9, rel=0), key
+    assert row['n'] == expected.n and row['lost_messages'] == 0
+    assert (tmp_path / f'{bag.name}_force.png').stat().st_size > 10_000
+    assert (tmp_path / f'{bag.name}_state.png').is_file()
+
+
+@pytest.mark.ros
+def test_bag_carries_its_metadata_and_nothing_was_lost(recorded) -> None:
+    bag, _ = recorded
+    run = read_run(bag)
+    meta = run.meta
+    assert meta['law'] == 'mb_itsmfc' and meta['law_params']['sigma2'] == 500.0
+    assert meta['profile']['profile'] == 'scurve' and meta['profile']['scurve.duration_s'] == 2.0
+    assert meta['plant']['stage.damping'] == PlantParams.from_file().stage_damping and meta['seed'] == SEED
+    assert len(meta['git_commit']) == 40 and meta['start_time']
+    for topic in ('/force/wrench', '/force/desired', '/stage/joint_states', '/stage/command',
+                  '/force_controller/state', '/clock'):
+        assert run.received[topic] >= 2001, topic
+    for topic, count in run.counts.items():
+        assert count == run.received[topic], topic          # the bag holds every message received
+
+
+@pytest.mark.ros
+def test_bag_reads_with_rosbags_and_with_mcap(recorded) -> None:
+    bag, _ = recorded
+    import yaml
+    from mcap.reader import make_reader
+    from rosbags.rosbag2 import Reader
+
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['storage_identifier'] == 'mcap' and info['version'] >= 8
+    with Reader(bag) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        assert reader.message_count == sum(counts.values()) and counts['/force/wrench'] >= 2001
+    mcap_file = next(bag.glob('*.mcap'))
+    with mcap_file.open('rb') as fh:
+        r = make_reader(fh)
+        summary = r.get_summary()
+        topics = {ch.topic: ch for ch in summary.channels.values()}
+        schemas = {s.name for s in summary.schemas.values()}
+        n = sum(1 for _ in r.iter_messages(topics=['/force/wrench']))
+    assert n == counts['/force/wrench']
+    assert topics['/force/wrench'].message_encoding == 'cdr'
+    assert {'geometry_msgs/msg/WrenchStamped', 'sensor_msgs/msg/JointState'} <= schemas
+
+
+def test_a_bag_written_by_another_tool_reads(tmp_path: Path) -> None:
+    """A standard rosbag2 MCAP bag written by plain rosbags (not our recorder), with no run metadata."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    Wrench = ts.types['geometry_msgs/msg/WrenchStamped']
+    Header = ts.types['std_msgs/msg/Header']
+    Time = ts.types['builtin_interfaces/msg/Time']
+    Vector3 = ts.types['geometry_msgs/msg/Vector3']
+    WrenchT = ts.types['geometry_msgs/msg/Wrench']
+    bag = tmp_path / 'other'
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection('/force/wrench', 'geometry_msgs/msg/WrenchStamped', typestore=ts)
+        for k in range(10):
+            msg = Wrench(Header(Time(0, k * 1_000_000), 'tool'), WrenchT(Vector3(0, 0, 0.01 * k), Vector3(0, 0, 0)))
+            w.write(conn, k * 1_000_000, ts.serialize_cdr(msg, 'geometry_msgs/msg/WrenchStamped'))
+    run = read_run(bag)
+    assert len(run.force) == 10 and run.force[9_000_000] == pytest.approx(0.09)
+    assert '/force/desired' in run.missing and run.meta == {}
+
+
+def test_missing_topics_are_reported_not_a_crash(tmp_path: Path, capsys) -> None:
+    bag = tmp_path / 'partial'
+    with BagWriter(bag) as w:
+        w.add_topic('/force/wrench', itf.WRENCH.type, itf.WRENCH.qos)
+    assert analyze.main([str(bag), '--out', str(tmp_path / 'out')]) == 0
+    err = capsys.readouterr().err
+    assert 'missing topics' in err and '/stage/command' in err
+    row = json.loads((tmp_path / 'out' / 'analysis.json').read_text())[0]
+    assert 'no aligned samples' in row['stats_error']
+
+
+def test_bag_writer_refuses_to_overwrite(tmp_path: Path) -> None:
+    (tmp_path / 'exists').mkdir()
+    with pytest.raises(BagError, match='exists already, not overwriting'):
+        BagWriter(tmp_path / 'exists')
+    with pytest.raises(BagError, match="compression = 'lz4' is unknown"):
+        BagWriter(tmp_path / 'new', compression='lz4')
+
+
+def _analyze_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, '-m', 'force_analysis.analyze', *args, '--no-plots'],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+
+
+@pytest.mark.parametrize('case', ['missing', 'empty_dir', 'empty_file', 'not_mcap', 'truncated'])
+def test_bad_input_gives_one_line_naming_the_file(tmp_path: Path, case: str, recorded_bag_copy: Path) -> None:
+    target = {
+        'missing': tmp_path / 'nope',
+        'empty_dir': tmp_path / 'empty',
+        'empty_file': tmp_path / 'empty.mcap',
+        'not_mcap': tmp_path / 'text.mcap',
+        'truncated': recorded_bag_copy,
+    }[case]
+    if case == 'empty_dir':
+        target.mkdir()
+    elif case == 'empty_file':
+        target.write_bytes(b'')
+    elif case == 'not_mcap':
+        target.write_text('this is not a bag\n')
+    proc = _analyze_cli(str(target), '--out', str(tmp_path / 'out'))
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(target) in lines[0] and 'Traceback' not in proc.stderr, proc.stderr
+
+
+@pytest.fixture
+def recorded_bag_copy(tmp_path: Path) -> Path:
+    """A small bag of our own writer, its MCAP cut in half (a crash without recovery)."""
+    bag = tmp_path / 'cut'
+    with BagWriter(bag, flush_period_s=0.0) as w:
+        w.add_topic('/force/wrench', itf.WRENCH.type, itf.WRENCH.qos)
+        from rosbags.typesys import Stores, get_typestore
+
+        ts = get_typestore(Stores.ROS2_JAZZY)
+        T = ts.types
+        for k in range(2000):
+            msg = T['geometry_msgs/msg/WrenchStamped'](
+                T['std_msgs/msg/Header'](T['builtin_interfaces/msg/Time'](0, k), 'tool'),
+                T['geometry_msgs/msg/Wrench'](T['geometry_msgs/msg/Vector3'](0, 0, 0.1),
+                                              T['geometry_msgs/msg/Vector3'](0, 0, 0)))
+            w.write('/force/wrench', k, ts.serialize_cdr(msg, 'geometry_msgs/msg/WrenchStamped'))
+    mcap_file = next(bag.glob('*.mcap'))
+    data = mcap_file.read_bytes()
+    mcap_file.write_bytes(data[: len(data) // 2])
+    shutil.rmtree(tmp_path / 'out', ignore_errors=True)
+    return bag
