@@ -10,8 +10,8 @@ needs on top:
   loss shows as a difference between what publishers sent and what the bag holds;
 * the run's metadata (law and parameters, profile, plant, git commit, start
   time) as ``custom_data`` (``run``, JSON);
-* a bounded loss window after a crash: every ``flush_period_s`` the open MCAP
-  chunk is closed and the file flushed, so a SIGKILL loses at most that much
+* a bounded loss window after a crash: every ``flush_period_s`` (0.1 s) the open
+  MCAP chunk is closed and the file flushed, so a SIGKILL loses at most that much
   (plus the OS's unwritten pages). That uses the rosbags 0.11 MCAP writer's
   ``close_chunk`` (pinned in requirements.txt); without it, chunks close every
   1 MiB (about 2 s of this graph).
@@ -29,6 +29,9 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 from rosbags.typesys import Stores, get_typestore
 
 from ear_force_common.interfaces import QosSpec
+
+DEFAULT_FLUSH_PERIOD_S = 0.1
+"""How often the open MCAP chunk is closed and flushed: the most a SIGKILL can lose."""
 
 
 class BagError(RuntimeError):
@@ -51,12 +54,15 @@ class BagWriter:
         path: the bag folder to create (must not exist).
         compression: 'none' or 'zstd' (per MCAP chunk).
         flush_period_s: close the open chunk and flush at least this often while writing.
+        run_metadata: written to ``run.json`` in the bag folder at once (for recovery)
+            and to custom_data at close.
 
     Raises:
         BagError: the folder exists already, or the writer cannot open it.
     """
 
-    def __init__(self, path: str | Path, compression: str = 'none', flush_period_s: float = 0.2) -> None:
+    def __init__(self, path: str | Path, compression: str = 'none', flush_period_s: float = DEFAULT_FLUSH_PERIOD_S,
+                 run_metadata: dict[str, Any] | None = None) -> None:
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f'{self.path} exists already, not overwriting')
@@ -71,6 +77,9 @@ class BagWriter:
             self.writer.open()
         except WriterError as exc:
             raise BagError(f'{self.path}: {exc}') from None
+        if run_metadata:
+            # Saved at once beside the MCAP file: a killed recorder never writes metadata.yaml.
+            (self.path / 'run.json').write_text(json.dumps(run_metadata, sort_keys=True, default=str))
         self.connections: dict[str, Any] = {}
         self.received: dict[str, int] = {}
         self.flush_period_s = flush_period_s

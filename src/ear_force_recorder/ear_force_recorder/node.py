@@ -27,7 +27,7 @@ from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError
 from ear_force_common.ros import guarded, qos, run_nodes
 
-from .bag import BagError, BagWriter
+from .bag import DEFAULT_FLUSH_PERIOD_S, BagError, BagWriter
 
 STATUS = itf.Topic('recorder/status', 'std_msgs/msg/String', itf.LATCHED, None, 'recorder',
                    'waiting | recording | closed: <bag path>, latched')
@@ -53,7 +53,7 @@ class RecorderNode(Node):
             raise ParamError('recorder: bag_path must name the bag folder to create')
         names = list(self.declare_parameter('topics', [t.name for t in itf.TOPICS], ro).value)
         compression = self.declare_parameter('compression', 'none', ro).value
-        flush_s = float(self.declare_parameter('flush_period_s', 0.2, ro).value)
+        flush_s = float(self.declare_parameter('flush_period_s', DEFAULT_FLUSH_PERIOD_S, ro).value)
         meta_text = self.declare_parameter('run_metadata', '{}', ro).value
         try:
             self.run_metadata = json.loads(meta_text)
@@ -63,7 +63,8 @@ class RecorderNode(Node):
         if unknown:
             raise ParamError(f'recorder: unknown topics {unknown}; known: {", ".join(sorted(_BY_NAME))}')
         try:
-            self.bag = BagWriter(path, compression=compression, flush_period_s=flush_s)
+            self.bag = BagWriter(path, compression=compression, flush_period_s=flush_s,
+                                 run_metadata=self.run_metadata)
         except BagError as exc:
             raise ParamError(str(exc)) from None
         self.subs = []
