@@ -34,7 +34,7 @@ STREAM = QosSpec('reliable', 'volatile', 100)
 LATCHED = QosSpec('reliable', 'transient_local', 1)
 """State that a late joiner must still get (active law, profile status)."""
 DIAGNOSTICS = QosSpec('reliable', 'volatile', 10)
-CLOCK = QosSpec('reliable', 'volatile', 10)
+CLOCK = QosSpec('reliable', 'volatile', 100)
 """/clock as published by membrane_sim in lockstep (rclpy's own /clock reader is best effort: compatible)."""
 
 

@@ -90,7 +90,7 @@ def read_run(path: str | Path) -> RunData:
             run.received = {k.split('.', 1)[1]: int(v) for k, v in custom.items() if k.startswith('received.')}
             conns = [c for c in reader.connections if c.topic in wanted]
             run.missing = sorted(set(wanted) - {c.topic for c in conns})
-            for conn in conns:
+            for conn in reader.connections:                   # every topic, read or not
                 run.counts[conn.topic] = run.counts.get(conn.topic, 0) + conn.msgcount
             for conn, _, raw in reader.messages(connections=conns):
                 msg = reader.deserialize(raw, conn.msgtype)
