@@ -22,6 +22,7 @@ setup(
         'console_scripts': [
             'launch_graph = ear_force_bringup.launch:main',
             'compose = ear_force_bringup.compose:main',
+            'experiment = ear_force_bringup.experiment:main',
         ],
     },
 )

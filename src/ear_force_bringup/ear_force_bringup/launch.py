@@ -223,12 +223,12 @@ def run(args: argparse.Namespace) -> int:
     lo, hi, window_text = stats_window(profile_params)
     law = overrides.get('force_controller', {}).get('law') or _law_from_files(spec)
     stamp = time.strftime('%Y%m%d-%H%M%S')
-    run_dir = Path(args.run_dir) if args.run_dir else root / 'log' / 'graph' / (
-        f'{stamp}_{law}_{profile_params.get("profile", "scurve")}_{args.mode}')
+    run_name = args.name or f'{stamp}_{law}_{profile_params.get("profile", "scurve")}_{args.mode}'
+    run_dir = Path(args.run_dir) if args.run_dir else root / 'log' / 'graph' / run_name
     bag_path = None
     standalone = []
     if args.record:
-        bag_path = (Path(args.bag_dir) if args.bag_dir else root / 'bags') / run_dir.name
+        bag_path = (Path(args.bag_dir) if args.bag_dir else root / 'bags') / run_name
         meta = run_metadata(spec, root, overrides, profile_params, law, args)
         overrides['recorder'] = {'bag_path': str(bag_path), 'compression': args.compression,
                                  'run_metadata': json.dumps(meta, sort_keys=True, default=str),
@@ -490,6 +490,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--executor', choices=('events', 'single'), default='events')
     ap.add_argument('--run-dir', help='run folder (default log/graph/<date>_<law>_<profile>_<mode>)')
     ap.add_argument('--record', action='store_true', help='record every topic to an MCAP bag')
+    ap.add_argument('--name', help='run name: the bag and the run folder (default <date>_<law>_<profile>_<mode>)')
     ap.add_argument('--bag-dir', help='where bags go (default bags/); the bag is named like the run folder')
     ap.add_argument('--compression', choices=('none', 'zstd'), default='none', help='MCAP chunk compression')
     ap.add_argument('--startup-timeout-s', type=float, default=60.0)

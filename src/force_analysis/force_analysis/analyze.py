@@ -41,7 +41,10 @@ def analyse_run(run: RunData) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
                            'seed': meta.get('seed'), 'samples': int(trace['t_s'].size),
                            'missing_topics': run.missing, 'git_commit': meta.get('git_commit', '?')}
     profile = meta.get('profile') or {}
-    row['profile'] = profile.get('profile', '?')
+    try:
+        row['profile'] = (paper_case(profile) if profile else None) or profile.get('profile', '?')
+    except ValueError:
+        row['profile'] = profile.get('profile', '?')
     lost = {t: run.received[t] - run.counts.get(t, 0) for t in run.received if t in run.counts}
     row['lost_messages'] = sum(max(v, 0) for v in lost.values())
     try:

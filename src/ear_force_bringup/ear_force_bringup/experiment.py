@@ -1,0 +1,144 @@
+"""Run an experiment matrix (laws x profiles x seeds) on the simulated graph, one bag per run.
+
+Usage::
+
+    python -m ear_force_bringup.experiment config/experiments/paper.yaml [--mode lockstep|realtime]
+        [--bag-dir bags] [--out out/experiments] [--compose] [--only LAW/CASE ...]
+
+Each cell starts the graph afresh with ``ear_force_bringup.launch --record``:
+the law and its gains and the profile are set as the nodes' parameters, the
+recorder writes one bag named ``<date>_<law>_<case>_s<seed>_<mode>`` under
+``bags/``, and the graph stops when the profile ends. A fresh graph per cell
+means that every run starts from the same plant state, so a lockstep cell is
+the offline runner's run for that seed, bit for bit. (Switching cells inside
+one running graph would need a plant reset in membrane_sim; not done yet.)
+A progress bar shows the cell and the elapsed time; at the end every bag is
+analysed (``force_analysis.analyze``) into ``<out>/<name>/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ear_force_common.params import ParamError
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of the matrix."""
+
+    law: str
+    case: str
+    seed: int
+    profile: dict[str, Any]
+    gains: dict[str, Any]
+
+    @property
+    def key(self) -> str:
+        return f'{self.law}/{self.case}/s{self.seed}'
+
+
+def load_matrix(path: str | Path) -> tuple[str, str, list[Cell]]:
+    """(name, mode, cells) from an experiment file; raises ParamError naming the problem."""
+    from force_controller.laws import LAWS, law_schema
+    from trajectory_server.profiles import make_profile
+
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ParamError(f'{path}: cannot read the experiment ({exc})') from None
+    if not isinstance(doc, dict):
+        raise ParamError(f'{path}: not an experiment file')
+    for key in ('laws', 'profiles'):
+        if not doc.get(key):
+            raise ParamError(f'{path}: "{key}" is missing or empty')
+    cells = []
+    for law in doc['laws']:
+        if law not in LAWS:
+            raise ParamError(f'{path}: law {law!r} is unknown; allowed: {", ".join(LAWS)}')
+        gains = dict((doc.get('gains') or {}).get(law, {}))
+        law_schema(law).resolve(gains)                    # fail before the first run, not in the middle
+        for case, profile in doc['profiles'].items():
+            try:
+                make_profile(profile)
+            except ParamError as exc:
+                raise ParamError(f'{path}: profile {case}: {exc}') from None
+            for seed in doc.get('seeds', [0]):
+                cells.append(Cell(law, case, int(seed), dict(profile), gains))
+    return str(doc.get('name', path.stem)), str(doc.get('mode', 'lockstep')), cells
+
+
+def _launch_args(cell: Cell, mode: str, name: str, bag_dir: Path, run_dir: Path, compose: bool) -> list[str]:
+    args = ['--mode', mode, '--law', cell.law, '--seed', str(cell.seed), '--record', '--bag-dir', str(bag_dir),
+            '--run-dir', str(run_dir), '--name', name]
+    for k, v in cell.profile.items():
+        args += ['--set', f'trajectory_server.{k}={v}']
+    for k, v in cell.gains.items():
+        args += ['--set', f'force_controller.{cell.law}.{k}={v}']
+    if compose:
+        args.append('--compose')
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns 0 when every cell finished, 1 otherwise."""
+    from tqdm import tqdm
+
+    ap = argparse.ArgumentParser(prog='experiment', description=__doc__.split('\n')[0])
+    ap.add_argument('matrix', help='experiment file (config/experiments/*.yaml)')
+    ap.add_argument('--mode', choices=('lockstep', 'realtime'), help='override the file\'s mode')
+    ap.add_argument('--bag-dir', default='bags')
+    ap.add_argument('--out', default='out/experiments')
+    ap.add_argument('--compose', action='store_true')
+    ap.add_argument('--only', action='append', metavar='LAW/CASE', help='run only these cells')
+    args = ap.parse_args(argv)
+    try:
+        name, mode, cells = load_matrix(args.matrix)
+    except ParamError as exc:
+        print(f'experiment: {exc}', file=sys.stderr)
+        return 2
+    mode = args.mode or mode
+    if args.only:
+        cells = [c for c in cells if f'{c.law}/{c.case}' in args.only or c.key in args.only]
+    stamp = time.strftime('%Y%m%d-%H%M%S')
+    logs = Path('log') / 'experiments' / f'{stamp}_{name}'
+    bags: list[Path] = []
+    failed: list[str] = []
+    t0 = time.monotonic()
+    with tqdm(total=len(cells), unit='run', file=sys.stderr, desc=name) as bar:
+        for cell in cells:
+            run_name = f'{stamp}_{cell.law}_{cell.case}_s{cell.seed}_{mode}'
+            bar.set_postfix_str(f'{cell.key}, {time.monotonic() - t0:.0f} s')
+            run_dir = logs / run_name
+            run_dir.mkdir(parents=True, exist_ok=True)
+            cmd = [sys.executable, '-m', 'ear_force_bringup.launch',
+                   *_launch_args(cell, mode, run_name, Path(args.bag_dir), run_dir, args.compose)]
+            with (run_dir / 'launch.out').open('w') as out:
+                rc = subprocess.call(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+            bag = Path(args.bag_dir) / run_name
+            if rc == 0 and bag.is_dir():
+                bags.append(bag)
+            else:
+                failed.append(f'{cell.key} (exit {rc}, log {run_dir / "launch.out"})')
+            bar.update()
+    print(f'{len(bags)} of {len(cells)} runs recorded in {time.monotonic() - t0:.0f} s under {args.bag_dir}/')
+    for f in failed:
+        print(f'FAILED {f}', file=sys.stderr)
+    if bags:
+        from force_analysis import analyze
+
+        analyze.main([*map(str, bags), '--out', str(Path(args.out) / f'{stamp}_{name}')])
+    return 0 if not failed else 1
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,50 @@
+"""The experiment matrix runner: one bag per cell, analysed at the end."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from graph_util import ROOT, ros_env
+
+from ear_force_bringup.experiment import load_matrix
+from ear_force_common.params import ParamError
+
+
+def test_the_paper_matrix_loads() -> None:
+    name, mode, cells = load_matrix(ROOT / 'config' / 'experiments' / 'paper.yaml')
+    assert name == 'paper' and mode == 'lockstep'
+    assert len(cells) == 16 and {c.case for c in cells} == {'scurve', 'sine_0.2hz', 'sine_0.5hz', 'sine_1hz'}
+
+
+@pytest.mark.parametrize('text, match', [
+    ('laws: [pid]\nprofiles: {s: {profile: scurve}}\n', "law 'pid' is unknown"),
+    ('laws: [pi]\nprofiles: {s: {profile: scurve, scurve.end_s: 0.1}}\n', 'profile s: scurve.end_s'),
+    ('laws: [aitsmfc]\ngains: {aitsmfc: {rho: 2.0}}\nprofiles: {s: {profile: scurve}}\n', 'rho = 2 is outside'),
+    ('profiles: {s: {profile: scurve}}\n', '"laws" is missing'),
+])
+def test_a_bad_matrix_is_refused_before_any_run(tmp_path: Path, text: str, match: str) -> None:
+    f = tmp_path / 'm.yaml'
+    f.write_text(text)
+    with pytest.raises(ParamError, match=match):
+        load_matrix(f)
+
+
+@pytest.mark.ros
+def test_a_small_matrix_records_and_analyses(tmp_path: Path) -> None:
+    f = tmp_path / 'small.yaml'
+    f.write_text('name: small\nmode: lockstep\nlaws: [aitsmfc, pi]\n'
+                 'profiles: {short: {profile: scurve, scurve.duration_s: 2.0}}\nseeds: [4]\n')
+    proc = subprocess.run([sys.executable, '-m', 'ear_force_bringup.experiment', str(f), '--bag-dir',
+                           str(tmp_path / 'bags'), '--out', str(tmp_path / 'out')], cwd=ROOT, env=ros_env(),
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    bags = sorted((tmp_path / 'bags').iterdir())
+    assert [b.name.split('_', 1)[1] for b in bags] == ['aitsmfc_short_s4_lockstep', 'pi_short_s4_lockstep']
+    out = next((tmp_path / 'out').iterdir())
+    rows = json.loads((out / 'analysis.json').read_text())
+    assert {r['law'] for r in rows} == {'aitsmfc', 'pi'} and all(r['lost_messages'] == 0 for r in rows)
+    assert all(r['e_rms'] < 0.005 for r in rows)
