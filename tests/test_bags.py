@@ -177,3 +177,34 @@ def recorded_bag_copy(tmp_path: Path) -> Path:
     mcap_file.write_bytes(data[: len(data) // 2])
     shutil.rmtree(tmp_path / 'out', ignore_errors=True)
     return bag
+
+
+@pytest.mark.ros
+def test_export_any_topic_to_csv_and_columns(recorded, tmp_path: Path) -> None:
+    from force_analysis import export
+
+    bag, _ = recorded
+    out = tmp_path / 'state.csv'
+    assert export.main([str(bag), 'force_controller/state', '--out', str(out)]) == 0
+    import csv
+
+    with out.open() as fh:
+        rows = list(csv.DictReader(fh))
+    run = read_run(bag)
+    assert len(rows) == run.counts['/force_controller/state']
+    assert {'stamp_ns', 'position.e_f_n', 'position.b_hat', 'position.u_v'} <= set(rows[0])
+    cols = export.columns(bag, '/force/wrench')
+    assert len(cols['wrench.force.z']) == run.counts['/force/wrench']
+    assert cols['wrench.force.z'][:5] == [run.force[s] for s in cols['stamp_ns'][:5]]
+    assert export.main([str(bag), 'no/such/topic']) == 2
+
+
+@pytest.mark.ros
+def test_compare_a_set_with_itself_finds_no_difference(recorded, tmp_path: Path) -> None:
+    from force_analysis import compare
+
+    bag, _ = recorded
+    assert compare.main(['--a', str(bag), '--b', str(bag), '--out', str(tmp_path)]) == 0
+    entry = json.loads((tmp_path / 'compare.json').read_text())[0]
+    assert entry['law'] == 'mb_itsmfc' and entry['case'] == 'scurve'
+    assert entry['e_rms_diff'] == 0.0 and entry['p_value'] == pytest.approx(1.0)

@@ -123,7 +123,7 @@ def compare_abs_errors(error_a: np.ndarray, error_b: np.ndarray) -> Comparison:
     b = np.abs(np.asarray(error_b, dtype=float))
     res = stats.ttest_ind(a, b, equal_var=False)
     return Comparison(float(a.mean()), float(b.mean()), float(res.statistic), float(res.pvalue),
-                      'Welch t-test on per-sample |e_f|')
+                      'Welch t-test on per-sample abs(e_f)')
 
 
 def compare_runs(values_a: Sequence[float], values_b: Sequence[float]) -> Comparison:

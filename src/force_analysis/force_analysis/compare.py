@@ -1,0 +1,96 @@
+"""Compare two sets of recorded runs (e.g. before and after a gain change), law by law and case by case.
+
+Usage::
+
+    python -m force_analysis.compare --a bags/before --b bags/after [--out out/compare]
+
+For every (law, case) present in both sets: mean e_rms and e_max of A and of
+B, their difference (B - A) and a two-sided Welch t-test. With at least two
+runs per side the test is across runs (per-run e_rms, runs as the unit);
+otherwise it is on the per-sample |e_f| in the window (autocorrelated, so its
+p-value is optimistic; the table says which). Writes ``compare.md`` and
+``compare.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .analyze import analyse_run
+from .bags import BagReadError, find_bags, read_run
+from .metrics import compare_abs_errors, compare_runs, significance_stars
+
+
+def _collect(paths: list[str]) -> dict[tuple[str, str], list[tuple[dict[str, Any], np.ndarray]]]:
+    groups: dict[tuple[str, str], list[tuple[dict[str, Any], np.ndarray]]] = defaultdict(list)
+    for p in paths:
+        for bag in find_bags(p):
+            row, trace = analyse_run(read_run(bag))
+            if 'e_rms' not in row:
+                continue
+            sel = (trace['t_s'] > row['t_start_s'] - 1e-9) & (trace['t_s'] <= row['t_end_s'] + 1e-9)
+            err = (trace['desired_force_n'] - trace['measured_force_n'])[sel]
+            groups[(row['law'], row['profile'])].append((row, err))
+    return groups
+
+
+def compare(a_paths: list[str], b_paths: list[str]) -> list[dict[str, Any]]:
+    """One entry per (law, case) in both sets."""
+    a, b = _collect(a_paths), _collect(b_paths)
+    out = []
+    for key in sorted(set(a) & set(b)):
+        ra, rb = a[key], b[key]
+        entry: dict[str, Any] = {'law': key[0], 'case': key[1], 'runs_a': len(ra), 'runs_b': len(rb)}
+        for stat in ('e_rms', 'e_max'):
+            va = float(np.mean([r[stat] for r, _ in ra]))
+            vb = float(np.mean([r[stat] for r, _ in rb]))
+            entry.update({f'{stat}_a': va, f'{stat}_b': vb, f'{stat}_diff': vb - va})
+        if len(ra) >= 2 and len(rb) >= 2:
+            test = compare_runs([r['e_rms'] for r, _ in ra], [r['e_rms'] for r, _ in rb])
+        else:
+            test = compare_abs_errors(np.concatenate([e for _, e in ra]), np.concatenate([e for _, e in rb]))
+        entry.update(p_value=test.p_value, stars=significance_stars(test.p_value), test=test.test)
+        out.append(entry)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns 2 on unreadable input, 1 when the sets share no (law, case)."""
+    ap = argparse.ArgumentParser(prog='compare', description=__doc__.split('\n')[0])
+    ap.add_argument('--a', nargs='+', required=True, help='bags or folders of set A')
+    ap.add_argument('--b', nargs='+', required=True, help='bags or folders of set B')
+    ap.add_argument('--out', default='out/compare')
+    args = ap.parse_args(argv)
+    try:
+        entries = compare(args.a, args.b)
+    except BagReadError as exc:
+        print(f'compare: {exc}', file=sys.stderr)
+        return 2
+    if not entries:
+        print('compare: the two sets share no (law, case) with statistics', file=sys.stderr)
+        return 1
+    lines = ['| law | case | runs A / B | e_rms A | e_rms B | B - A | e_max A | e_max B | p | test |',
+             '|---|---|---|---|---|---|---|---|---|---|']
+    for e in entries:
+        lines.append(f'| {e["law"]} | {e["case"]} | {e["runs_a"]} / {e["runs_b"]} | {e["e_rms_a"] * 1e3:.3f} | '
+                     f'{e["e_rms_b"] * 1e3:.3f} | {e["e_rms_diff"] * 1e3:+.3f} | {e["e_max_a"] * 1e3:.2f} | '
+                     f'{e["e_max_b"] * 1e3:.2f} | {e["p_value"]:.2g} {e["stars"]} | {e["test"]} |')
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    text = '# Comparison of two sets of runs (mN)\n\n' + '\n'.join(lines) + '\n'
+    (out / 'compare.md').write_text(text)
+    (out / 'compare.json').write_text(json.dumps(entries, indent=1))
+    print('\n'.join(lines))
+    print(f'wrote {out / "compare.md"}, {out / "compare.json"}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
