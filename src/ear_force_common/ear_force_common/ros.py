@@ -248,18 +248,26 @@ STOP = {'requested': False}
 
 def _stop_requested(signum: int, frame: Any) -> None:
     STOP['requested'] = True
-    raise KeyboardInterrupt
+    # Complete the future the executor spins on: a busy executor (a composed lockstep graph
+    # never idles) returns only when its future is done, not on its timeout.
+    future = FAILURE.future
+    if future is not None and not future.done():
+        future.set_result(None)
 
 
 def handle_sigterm() -> None:
     """Make SIGINT and SIGTERM end the process cleanly.
 
-    rclpy's own handlers only shut the context down, and the EventsExecutor of rclpy
-    7.1.6 then keeps spinning inside C++ forever (measured: a node at 38 % CPU after
-    SIGTERM). Python-level handlers raise KeyboardInterrupt instead, which does leave
-    the executor; the nodes are then destroyed and the context shut down in order.
-    An interrupt that lands inside the executor's C++ -> Python call can surface as a
-    pybind11 RuntimeError; :func:`spin` treats any error after a stop request as clean.
+    rclpy's own handlers shut the context down under the running executor, and the
+    EventsExecutor of rclpy 7.1.6 then keeps spinning inside C++ forever (measured: a
+    node at 38 % CPU after SIGTERM). Raising KeyboardInterrupt from a handler instead
+    was seen to wedge it too, once in about 50 runs, when the interrupt landed inside
+    the executor's C++ -> Python call (the node then needed SIGKILL). So the handlers
+    only set a flag and complete the future :func:`spin` waits on: a busy executor (a
+    composed lockstep graph never idles) returns on that, not on its 0.2 s timeout.
+    Every spin loop stops when it sees the flag; then the nodes are destroyed and the
+    context is shut down in order.
+    :func:`spin` treats any error after a stop request as clean.
     """
     import signal
 

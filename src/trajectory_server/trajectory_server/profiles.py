@@ -138,10 +138,13 @@ class Profile(ABC):
         self._initial = self._value(0.0)[0]
         self._final = self._final_value()
 
+    _duration_s: float
+    """Set by every subclass's ``__init__`` before it calls ``super().__init__()``."""
+
     @property
-    @abstractmethod
     def duration_s(self) -> float:
         """Time [s] at which the profile has finished (the experiment ends there)."""
+        return self._duration_s
 
     @abstractmethod
     def describe(self) -> dict[str, Any]:
@@ -274,11 +277,6 @@ class SCurve(Profile):
         self._rate = 4.0 * self.amplitude_n / self._width
         super().__init__()
 
-    @property
-    def duration_s(self) -> float:
-        """Time [s] at which the profile has finished."""
-        return self._duration_s
-
     def describe(self) -> dict[str, Any]:
         """Kind and parameters.
 
@@ -348,11 +346,6 @@ class RaisedCosineSine(Profile):
         self._half_omega = self._half * self._omega
         super().__init__()
 
-    @property
-    def duration_s(self) -> float:
-        """Time [s] at which the profile has finished."""
-        return self._duration_s
-
     def describe(self) -> dict[str, Any]:
         """Kind and parameters.
 
@@ -404,11 +397,6 @@ class Step(Profile):
         _greater('step.duration_s', self._duration_s, 'step.at_s', self.at_s)
         self.initial_n = _non_negative('step.initial_n', initial_n, 'N', _PUSH)
         super().__init__()
-
-    @property
-    def duration_s(self) -> float:
-        """Time [s] at which the profile has finished."""
-        return self._duration_s
 
     def describe(self) -> dict[str, Any]:
         """Kind and parameters.
@@ -468,11 +456,6 @@ class Ramp(Profile):
         super().__init__()
 
     @property
-    def duration_s(self) -> float:
-        """Time [s] at which the profile has finished."""
-        return self._duration_s
-
-    @property
     def slope_n_per_s(self) -> float:
         """Slope of the ramp [N/s]."""
         return self._slope
@@ -526,11 +509,6 @@ class Hold(Profile):
         self.level_n = _non_negative('hold.level_n', level_n, 'N', _PUSH)
         self._duration_s = _positive('hold.duration_s', duration_s, 's', 'length of the experiment')
         super().__init__()
-
-    @property
-    def duration_s(self) -> float:
-        """Time [s] at which the profile has finished."""
-        return self._duration_s
 
     def describe(self) -> dict[str, Any]:
         """Kind and parameters.
@@ -702,11 +680,6 @@ class CsvProfile(Profile):
         self._c = (c0, c1, c2, c3, h)
         self._c_arr = tuple(np.asarray(c, dtype=float) for c in self._c)
 
-    @property
-    def duration_s(self) -> float:
-        """Time [s] of the last row; the profile has finished there."""
-        return self._duration_s
-
     def describe(self) -> dict[str, Any]:
         """Kind, file and a summary of its contents.
 
@@ -802,11 +775,6 @@ class Sequence(Profile):
         self._starts_arr = np.asarray(starts, dtype=float)
         self._duration_s = starts[-1] + items[-1].duration_s
         super().__init__()
-
-    @property
-    def duration_s(self) -> float:
-        """Sum of the items' durations [s]."""
-        return self._duration_s
 
     @property
     def starts_s(self) -> tuple[float, ...]:
