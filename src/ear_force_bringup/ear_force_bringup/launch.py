@@ -257,7 +257,7 @@ def run(args: argparse.Namespace) -> int:
         ready = (lambda: monitor.matched() and monitor.recorder == 'recording') if args.record else monitor.matched
         if args.mode == 'lockstep':
             _call(executor, monitor, monitor.sim_start_client, 'membrane_sim/start', args.startup_timeout_s,
-                  ready, graph)
+                  ready, graph, took_effect=lambda: bool(monitor.force))
         while rclpy.ok() and not STOP['requested'] and not monitor.flowing():
             executor.spin_until_future_complete(idle, timeout_sec=0.1)
             if graph.failed():
@@ -269,7 +269,7 @@ def run(args: argparse.Namespace) -> int:
         print(f'[launch] every topic flows ({time.monotonic() - t_wall0:.1f} s)', flush=True)
         if args.mode == 'realtime':
             _call(executor, monitor, monitor.start_client, 'trajectory_server/start', args.startup_timeout_s,
-                  ready, graph)
+                  ready, graph, took_effect=lambda: monitor.status == 'running')
         first_ns = None
         deadline = time.monotonic() + args.timeout_s
         while rclpy.ok() and not STOP['requested']:
@@ -354,8 +354,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _call(executor: Any, monitor: Monitor, client: Any, what: str, timeout_s: float, ready: Any,
-          graph: Graph) -> None:
-    """Wait for ``ready()`` and the service, call it (std_srvs/Trigger), and insist on success."""
+          graph: Graph, took_effect: Any) -> None:
+    """Wait for ``ready()`` and the service, call it (std_srvs/Trigger), and insist on success.
+
+    A DDS service can drop its response when the client's reply reader is not matched yet
+    ("failed to send response (timeout)", seen once in 50 runs), so the call also counts as
+    answered once ``took_effect()`` shows its effect (data flowing, a status change).
+    """
     idle = Future()
     deadline = time.monotonic() + timeout_s
     while not (ready() and client.service_is_ready()):
@@ -367,9 +372,13 @@ def _call(executor: Any, monitor: Monitor, client: Any, what: str, timeout_s: fl
         if time.monotonic() > deadline:
             raise RuntimeError(f'{what}: the graph was not matched within {timeout_s:g} s')
     future = client.call_async(Trigger.Request())
-    executor.spin_until_future_complete(future, timeout_sec=10.0)
-    if not future.done() or not future.result().success:
-        raise RuntimeError(f'{what} failed: {future.result().message if future.done() else "no answer"}')
+    deadline = time.monotonic() + 10.0
+    while not future.done() and not took_effect() and time.monotonic() < deadline:
+        executor.spin_until_future_complete(future, timeout_sec=0.05)
+    if future.done() and not future.result().success:
+        raise RuntimeError(f'{what} failed: {future.result().message}')
+    if not future.done() and not took_effect():
+        raise RuntimeError(f'{what} failed: no answer and no effect within 10 s')
 
 
 def _drain_to(executor: Any, monitor: Monitor, first_ns: int | None, end_s: float, limit_s: float = 2.0) -> None:
