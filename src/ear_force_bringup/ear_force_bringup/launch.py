@@ -398,7 +398,7 @@ def run_metadata(spec: GraphSpec, root: Path, overrides: dict[str, dict[str, Any
     import subprocess
 
     from force_controller.laws import law_params_from_ros, law_schema
-    from membrane_sim.plant import PlantParams
+    from membrane_sim.plant import PLANT_GROUPS, PlantParams
 
     def files_of(node: str) -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -412,8 +412,7 @@ def run_metadata(spec: GraphSpec, root: Path, overrides: dict[str, dict[str, Any
     ctrl = files_of('force_controller')
     law_params = law_schema(law).resolve(law_params_from_ros(ctrl, law))
     sim = files_of('membrane_sim')
-    plant_over = {k: v for k, v in sim.items() if k.split('.', 1)[0] in ('stage', 'friction', 'disturbance',
-                  'actuator', 'membrane', 'sensor', 'encoder', 'timing')}
+    plant_over = {k: v for k, v in sim.items() if k.split('.', 1)[0] in PLANT_GROUPS}
     plant = PlantParams.from_file(overrides=plant_over).as_flat()
     try:
         commit = subprocess.run(['git', '-C', str(root), 'rev-parse', 'HEAD'], capture_output=True, text=True,
