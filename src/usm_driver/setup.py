@@ -21,6 +21,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'usm_driver = usm_driver.node:main',
         ],
     },
 )

@@ -82,8 +82,16 @@ CLOCK_TOPIC = Topic(
     '/clock', 'rosgraph_msgs/msg/Clock', CLOCK, 1000.0, 'membrane_sim (lockstep only)',
     'simulation time; advanced one sample at a time in lockstep')
 
+SAFETY_TRIPPED = Topic(
+    'safety/tripped', 'std_msgs/msg/Bool', LATCHED, None, 'safety_supervisor',
+    'true while a safety trip is latched (force limit, watchdog, NaN, limit, e-stop): drivers hold '
+    '0 V / retract, the controller disables itself; false after safety/reset; latched')
+SAFETY_STATUS = Topic(
+    'safety/status', 'diagnostic_msgs/msg/DiagnosticStatus', LATCHED, None, 'safety_supervisor',
+    'the trip state with its reason and the values that caused it (level ERROR while tripped); latched')
+
 TOPICS: tuple[Topic, ...] = (JOINT_STATES, WRENCH, DESIRED, COMMAND, CONTROLLER_STATE, CONTROLLER_LAW,
-                             TRAJECTORY_STATUS, DIAGNOSTICS_TOPIC, CLOCK_TOPIC)
+                             TRAJECTORY_STATUS, DIAGNOSTICS_TOPIC, CLOCK_TOPIC, SAFETY_TRIPPED, SAFETY_STATUS)
 
 STAGE_JOINT = 'stage'
 TOOL_FRAME = 'tool'
@@ -101,6 +109,9 @@ SRV_ENABLE = 'force_controller/enable'        # std_srvs/SetBool: False -> 0 V
 SRV_TRAJ_START = 'trajectory_server/start'    # std_srvs/Trigger
 SRV_TRAJ_STOP = 'trajectory_server/stop'      # std_srvs/Trigger
 SRV_SIM_START = 'membrane_sim/start'          # std_srvs/Trigger: lockstep start (autostart: false)
+SRV_SAFETY_RESET = 'safety/reset'             # std_srvs/Trigger: clear a latched trip (refused while the cause persists)
+SRV_SAFETY_ESTOP = 'safety/estop'             # std_srvs/Trigger: trip at once (drivers: GCS #24, 0 V)
+SRV_TARE = 'force_sensor/tare'                # std_srvs/Trigger: zero the force at rest
 
 SAMPLE_TIME_NS = 1_000_000
 """The graph's sample period: 1 ms (the paper's dSPACE loop)."""
@@ -129,7 +140,13 @@ def markdown() -> str:
               'restarts from 0 V |',
               f'| `{SRV_TRAJ_START}` | `std_srvs/srv/Trigger` | start the profile set by the parameters |',
               f'| `{SRV_TRAJ_STOP}` | `std_srvs/srv/Trigger` | stop it (desired force 0 N) |',
-              f'| `{SRV_SIM_START}` | `std_srvs/srv/Trigger` | lockstep with `autostart: false`: start stepping |']
+              f'| `{SRV_SIM_START}` | `std_srvs/srv/Trigger` | lockstep with `autostart: false`: start stepping |',
+              f'| `{SRV_SAFETY_RESET}` | `std_srvs/srv/Trigger` | clear a latched safety trip (refused while its '
+              'cause persists) |',
+              f'| `{SRV_SAFETY_ESTOP}` | `std_srvs/srv/Trigger` | trip at once: 0 V everywhere, the C-867 stops '
+              '(`#24`) |',
+              f'| `{SRV_TARE}` | `std_srvs/srv/Trigger` | force_sensor: zero the force from samples at rest '
+              '(refused in contact or while the signal moves) |']
     return '\n'.join(lines) + '\n'
 
 

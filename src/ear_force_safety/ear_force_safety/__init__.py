@@ -1,0 +1,1 @@
+"""Safety layer: limits, watchdogs, force-limit trip with retract, e-stop (pure core + supervisor node)."""

@@ -1,0 +1,17 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>ear_force_safety</name>
+  <version>0.1.0</version>
+  <description>Safety supervisor for the ear force-control graph: force limit with latched trip and retract, watchdogs, NaN guards, voltage/position/velocity limits, e-stop.</description>
+  <maintainer email="maintainer@earforce.dev">Ear force-control maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>ear_force_common</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
