@@ -21,6 +21,7 @@ setup(
     entry_points={
         'console_scripts': [
             'recorder = ear_force_recorder.node:main',
+            'player = ear_force_recorder.player:main',
         ],
     },
 )
