@@ -14,16 +14,32 @@ needs on top:
   MCAP chunk is closed and the file flushed, so a SIGKILL loses at most that much
   (plus the OS's unwritten pages). That uses the rosbags 0.11 MCAP writer's
   ``close_chunk`` (pinned in requirements.txt); without it, chunks close every
-  1 MiB (about 2 s of this graph).
+  1 MiB (about 2 s of this graph);
+* optional splitting by file size or message time span, in rosbag2's layout for
+  split bags: ``<name>_0.mcap``, ``<name>_1.mcap``, ... in the one bag folder and,
+  at close, one ``metadata.yaml`` that lists every file (``relative_file_paths``,
+  ``files`` with each file's start, duration and count) and the counts over all
+  of them. The rosbags writer writes one file per bag, so each part is written by
+  its own rosbags ``Writer`` in a sub-folder ``<name>_<k>/`` (the part being
+  written) and its .mcap is moved up into the bag folder once that writer has
+  closed it. A part in the bag folder is therefore always a complete MCAP file
+  (summary, footer, its own copy of every schema and channel) and only the part
+  in the sub-folder is open: after a SIGKILL, ``recover`` keeps the complete
+  parts and rebuilds the open one.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import numbers
+import os
+import shutil
 import time
 from pathlib import Path
 from typing import Any
 
+import yaml
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_typestore
@@ -32,6 +48,10 @@ from ear_force_common.interfaces import QosSpec
 
 DEFAULT_FLUSH_PERIOD_S = 0.1
 """How often the open MCAP chunk is closed and flushed: the most a SIGKILL can lose."""
+
+
+METADATA_KEY = 'rosbag2_bagfile_information'
+"""The top-level key of a rosbag2 ``metadata.yaml``."""
 
 
 class BagError(RuntimeError):
@@ -47,6 +67,87 @@ def rosbags_qos(spec: QosSpec) -> Qos:
                zero, zero, QosLiveliness.AUTOMATIC, zero, False)
 
 
+def part_file_name(bag: Path, index: int) -> str:
+    """The name of a split bag's part ``index``, as rosbag2 names them: ``<bag name>_<index>.mcap``."""
+    return f'{bag.name}_{index}.mcap'
+
+
+def merge_metadata(parts: list[dict[str, Any]], custom_data: dict[str, str] | None) -> dict[str, Any]:
+    """One rosbag2 metadata over several single-file ones (a split bag's parts, in order).
+
+    Args:
+        parts: each part's ``rosbag2_bagfile_information``, as the rosbags writer wrote it for that file alone.
+        custom_data: the bag's custom_data (None or empty: none).
+
+    Returns:
+        The whole ``metadata.yaml`` content: every file in ``relative_file_paths`` and ``files``, per-topic
+        counts summed over the parts (topics in order of first appearance), the bag's start and duration.
+    """
+    if not parts:
+        raise ValueError('merge_metadata needs at least one part')
+    first = parts[0]
+    files = [entry for part in parts for entry in part['files']]
+    spans = [(f['starting_time']['nanoseconds_since_epoch'], f['duration']['nanoseconds'])
+             for f in files if f['message_count'] > 0]
+    if spans:
+        start = min(s for s, _ in spans)
+        duration = max(s + d for s, d in spans) - start
+    else:                                    # no message at all: what the rosbags writer writes for an empty bag
+        start, duration = first['starting_time']['nanoseconds_since_epoch'], first['duration']['nanoseconds']
+    topics: dict[str, dict[str, Any]] = {}
+    for part in parts:
+        for entry in part['topics_with_message_count']:
+            name = entry['topic_metadata']['name']
+            if name in topics:
+                topics[name]['message_count'] += entry['message_count']
+            else:
+                topics[name] = {'topic_metadata': dict(entry['topic_metadata']),
+                                'message_count': entry['message_count']}
+    return {METADATA_KEY: {
+        'version': first['version'],
+        'storage_identifier': first['storage_identifier'],
+        'relative_file_paths': [path for part in parts for path in part['relative_file_paths']],
+        'duration': {'nanoseconds': duration},
+        'starting_time': {'nanoseconds_since_epoch': start},
+        'message_count': sum(f['message_count'] for f in files),
+        'topics_with_message_count': list(topics.values()),
+        'compression_format': first['compression_format'],
+        'compression_mode': first['compression_mode'],
+        'files': files,
+        'custom_data': dict(custom_data) if custom_data else None,
+        'ros_distro': first['ros_distro'],
+    }}
+
+
+def write_metadata(bag: Path, metadata: dict[str, Any]) -> None:
+    """Write ``bag/metadata.yaml`` atomically (a temporary file, then a rename), as the rosbags writer does."""
+    tmp = bag / 'metadata.yaml.tmp'
+    tmp.write_text(yaml.safe_dump(metadata, default_flow_style=False, sort_keys=False), 'utf8')
+    tmp.replace(bag / 'metadata.yaml')
+
+
+def _fsync(path: Path) -> None:
+    """Put a finished file (or a folder's entries) on disk: a completed part survives a power loss too."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _check_split(path: Path, split_size_bytes: Any, split_duration_s: Any) -> None:
+    if split_size_bytes is not None and (isinstance(split_size_bytes, bool)
+                                         or not isinstance(split_size_bytes, numbers.Integral)
+                                         or split_size_bytes <= 0):
+        raise BagError(f'{path}: split_size_bytes = {split_size_bytes!r} must be a positive whole number of bytes '
+                       '(None: no size limit)')
+    if split_duration_s is not None and (isinstance(split_duration_s, bool)
+                                         or not isinstance(split_duration_s, numbers.Real)
+                                         or not math.isfinite(split_duration_s) or split_duration_s <= 0):
+        raise BagError(f'{path}: split_duration_s = {split_duration_s!r} must be a positive finite number of seconds '
+                       '(None: no duration limit)')
+
+
 class BagWriter:
     """One rosbag2 MCAP bag, opened on construction; use as a context manager or call :meth:`close`.
 
@@ -56,46 +157,122 @@ class BagWriter:
         flush_period_s: close the open chunk and flush at least this often while writing.
         run_metadata: written to ``run.json`` in the bag folder at once (for recovery)
             and to custom_data at close.
+        split_size_bytes: start a new file before a message once the current one holds this
+            many bytes (None: no size limit). A part ends up at most one message and its
+            summary (a few kB: schemas, channels, indexes) larger.
+        split_duration_s: start a new file before a message whose timestamp lies more than
+            this after the current file's first (None: no duration limit). Both limits as
+            rosbag2's ``max_bagfile_size`` / ``max_bagfile_duration``; with either one set the
+            files are ``<name>_0.mcap``, ``<name>_1.mcap``, ...; with neither, ``<name>.mcap``.
 
     Raises:
-        BagError: the folder exists already, or the writer cannot open it.
+        BagError: the folder exists already, a parameter is out of range, or the writer cannot open it.
     """
 
     def __init__(self, path: str | Path, compression: str = 'none', flush_period_s: float = DEFAULT_FLUSH_PERIOD_S,
-                 run_metadata: dict[str, Any] | None = None) -> None:
+                 run_metadata: dict[str, Any] | None = None, split_size_bytes: int | None = None,
+                 split_duration_s: float | None = None) -> None:
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f'{self.path} exists already, not overwriting')
+        if compression not in ('none', 'zstd'):
+            raise BagError(f'{self.path}: compression = {compression!r} is unknown; allowed: none, zstd')
+        _check_split(self.path, split_size_bytes, split_duration_s)
+        self.compression = compression
+        self.split_size_bytes = split_size_bytes
+        self.split_duration_ns = None if split_duration_s is None else int(round(split_duration_s * 1e9))
+        self.split = split_size_bytes is not None or split_duration_s is not None
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
-        self.writer = Writer(self.path, version=Writer.VERSION_LATEST, storage_plugin=StoragePlugin.MCAP)
-        if compression == 'zstd':
-            self.writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-        elif compression != 'none':
-            raise BagError(f'{self.path}: compression = {compression!r} is unknown; allowed: none, zstd')
-        try:
-            self.writer.open()
-        except WriterError as exc:
-            raise BagError(f'{self.path}: {exc}') from None
+        self.topics: dict[str, tuple[str, Qos]] = {}
+        self.connections: dict[str, Any] = {}
+        self.received: dict[str, int] = {}
+        self.custom_data: dict[str, str] = {}
+        self.parts: list[dict[str, Any]] = []
+        """Metadata of the finished parts of a split bag (each as the rosbags writer wrote it for that file)."""
+        self.part_files: list[Path] = []
+        """The finished parts of a split bag, in order."""
+        if self.split:
+            try:
+                self.path.mkdir()
+            except OSError as exc:
+                raise BagError(f'{self.path}: cannot create the bag folder ({exc})') from None
+            self.writer = self._open_part()
+        else:
+            self.writer = self._new_writer(self.path)
         if run_metadata:
             # Saved at once beside the MCAP file: a killed recorder never writes metadata.yaml.
             (self.path / 'run.json').write_text(json.dumps(run_metadata, sort_keys=True, default=str))
-        self.connections: dict[str, Any] = {}
-        self.received: dict[str, int] = {}
         self.flush_period_s = flush_period_s
         self._last_flush = time.monotonic()
         self.closed = False
+
+    def _new_writer(self, folder: Path) -> Writer:
+        writer = Writer(folder, version=Writer.VERSION_LATEST, storage_plugin=StoragePlugin.MCAP)
+        if self.compression == 'zstd':
+            writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        try:
+            writer.open()
+        except WriterError as exc:
+            raise BagError(f'{self.path}: {exc}') from None
+        return writer
+
+    def _open_part(self) -> Writer:
+        """The next part's writer, in its sub-folder, with every topic declared so far (each file self-contained)."""
+        writer = self._new_writer(self.path / Path(part_file_name(self.path, len(self.parts))).stem)
+        self.connections = {topic: writer.add_connection(topic, msgtype, typestore=self.typestore,
+                                                         offered_qos_profiles=[offered])
+                            for topic, (msgtype, offered) in self.topics.items()}
+        self._part_messages = 0
+        self._part_start_ns = 0
+        return writer
+
+    def _close_part(self) -> None:
+        """Close the current part (a complete MCAP file), move it into the bag folder and keep its metadata."""
+        folder = self.writer.path
+        self.writer.close()
+        done = folder / f'{folder.name}.mcap'
+        _fsync(done)
+        info = yaml.safe_load((folder / 'metadata.yaml').read_text())[METADATA_KEY]
+        target = self.path / done.name
+        done.replace(target)
+        _fsync(self.path)
+        shutil.rmtree(folder)                 # only the part's metadata.yaml is left in it
+        self.parts.append(info)
+        self.part_files.append(target)
+
+    def _rollover(self) -> None:
+        self._close_part()
+        self.writer = self._open_part()
+        self._last_flush = time.monotonic()
 
     def add_topic(self, topic: str, msgtype: str, qos: QosSpec) -> None:
         """Declare a topic (name as recorded, e.g. '/force/wrench'; type 'pkg/msg/Type')."""
         if msgtype not in self.typestore.types:
             raise BagError(f'{self.path}: message type {msgtype} of {topic} is not in the Jazzy type store')
+        offered = rosbags_qos(qos)
         self.connections[topic] = self.writer.add_connection(topic, msgtype, typestore=self.typestore,
-                                                             offered_qos_profiles=[rosbags_qos(qos)])
+                                                             offered_qos_profiles=[offered])
+        self.topics[topic] = (msgtype, offered)
         self.received[topic] = 0
 
+    def _part_size(self) -> int:
+        """Bytes of the current part: what is in its file, the open chunk and the open chunk's message index."""
+        storage = self.writer.storage
+        chunk = storage.chunk
+        return storage.bio.tell() + chunk.bio.tell() + 16 * sum(len(index) for index in chunk.msgs.values())
+
     def write(self, topic: str, timestamp_ns: int, data: bytes | memoryview) -> None:
-        """Write one serialized (CDR) message."""
+        """Write one serialized (CDR) message (into a new part first if the current one is full)."""
+        if self.split:
+            if self._part_messages and (
+                    (self.split_size_bytes is not None and self._part_size() >= self.split_size_bytes)
+                    or (self.split_duration_ns is not None
+                        and timestamp_ns - self._part_start_ns > self.split_duration_ns)):
+                self._rollover()
+            if not self._part_messages or timestamp_ns < self._part_start_ns:
+                self._part_start_ns = timestamp_ns
+            self._part_messages += 1
         self.writer.write(self.connections[topic], timestamp_ns, data)
         self.received[topic] += 1
         now = time.monotonic()
@@ -114,16 +291,26 @@ class BagWriter:
         if bio is not None:
             bio.flush()
 
+    def set_custom_data(self, key: str, value: str) -> None:
+        """Store ``key: value`` in the bag's custom_data (written at close)."""
+        self.custom_data[key] = str(value)
+
     def close(self, run_metadata: dict[str, Any] | None = None) -> None:
         """Store the metadata and counts and close the bag (metadata.yaml, MCAP summary). Idempotent."""
         if self.closed:
             return
         self.closed = True
         if run_metadata is not None:
-            self.writer.set_custom_data('run', json.dumps(run_metadata, sort_keys=True, default=str))
+            self.custom_data['run'] = json.dumps(run_metadata, sort_keys=True, default=str)
         for topic, count in self.received.items():
-            self.writer.set_custom_data(f'received.{topic}', str(count))
-        self.writer.close()
+            self.custom_data[f'received.{topic}'] = str(count)
+        for key, value in self.custom_data.items():
+            self.writer.set_custom_data(key, value)
+        if not self.split:
+            self.writer.close()
+            return
+        self._close_part()
+        write_metadata(self.path, merge_metadata(self.parts, self.custom_data))
 
     def __enter__(self) -> BagWriter:
         return self

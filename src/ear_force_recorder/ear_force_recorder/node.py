@@ -3,13 +3,15 @@
 Parameters: ``bag_path`` (the bag folder to create; required), ``topics``
 (names; default every topic of :data:`ear_force_common.interfaces.TOPICS`),
 ``compression`` (none | zstd), ``flush_period_s``, ``run_metadata`` (JSON
-stored in the bag's custom_data). Each subscription uses the QoS of its
-publisher as ``interfaces`` records it (a reliable reader receives nothing
-from a best-effort writer). The latched ``recorder/status`` says
-``recording`` once every subscription has found its publisher (the launcher
-starts a lockstep run only then), and ``closed`` at the end. On SIGINT or
-SIGTERM the bag is closed with its metadata; after a SIGKILL see
-``python -m ear_force_recorder.recover``.
+stored in the bag's custom_data), ``split_size_mb`` and ``split_duration_s``
+(start a new file of the bag at this size [MB, 10^6 bytes] or message time
+span [s]; 0: no limit, the default; see :class:`ear_force_recorder.bag.BagWriter`).
+Each subscription uses the QoS of its publisher as ``interfaces`` records it
+(a reliable reader receives nothing from a best-effort writer). The latched
+``recorder/status`` says ``recording`` once every subscription has found its
+publisher (the launcher starts a lockstep run only then), and ``closed`` at
+the end. On SIGINT or SIGTERM the bag is closed with its metadata; after a
+SIGKILL see ``python -m ear_force_recorder.recover``.
 """
 
 from __future__ import annotations
@@ -55,6 +57,12 @@ class RecorderNode(Node):
         compression = self.declare_parameter('compression', 'none', ro).value
         flush_s = float(self.declare_parameter('flush_period_s', DEFAULT_FLUSH_PERIOD_S, ro).value)
         meta_text = self.declare_parameter('run_metadata', '{}', ro).value
+        ro_number = ParameterDescriptor(read_only=True, dynamic_typing=True)     # 100 or 100.0
+        split_mb = float(self.declare_parameter('split_size_mb', 0.0, ro_number).value)
+        split_s = float(self.declare_parameter('split_duration_s', 0.0, ro_number).value)
+        for name, value in (('split_size_mb', split_mb), ('split_duration_s', split_s)):
+            if not value >= 0.0 or value == float('inf'):
+                raise ParamError(f'recorder: {name} = {value} must be a finite number >= 0 (0: no limit)')
         try:
             self.run_metadata = json.loads(meta_text)
         except json.JSONDecodeError as exc:
@@ -64,7 +72,9 @@ class RecorderNode(Node):
             raise ParamError(f'recorder: unknown topics {unknown}; known: {", ".join(sorted(_BY_NAME))}')
         try:
             self.bag = BagWriter(path, compression=compression, flush_period_s=flush_s,
-                                 run_metadata=self.run_metadata)
+                                 run_metadata=self.run_metadata,
+                                 split_size_bytes=max(1, round(split_mb * 1e6)) if split_mb > 0 else None,
+                                 split_duration_s=split_s if split_s > 0 else None)
         except BagError as exc:
             raise ParamError(str(exc)) from None
         self.subs = []
@@ -105,7 +115,8 @@ class RecorderNode(Node):
         """Close the bag with its metadata and receive counts (called on shutdown)."""
         if not self.bag.closed:
             self.bag.close(self.run_metadata)
-            self.get_logger().info(f'closed {self.bag.path}: {self.bag.received}')
+            parts = f' in {len(self.bag.part_files)} files' if self.bag.split else ''
+            self.get_logger().info(f'closed {self.bag.path}{parts}: {self.bag.received}')
 
 
 def main(args: list[str] | None = None) -> int:
