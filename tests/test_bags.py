@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from graph_util import ROOT, clean_stale_fastdds_shm, launch
 
@@ -109,6 +110,60 @@ def test_a_bag_written_by_another_tool_reads(tmp_path: Path) -> None:
     run = read_run(bag)
     assert len(run.force) == 10 and run.force[9_000_000] == pytest.approx(0.09)
     assert '/force/desired' in run.missing and run.meta == {}
+
+
+def _same_streams(a, b) -> None:
+    import numpy as np
+
+    for name in ('force', 'desired', 'desired_rate', 'position', 'velocity', 'command'):
+        sa, sb = getattr(a, name), getattr(b, name)
+        assert np.array_equal(sa.stamps, sb.stamps), name
+        assert np.array_equal(sa.values, sb.values, equal_nan=True), name
+    assert set(a.state) == set(b.state) and np.array_equal(a.state_stamps, b.state_stamps)
+    for k in a.state:
+        assert np.array_equal(a.state[k], b.state[k], equal_nan=True), k
+    assert (a.status, a.counts, a.received, a.meta, a.missing) == (b.status, b.counts, b.received, b.meta, b.missing)
+
+
+@pytest.mark.ros
+def test_fast_reader_equals_rosbags_value_for_value(recorded) -> None:
+    """The columnar MCAP path and rosbags' full deserialisation read the same numbers from a recorded run."""
+    bag, _ = recorded
+    fast, slow = read_run(bag), read_run(bag, fast=False)
+    assert (fast.reader, slow.reader) == ('fast', 'rosbags')
+    assert len(fast.force) > 1000 and len(fast.state['m_hat']) > 1000
+    _same_streams(fast, slow)
+
+
+@pytest.mark.parametrize('compression', ['none', 'zstd'])
+def test_fast_reader_handles_a_layout_that_varies_and_compression(tmp_path: Path, compression: str) -> None:
+    """Messages of one topic with different lengths (frame ids) are decoded one by one, still equal to rosbags."""
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    T = ts.types
+    bag = tmp_path / 'varied'
+    with BagWriter(bag, compression=compression, run_metadata={'mode': 'lockstep'}) as w:
+        w.add_topic('/force/wrench', itf.WRENCH.type, itf.WRENCH.qos)
+        w.add_topic('/stage/joint_states', itf.JOINT_STATES.type, itf.JOINT_STATES.qos)
+        for k in range(3000):
+            stamp = T['builtin_interfaces/msg/Time'](k // 1000, (k % 1000) * 1_000_000)
+            frame = 'tool' if k < 1500 else 'tool_frame_renamed'
+            wrench = T['geometry_msgs/msg/WrenchStamped'](
+                T['std_msgs/msg/Header'](stamp, frame),
+                T['geometry_msgs/msg/Wrench'](T['geometry_msgs/msg/Vector3'](0, 0, 1e-3 * k),
+                                              T['geometry_msgs/msg/Vector3'](0, 0, 0)))
+            w.write('/force/wrench', k * 1_000_000, ts.serialize_cdr(wrench, itf.WRENCH.type))
+            js = T['sensor_msgs/msg/JointState'](T['std_msgs/msg/Header'](stamp, ''), ['stage'],
+                                                 np.array([1e-6 * k]), np.array([2e-6 * k]), np.zeros(0))
+            w.write('/stage/joint_states', k * 1_000_000, ts.serialize_cdr(js, itf.JOINT_STATES.type))
+            if k % 500 == 0:
+                w.flush()                       # several chunks
+    fast, slow = read_run(bag), read_run(bag, fast=False)
+    assert fast.reader == 'fast'
+    _same_streams(fast, slow)
+    assert len(fast.force) == 3000 and fast.force[2_999_000_000 // 1000 * 1000] == pytest.approx(2.999)
+    assert fast.velocity[1_000_000] == pytest.approx(2e-6)
 
 
 def test_missing_topics_are_reported_not_a_crash(tmp_path: Path, capsys) -> None:

@@ -34,8 +34,9 @@ from .bag import DEFAULT_FLUSH_PERIOD_S, BagError, BagWriter
 STATUS = itf.Topic('recorder/status', 'std_msgs/msg/String', itf.LATCHED, None, 'recorder',
                    'waiting | recording | closed: <bag path>, latched')
 _BY_NAME = {t.name.lstrip('/'): t for t in itf.TOPICS}
-OPTIONAL = ('/clock', '/diagnostics')
-"""Topics that need not have a publisher before 'recording' is announced (no /clock in real time)."""
+OPTIONAL = ('/clock', '/diagnostics', '/' + itf.SAFETY_TRIPPED.name, '/' + itf.SAFETY_STATUS.name)
+"""Topics that need not have a publisher before 'recording' is announced (no /clock in real time; the
+safety topics are latched, so they are recorded even when their publisher joins later)."""
 
 
 def message_class(type_name: str) -> Any:

@@ -36,7 +36,8 @@ def analyse_run(run: RunData) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Statistics of one run and its aligned trace."""
     meta = run.meta
     lockstep = meta.get('mode', 'lockstep') == 'lockstep'
-    trace = align(run.force, run.desired, run.position, run.command, run.start_ns, lockstep)
+    trace = align(run.force, run.desired, run.position, run.command, run.start_ns, lockstep,
+                  extra={'desired_rate_n_per_s': run.desired_rate, 'velocity_m_per_s': run.velocity})
     row: dict[str, Any] = {'bag': str(run.path), 'law': meta.get('law', '?'), 'mode': meta.get('mode', '?'),
                            'seed': meta.get('seed'), 'samples': int(trace['t_s'].size),
                            'missing_topics': run.missing, 'git_commit': meta.get('git_commit', '?')}

@@ -3,7 +3,8 @@
 Used by the launcher (from what it received live) and by :mod:`force_analysis.analyze`
 (from a bag), so both compute the same numbers from the same samples.
 
-Streams are ``{stamp_ns: value}`` maps. A trace has one row per force sample
+Streams are ``{stamp_ns: value}`` maps (dicts, or :class:`force_analysis.bags.Series`).
+A trace has one row per force sample
 that was answered by a command (and has an encoder sample with the same stamp).
 In lockstep every stream shares the stamps; in real time the desired force is
 the latest one published at or before the force sample, which is what the
@@ -20,31 +21,67 @@ import numpy as np
 from ear_force_common import interfaces as itf
 
 
+def _arrays(stream: Mapping[int, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Sorted stamps and their values of a ``{stamp_ns: value}`` map (a bags.Series is used as it is)."""
+    stamps = getattr(stream, 'stamps', None)
+    if stamps is not None:
+        return stamps, stream.values                     # type: ignore[attr-defined]
+    s = np.fromiter(stream.keys(), dtype=np.int64, count=len(stream))
+    v = np.fromiter(stream.values(), dtype=float, count=len(stream))
+    order = np.argsort(s, kind='stable')
+    return s[order], v[order]
+
+
+def _at(stamps: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """values[stamps == at] for stamps known to hold every ``at``."""
+    return values[np.searchsorted(stamps, at)]
+
+
 def align(force: Mapping[int, float], desired: Mapping[int, float], position: Mapping[int, float],
-          command: Mapping[int, float], start_ns: int = 0, lockstep: bool = True) -> dict[str, np.ndarray]:
-    """The aligned trace: stamp_ns, t_s, desired_force_n, measured_force_n, position_m, command_v."""
-    stamps = sorted(set(force) & set(position) & set(command))
-    stamps_a = np.array(stamps, dtype=np.int64)
+          command: Mapping[int, float], start_ns: int = 0, lockstep: bool = True,
+          extra: Mapping[str, Mapping[int, float]] | None = None) -> dict[str, np.ndarray]:
+    """The aligned trace: stamp_ns, t_s, desired_force_n, measured_force_n, position_m, command_v.
+
+    ``extra`` streams (e.g. ``{'velocity_m_per_s': ...}``) are added as columns at
+    the trace's stamps, NaN where a stream has no sample; a stream stamped like
+    the desired force (``desired_rate_n_per_s``) is looked up as the desired force is.
+    """
+    fs, fv = _arrays(force)
+    ps, pv = _arrays(position)
+    cs, cv = _arrays(command)
+    ds, dv = _arrays(desired)
+    stamps = np.intersect1d(np.intersect1d(fs, ps, assume_unique=True), cs, assume_unique=True)
     if lockstep:
-        t = np.array([itf.sample_time_s(itf.sample_index(s - start_ns)) for s in stamps], dtype=float)
-        fd = np.array([desired.get(s, np.nan) for s in stamps], dtype=float)
+        # the sample index times t_s, as itf.sample_time_s computes it (k * t_s, the offline runner's time)
+        k = (stamps - start_ns + itf.SAMPLE_TIME_NS // 2) // itf.SAMPLE_TIME_NS
+        t = k * (itf.SAMPLE_TIME_NS / 1e9)
+        d_idx = np.clip(np.searchsorted(ds, stamps), 0, max(ds.size - 1, 0))
+        hit = ds[d_idx] == stamps if ds.size else np.zeros(stamps.size, dtype=bool)
     else:
-        t = (stamps_a - start_ns) * 1e-9
-        d_stamps = np.array(sorted(desired), dtype=np.int64)
-        if d_stamps.size:
-            d_values = np.array([desired[s] for s in d_stamps], dtype=float)
-            idx = np.searchsorted(d_stamps, stamps_a, side='right') - 1
-            fd = np.where(idx >= 0, d_values[np.maximum(idx, 0)], np.nan)
-        else:
-            fd = np.full(stamps_a.size, np.nan)
-    return {
-        'stamp_ns': stamps_a,
+        t = (stamps - start_ns) * 1e-9
+        d_idx = np.searchsorted(ds, stamps, side='right') - 1      # the latest desired at or before the sample
+        hit = d_idx >= 0
+    d_idx = np.clip(d_idx, 0, max(ds.size - 1, 0))
+
+    def desired_like(values: np.ndarray) -> np.ndarray:
+        return np.where(hit, values[d_idx], np.nan) if ds.size else np.full(stamps.size, np.nan)
+
+    trace = {
+        'stamp_ns': stamps,
         't_s': t,
-        'desired_force_n': fd,
-        'measured_force_n': np.array([force[s] for s in stamps], dtype=float),
-        'position_m': np.array([position[s] for s in stamps], dtype=float),
-        'command_v': np.array([command[s] for s in stamps], dtype=float),
+        'desired_force_n': desired_like(dv),
+        'measured_force_n': _at(fs, fv, stamps),
+        'position_m': _at(ps, pv, stamps),
+        'command_v': _at(cs, cv, stamps),
     }
+    for name, stream in (extra or {}).items():
+        es, ev = _arrays(stream)
+        if es.size == ds.size and np.array_equal(es, ds):
+            trace[name] = desired_like(ev)
+            continue
+        idx = np.clip(np.searchsorted(es, stamps), 0, max(es.size - 1, 0))
+        trace[name] = np.where(es[idx] == stamps, ev[idx], np.nan) if es.size else np.full(stamps.size, np.nan)
+    return trace
 
 
 def stats_window(profile_params: Mapping[str, Any]) -> tuple[float, float, str]:
