@@ -182,14 +182,20 @@ def test_recover_a_split_bag_after_sigkill(tmp_path: Path, capsys) -> None:
 
 
 def test_recover_a_part_killed_between_close_and_move(tmp_path: Path) -> None:
-    """A SIGKILL during a rollover can leave a complete part in its sub-folder: it is kept, not rebuilt."""
+    """A SIGKILL during a rollover can leave a complete part in its sub-folder: it is kept, not rebuilt.
+
+    An open part with nothing readable yet is left out; the others make the bag.
+    """
     bag = tmp_path / 'rolled'
     written = _record(bag, 1500, split_duration_s=0.5)
     (bag / 'metadata.yaml').unlink()
     (bag / 'rolled_2').mkdir()
     (bag / 'rolled_2.mcap').replace(bag / 'rolled_2' / 'rolled_2.mcap')
+    # ... and the next part opened but killed before its first flush: only the MCAP magic and header on disk.
+    (bag / 'rolled_3').mkdir()
+    (bag / 'rolled_3' / 'rolled_3.mcap').write_bytes((bag / 'rolled_0.mcap').read_bytes()[:40])
     out, counts, stop = recover(bag)
-    assert stop == 'every part complete' and counts == Counter(t for t, _, _ in written)
+    assert stop.startswith('rolled_3.mcap: nothing recoverable') and counts == Counter(t for t, _, _ in written)
     info = _check_split_bag(out, written, received=False)
     assert info['custom_data']['recovered.complete_parts'] == 'rolled_0.mcap, rolled_1.mcap, rolled_2.mcap'
 

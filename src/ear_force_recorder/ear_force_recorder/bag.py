@@ -1,7 +1,7 @@
 """Write rosbag2 bags with MCAP storage from raw CDR bytes (no rclpy here).
 
 A thin layer over the ``rosbags`` writer, which writes the rosbag2 layout
-(``metadata.yaml`` + ``<name>_0.mcap``) that ``ros2 bag info/play``, the
+(``metadata.yaml`` + ``<name>.mcap``) that ``ros2 bag info/play``, the
 ``rosbags`` reader and the ``mcap`` library all read. It adds what this project
 needs on top:
 
