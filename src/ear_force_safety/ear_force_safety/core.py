@@ -1,0 +1,456 @@
+"""The safety layer's pure core: the supervisor's trip logic and the drivers' command guard.
+
+No rclpy here. Two objects share one parameter schema, :data:`SAFETY_SCHEMA`:
+
+* :class:`Supervisor` sees every stream of the graph (force, encoder, command)
+  and decides trips: force over the limit (or far below zero: an untared or
+  failing sensor), encoder outside the soft limits or faster than the velocity
+  limit, a stream gone stale, too many NaN/inf values, an e-stop. A trip is
+  latched until :meth:`Supervisor.reset`, which is refused while its cause
+  persists. The ``safety_supervisor`` node (:mod:`ear_force_safety.node`) wires
+  it to topics and services.
+* :class:`CommandGuard` runs inside each driver (membrane_sim, usm_driver),
+  between the command topic and the actuator, and enforces on its own what it
+  can see: the voltage clamp, the command watchdog (0 V when the last command
+  is older than ``command_timeout_s``), the position and velocity soft limits,
+  the force limit when the driver has the force, and, once tripped (by itself,
+  by the supervisor's topic or by an e-stop), 0 V or a bounded retract.
+
+Times are seconds on the caller's clock: sim time in lockstep, a monotonic (or
+the node's) clock in real time. Values are SI: m, m/s, N, V. Positive position
+and positive voltage are towards the membrane; pushing force is positive.
+Defaults and their justification: docs/safety.md.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from ear_force_common.params import ParamSpec, Schema
+
+_S = 'safety: '
+
+SAFETY_SCHEMA = Schema('safety', (
+    ParamSpec('force_limit_n', 0.30, 'N', _S + 'trip (latched, retract) when the measured force exceeds this; '
+              'the paper tracks 0.2 N, human eardrums broke at 0.011-0.443 N', lo=0.0, hi=1.0, lo_open=True,
+              live=False),
+    ParamSpec('force_min_n', -0.05, 'N', _S + 'trip (latched, 0 V) below this: a negative reading means an '
+              'untared or failing sensor, and the controller would push harder than it thinks', lo=-10.0, hi=0.0,
+              live=False),
+    ParamSpec('force_timeout_s', 0.02, 's', _S + 'supervisor: trip when no finite force sample arrived for this '
+              'long (once armed)', lo=0.0, hi=10.0, lo_open=True, live=False),
+    ParamSpec('position_timeout_s', 0.02, 's', _S + 'supervisor: trip when no finite encoder sample arrived for '
+              'this long (once armed)', lo=0.0, hi=10.0, lo_open=True, live=False),
+    ParamSpec('command_timeout_s', 0.005, 's', _S + 'driver guard: 0 V while the last finite command is older than '
+              'this (not latched: commands resume the output)', lo=0.0, hi=10.0, lo_open=True, live=False),
+    ParamSpec('command_trip_timeout_s', 0.02, 's', _S + 'supervisor: trip (latched) when no finite command arrived '
+              'for this long (once armed)', lo=0.0, hi=10.0, lo_open=True, live=False),
+    ParamSpec('voltage_limit_v', 5.0, 'V', _S + 'driver guard: clamp the command to +-this (the C-867 analog input '
+              'takes +-10 V; the paper commanded -1.6 to +3.5 V)', lo=0.0, hi=10.0, lo_open=True, live=False),
+    ParamSpec('position_min_m', -0.005, 'm', _S + 'encoder soft limit away from the membrane: the guard does not '
+              'drive further back, the supervisor trips (0 V)', lo=-0.02, hi=0.02, live=False),
+    ParamSpec('position_max_m', 0.0009, 'm', _S + 'encoder soft limit towards the membrane: the guard does not push '
+              'further, the supervisor trips (retract); set it per setup from the contact position', lo=-0.02,
+              hi=0.02, live=False),
+    ParamSpec('velocity_limit_m_per_s', 0.01, 'm/s', _S + 'stage speed limit (encoder velocity): the guard does not '
+              'drive faster in that direction, the supervisor trips (0 V)', lo=0.0, hi=0.5, lo_open=True,
+              live=False),
+    ParamSpec('nonfinite_limit', 5, '-', _S + 'NaN/inf values are ignored and counted per stream; more than this '
+              'many since the last reset trip', lo=0, hi=1000000, live=False),
+    ParamSpec('retract_distance_m', 0.001, 'm', _S + 'after a force-limit, position-max or e-stop trip the guard '
+              'retracts this far behind the position at the trip, then holds 0 V', lo=0.0, hi=0.01, live=False),
+    ParamSpec('retract_voltage_v', 0.5, 'V', _S + 'magnitude of the retract command (applied as -this, away from '
+              'the membrane); bounds the retract speed (about 13 mm/s per V in the sim)', lo=0.0, hi=10.0,
+              live=False),
+    ParamSpec('retract_timeout_s', 0.5, 's', _S + 'the retract ends after this long even if the distance was not '
+              'reached (or the position is unknown), then 0 V', lo=0.0, hi=10.0, live=False),
+    ParamSpec('arm_on_first_sample', True, '-', _S + 'supervisor: a stream\'s watchdog arms at its first sample (a '
+              'graph that has not started is not a trip); false: armed from the first call', live=False),
+))
+"""Every safety parameter, once: default, range, unit, description (config/safety.yaml mirrors the defaults)."""
+
+NODE_SCHEMA = Schema('safety_supervisor', (
+    ParamSpec('check_period_s', 0.001, 's', 'safety_supervisor: period of the watchdog timer on the node clock '
+              '(sim time in lockstep)', lo=0.0, hi=1.0, lo_open=True, live=False),
+))
+"""The supervisor node's own parameters (not used by the guard)."""
+
+RETRACT_REASONS = frozenset({'force_limit', 'position_max', 'estop'})
+"""Trips after which the guard retracts; every other trip holds 0 V."""
+
+REASONS = ('force_limit', 'force_low', 'position_max', 'position_min', 'velocity_limit', 'force_stale',
+           'position_stale', 'command_stale', 'nonfinite_force', 'nonfinite_position', 'nonfinite_command',
+           'estop', 'external')
+"""Every trip reason, as it appears in ``Trip.reason`` and on safety/status."""
+
+STREAMS = ('force', 'position', 'command')
+
+TIME_EPS_S = 1e-9
+"""Ages are compared with a 1 ns tolerance (the resolution of a ROS stamp): in lockstep, times are exact
+multiples of the sample time, and 1.020 - 1.000 > 0.020 in floating point must not trip a sample early."""
+
+
+@dataclass(frozen=True)
+class Trip:
+    """A latched safety trip: why, when (caller's clock) and the values that caused it."""
+
+    reason: str
+    time_s: float
+    values: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def retracts(self) -> bool:
+        """Whether the guard retracts after this trip (else it holds 0 V)."""
+        return self.reason in RETRACT_REASONS
+
+    def describe(self) -> str:
+        """One line for a log: ``force_limit at 1.234 s: force_n=0.34, limit_n=0.3``."""
+        vals = ', '.join(f'{k}={v:.6g}' for k, v in self.values.items())
+        return f'{self.reason} at {self.time_s:.6f} s' + (f': {vals}' if vals else '')
+
+
+def _finite(*values: float | None) -> bool:
+    return all(v is None or math.isfinite(v) for v in values)
+
+
+def resolve(params: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``params`` checked against :data:`SAFETY_SCHEMA` (missing keys take the defaults; unknown keys are ignored).
+
+    Raises:
+        ParamError: a value out of range, or ``position_min_m >= position_max_m``.
+    """
+    from ear_force_common.params import ParamError
+
+    p = SAFETY_SCHEMA.resolve(params or {}, strict=False)
+    if p['position_min_m'] >= p['position_max_m']:
+        raise ParamError(f'safety: position_min_m = {p["position_min_m"]:g} m must be below position_max_m = '
+                         f'{p["position_max_m"]:g} m')
+    return p
+
+
+class Supervisor:
+    """Decides trips from everything the graph says; latched until :meth:`reset`.
+
+    Each ``on_*`` call and :meth:`check` returns the :class:`Trip` it caused, or
+    None (also None while already tripped: the first trip stays latched).
+
+    Args:
+        params: safety parameters (a resolved :data:`SAFETY_SCHEMA` dict; missing keys take the defaults).
+    """
+
+    def __init__(self, params: Mapping[str, Any] | None = None) -> None:
+        self.p = resolve(params)
+        self.tripped: Trip | None = None
+        self.counters: dict[str, int] = {f'{s}_samples': 0 for s in STREAMS}
+        self.counters.update({f'nonfinite_{s}': 0 for s in STREAMS})
+        self.counters.update(trips=0, resets=0, resets_refused=0, commands_over_limit=0)
+        self._nonfinite_since_reset = dict.fromkeys(STREAMS, 0)
+        self._last_s: dict[str, float | None] = dict.fromkeys(STREAMS)      # last finite sample's time
+        self._last_finite = dict.fromkeys(STREAMS, True)                     # the latest sample was finite
+        self._start_s: float | None = None
+        self.force_n: float | None = None
+        self.position_m: float | None = None
+        self.velocity_m_per_s: float | None = None
+        self.voltage_v: float | None = None
+
+    # -- inputs ------------------------------------------------------------------------------------
+    def on_force(self, force_n: float, now_s: float) -> Trip | None:
+        """A force sample [N]: non-finite values are counted and ignored; outside the limits: trip."""
+        self._seen(now_s)
+        self.counters['force_samples'] += 1
+        if not _finite(force_n):
+            return self._nonfinite('force', now_s, {'force_n': force_n})
+        self._fresh('force', now_s)
+        self.force_n = float(force_n)
+        p = self.p
+        if force_n > p['force_limit_n']:
+            return self._trip('force_limit', now_s, {'force_n': force_n, 'limit_n': p['force_limit_n']})
+        if force_n < p['force_min_n']:
+            return self._trip('force_low', now_s, {'force_n': force_n, 'min_n': p['force_min_n']})
+        return None
+
+    def on_position(self, position_m: float, velocity_m_per_s: float, now_s: float) -> Trip | None:
+        """An encoder sample [m, m/s]: non-finite samples are counted and ignored; outside the soft limits: trip."""
+        self._seen(now_s)
+        self.counters['position_samples'] += 1
+        if not _finite(position_m, velocity_m_per_s):
+            return self._nonfinite('position', now_s, {'position_m': position_m, 'velocity_m_per_s': velocity_m_per_s})
+        self._fresh('position', now_s)
+        self.position_m, self.velocity_m_per_s = float(position_m), float(velocity_m_per_s)
+        p = self.p
+        if position_m > p['position_max_m']:
+            return self._trip('position_max', now_s, {'position_m': position_m, 'max_m': p['position_max_m']})
+        if position_m < p['position_min_m']:
+            return self._trip('position_min', now_s, {'position_m': position_m, 'min_m': p['position_min_m']})
+        if abs(velocity_m_per_s) > p['velocity_limit_m_per_s']:
+            return self._trip('velocity_limit', now_s, {'velocity_m_per_s': velocity_m_per_s,
+                                                        'limit_m_per_s': p['velocity_limit_m_per_s']})
+        return None
+
+    def on_command(self, voltage_v: float, now_s: float) -> Trip | None:
+        """A voltage command [V]: non-finite values are counted and ignored (the guards clamp the rest)."""
+        self._seen(now_s)
+        self.counters['command_samples'] += 1
+        if not _finite(voltage_v):
+            return self._nonfinite('command', now_s, {'voltage_v': voltage_v})
+        self._fresh('command', now_s)
+        self.voltage_v = float(voltage_v)
+        if abs(voltage_v) > self.p['voltage_limit_v']:
+            self.counters['commands_over_limit'] += 1
+        return None
+
+    def check(self, now_s: float) -> Trip | None:
+        """The watchdogs at ``now_s``: a stream without a finite sample for longer than its timeout trips."""
+        self._seen(now_s)
+        if self.tripped is not None:
+            return None
+        stale = self._stale(now_s)
+        if not stale:
+            return None
+        stream, age = next(iter(stale.items()))
+        return self._trip(f'{stream}_stale', now_s, {'age_s': age, 'timeout_s': self._timeout(stream)})
+
+    def estop(self, now_s: float) -> Trip:
+        """Trip at once (the e-stop service): the guards retract, then hold 0 V. Returns the latched trip."""
+        self._seen(now_s)
+        if self.tripped is not None and self.tripped.reason == 'estop':
+            return self.tripped
+        # An e-stop overrides an earlier, non-retracting trip: the drivers must see 'estop'.
+        return self._trip('estop', now_s, {}, override=True)
+
+    def reset(self, now_s: float) -> tuple[bool, str]:
+        """Clear the latched trip unless a cause persists; returns (accepted, why)."""
+        self._seen(now_s)
+        if self.tripped is None:
+            return True, 'not tripped'
+        causes = self.persisting(now_s)
+        if causes:
+            self.counters['resets_refused'] += 1
+            return False, f'reset refused ({self.tripped.reason} latched): ' + '; '.join(causes)
+        cleared = self.tripped
+        self.tripped = None
+        self._nonfinite_since_reset = dict.fromkeys(STREAMS, 0)
+        self.counters['resets'] += 1
+        return True, f'reset: {cleared.reason} cleared'
+
+    def persisting(self, now_s: float) -> list[str]:
+        """The trip causes that hold at ``now_s`` (what a reset would be refused for), as sentences."""
+        p, out = self.p, []
+        for stream, age in self._stale(now_s).items():
+            out.append(f'{stream} stream stale ({age:.4g} s > {self._timeout(stream):g} s)')
+        for stream in STREAMS:
+            if not self._last_finite[stream]:
+                out.append(f'the last {stream} sample was not finite')
+        if self.force_n is not None:
+            if self.force_n > p['force_limit_n']:
+                out.append(f'force {self.force_n:.4g} N still above the limit {p["force_limit_n"]:g} N')
+            elif self.force_n < p['force_min_n']:
+                out.append(f'force {self.force_n:.4g} N still below {p["force_min_n"]:g} N (tare the sensor)')
+        if self.position_m is not None:
+            if self.position_m > p['position_max_m']:
+                out.append(f'position {self.position_m:.6g} m still beyond position_max_m {p["position_max_m"]:g} m')
+            elif self.position_m < p['position_min_m']:
+                out.append(f'position {self.position_m:.6g} m still below position_min_m {p["position_min_m"]:g} m')
+        if self.velocity_m_per_s is not None and abs(self.velocity_m_per_s) > p['velocity_limit_m_per_s']:
+            out.append(f'velocity {self.velocity_m_per_s:.4g} m/s still over {p["velocity_limit_m_per_s"]:g} m/s')
+        return out
+
+    # -- internals ---------------------------------------------------------------------------------
+    def _seen(self, now_s: float) -> None:
+        if self._start_s is None:
+            self._start_s = now_s
+
+    def _fresh(self, stream: str, now_s: float) -> None:
+        self._last_s[stream] = now_s
+        self._last_finite[stream] = True
+
+    def _timeout(self, stream: str) -> float:
+        key = {'force': 'force_timeout_s', 'position': 'position_timeout_s', 'command': 'command_trip_timeout_s'}
+        return self.p[key[stream]]
+
+    def _stale(self, now_s: float) -> dict[str, float]:
+        out = {}
+        for stream in STREAMS:
+            last = self._last_s[stream]
+            if last is None:
+                if self.p['arm_on_first_sample'] or self._start_s is None:
+                    continue             # not armed: no finite sample of this stream yet
+                last = self._start_s
+            age = now_s - last
+            if age > self._timeout(stream) + TIME_EPS_S:
+                out[stream] = age
+        return out
+
+    def _nonfinite(self, stream: str, now_s: float, values: dict[str, float]) -> Trip | None:
+        self.counters[f'nonfinite_{stream}'] += 1
+        self._last_finite[stream] = False
+        self._nonfinite_since_reset[stream] += 1
+        n = self._nonfinite_since_reset[stream]
+        if n > self.p['nonfinite_limit']:
+            return self._trip(f'nonfinite_{stream}', now_s, {**values, 'count': float(n),
+                                                             'limit': float(self.p['nonfinite_limit'])})
+        return None
+
+    def _trip(self, reason: str, now_s: float, values: dict[str, float], override: bool = False) -> Trip | None:
+        if self.tripped is not None and not override:
+            return None
+        self.tripped = Trip(reason, float(now_s), {k: float(v) for k, v in values.items()})
+        self.counters['trips'] += 1
+        return self.tripped
+
+
+class CommandGuard:
+    """The driver's own enforcement between the command topic and the actuator.
+
+    Call :meth:`command` for every command that arrives and :meth:`output` once
+    per actuator sample for the voltage to apply. Each sample, in order:
+
+    1. a finite force over ``force_limit_n`` trips (force_limit, retract);
+    2. tripped: retract (``-retract_voltage_v``) after a force-limit, position-max
+       or e-stop trip until the stage is ``retract_distance_m`` behind its
+       position at the trip, or ``position_min_m`` is reached, or
+       ``retract_timeout_s`` has passed; 0 V otherwise and afterwards. The retract
+       coasts (0 V) for a sample whenever it is faster than the velocity limit;
+    3. no finite command within ``command_timeout_s``: 0 V (not latched);
+    4. the command clamped to +-``voltage_limit_v``;
+    5. 0 V instead of pushing further beyond ``position_max_m`` (or driving back
+       beyond ``position_min_m``), or of driving faster in the direction the stage
+       already moves over ``velocity_limit_m_per_s``.
+
+    Non-finite commands, positions or forces are ignored and counted; more than
+    ``nonfinite_limit`` of one kind since the last reset trip (0 V).
+
+    Args:
+        params: safety parameters (a resolved :data:`SAFETY_SCHEMA` dict; missing keys take the defaults).
+    """
+
+    def __init__(self, params: Mapping[str, Any] | None = None) -> None:
+        self.p = resolve(params)
+        self.tripped: Trip | None = None
+        self.counters: dict[str, int] = {f'nonfinite_{s}': 0 for s in STREAMS}
+        self.counters.update(commands=0, outputs=0, stale_outputs=0, clamped=0, position_blocked=0,
+                             velocity_blocked=0, retract_outputs=0, trips=0)
+        self._nonfinite_since_reset = dict.fromkeys(STREAMS, 0)
+        self._u = 0.0
+        self._u_s: float | None = None
+        self._retracting = False
+        self._retract_from_m: float | None = None
+        self._retract_start_s = 0.0
+        self.retract_end: str | None = None
+        """Why the last retract ended: 'distance', 'position_min', 'timeout'; None while it runs or none ran."""
+
+    def command(self, voltage_v: float, now_s: float) -> None:
+        """A fresh command [V] arrived at ``now_s``: NaN/inf is ignored and counted (over the limit: trip)."""
+        self.counters['commands'] += 1
+        if not _finite(voltage_v):
+            self._nonfinite('command', now_s, None, {'voltage_v': voltage_v})
+            return
+        self._u, self._u_s = float(voltage_v), now_s
+
+    def output(self, now_s: float, position_m: float | None, velocity_m_per_s: float | None = None,
+               force_n: float | None = None) -> float:
+        """The voltage to apply at ``now_s`` [V], given what the driver knows now (None: not known)."""
+        self.counters['outputs'] += 1
+        p = self.p
+        if position_m is not None and not _finite(position_m):
+            self._nonfinite('position', now_s, None, {'position_m': position_m})
+            position_m = None
+        if velocity_m_per_s is not None and not _finite(velocity_m_per_s):
+            self._nonfinite('position', now_s, position_m, {'velocity_m_per_s': velocity_m_per_s})
+            velocity_m_per_s = None
+        if force_n is not None:
+            if not _finite(force_n):
+                self._nonfinite('force', now_s, position_m, {'force_n': force_n})
+            elif force_n > p['force_limit_n']:
+                self.trip('force_limit', now_s, position_m, {'force_n': force_n, 'limit_n': p['force_limit_n']})
+        if self.tripped is not None:
+            return self._retract(now_s, position_m, velocity_m_per_s)
+        if self._u_s is None or now_s - self._u_s > p['command_timeout_s'] + TIME_EPS_S:
+            self.counters['stale_outputs'] += 1
+            return 0.0
+        lim = p['voltage_limit_v']
+        u = min(max(self._u, -lim), lim)
+        if u != self._u:
+            self.counters['clamped'] += 1
+        if position_m is not None and ((position_m >= p['position_max_m'] and u > 0.0)
+                                       or (position_m <= p['position_min_m'] and u < 0.0)):
+            self.counters['position_blocked'] += 1
+            return 0.0
+        if velocity_m_per_s is not None and abs(velocity_m_per_s) > p['velocity_limit_m_per_s'] \
+                and u * velocity_m_per_s > 0.0:
+            self.counters['velocity_blocked'] += 1
+            return 0.0
+        return u
+
+    def trip(self, reason: str, now_s: float, position_m: float | None, values: Mapping[str, float] | None = None) \
+            -> None:
+        """Trip now (the supervisor's safety/tripped, an e-stop, or the guard itself).
+
+        The first trip stays latched in :attr:`tripped`. A later retracting trip
+        (force limit, position max, e-stop) still starts a retract if none has run
+        since the first trip: a watchdog trip that holds 0 V is escalated when the
+        force limit is then exceeded.
+
+        Args:
+            reason: one of :data:`REASONS` (an unknown reason trips and holds 0 V).
+            now_s: the caller's clock.
+            position_m: the stage position now, the retract's reference (None: taken at the next
+                :meth:`output` that knows it).
+        """
+        trip = Trip(reason, float(now_s), {k: float(v) for k, v in (values or {}).items()})
+        if self.tripped is None:
+            self.tripped = trip
+            self.counters['trips'] += 1
+        if trip.retracts and not self._retracting and self.retract_end is None:
+            self._retracting = True
+            self._retract_start_s = now_s
+            self._retract_from_m = position_m if position_m is not None and _finite(position_m) else None
+
+    def reset(self) -> None:
+        """Clear the trip (the supervisor was reset): commands pass again once a fresh one arrives."""
+        self.tripped = None
+        self._retracting = False
+        self._retract_from_m = None
+        self.retract_end = None
+        self._nonfinite_since_reset = dict.fromkeys(STREAMS, 0)
+        self._u, self._u_s = 0.0, None          # a command from before the trip is never applied
+
+    @property
+    def retracting(self) -> bool:
+        """A retract is under way."""
+        return self._retracting
+
+    # -- internals ---------------------------------------------------------------------------------
+    def _retract(self, now_s: float, position_m: float | None, velocity_m_per_s: float | None) -> float:
+        if not self._retracting:
+            return 0.0
+        p = self.p
+        if position_m is not None and self._retract_from_m is None:
+            self._retract_from_m = position_m
+        end = None
+        if now_s - self._retract_start_s >= p['retract_timeout_s'] - TIME_EPS_S:
+            end = 'timeout'
+        elif position_m is not None and position_m <= p['position_min_m']:
+            end = 'position_min'
+        elif position_m is not None and position_m <= self._retract_from_m - p['retract_distance_m']:
+            end = 'distance'
+        if end is not None:
+            self._retracting = False
+            self.retract_end = end
+            return 0.0
+        if velocity_m_per_s is not None and -velocity_m_per_s > p['velocity_limit_m_per_s']:
+            self.counters['velocity_blocked'] += 1
+            return 0.0                          # already retracting faster than the limit: coast
+        self.counters['retract_outputs'] += 1
+        return -p['retract_voltage_v']
+
+    def _nonfinite(self, stream: str, now_s: float, position_m: float | None, values: dict[str, float]) -> None:
+        self.counters[f'nonfinite_{stream}'] += 1
+        self._nonfinite_since_reset[stream] += 1
+        n = self._nonfinite_since_reset[stream]
+        if n > self.p['nonfinite_limit']:
+            self.trip(f'nonfinite_{stream}', now_s, position_m,
+                      {**values, 'count': float(n), 'limit': float(self.p['nonfinite_limit'])})

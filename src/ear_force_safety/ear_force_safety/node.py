@@ -1,0 +1,145 @@
+"""safety_supervisor: the graph's safety supervisor, a thin node around :class:`ear_force_safety.core.Supervisor`.
+
+Subscribes ``force/wrench``, ``stage/joint_states`` and ``stage/command``;
+runs the watchdogs on a timer every ``check_period_s`` of the node clock (sim
+time with ``use_sim_time`` in lockstep, where the timer fires as /clock
+advances; the wall clock in real time, where the supervisor's own times come
+from the monotonic clock). A trip is logged as an error and published latched
+on ``safety/tripped`` (Bool, false at start) and ``safety/status``
+(DiagnosticStatus: reason and values). Services: ``safety/reset`` (refused
+while the cause persists) and ``safety/estop`` (std_srvs/Trigger).
+
+Parameters: every key of :data:`ear_force_safety.core.SAFETY_SCHEMA` and
+``check_period_s``, read-only (config/safety.yaml). What is enforced where:
+docs/safety.md.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+
+from ear_force_common import interfaces as itf
+from ear_force_common.ros import Diagnostics, declare_schema, guarded, qos, read_schema, run_nodes
+
+from .core import NODE_SCHEMA, SAFETY_SCHEMA, Supervisor, Trip, resolve
+
+
+def status_message(trip: Trip | None, message: str, hardware_id: str = 'safety_supervisor') -> DiagnosticStatus:
+    """The latched safety/status: level ERROR with the trip's reason, time and values, or OK."""
+    if trip is None:
+        return DiagnosticStatus(level=DiagnosticStatus.OK, name='safety', message=message, hardware_id=hardware_id,
+                                values=[KeyValue(key='reason', value='')])
+    values = [KeyValue(key='reason', value=trip.reason), KeyValue(key='time_s', value=f'{trip.time_s:.9g}')]
+    values += [KeyValue(key=k, value=f'{v:.9g}') for k, v in trip.values.items()]
+    return DiagnosticStatus(level=DiagnosticStatus.ERROR, name='safety', message=message, hardware_id=hardware_id,
+                            values=values)
+
+
+class SafetySupervisorNode(Node):
+    """Watches force, encoder and command; latches and publishes trips; reset and e-stop services."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('safety_supervisor', **kwargs)
+        declare_schema(self, SAFETY_SCHEMA)
+        declare_schema(self, NODE_SCHEMA)
+        self.params = resolve(read_schema(self, SAFETY_SCHEMA))
+        self.check_period_s = read_schema(self, NODE_SCHEMA)['check_period_s']
+        self.sim_time = bool(self.get_parameter('use_sim_time').value)
+        self.sup = Supervisor(self.params)
+
+        self.pub_tripped = self.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
+        self.pub_status = self.create_publisher(DiagnosticStatus, itf.SAFETY_STATUS.name, qos(itf.SAFETY_STATUS))
+        self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.on_force), qos(itf.WRENCH))
+        self.create_subscription(JointState, itf.JOINT_STATES.name, guarded(self, self.on_joint),
+                                 qos(itf.JOINT_STATES))
+        self.create_subscription(JointState, itf.COMMAND.name, guarded(self, self.on_command), qos(itf.COMMAND))
+        self.create_service(Trigger, itf.SRV_SAFETY_RESET, guarded(self, self.on_reset))
+        self.create_service(Trigger, itf.SRV_SAFETY_ESTOP, guarded(self, self.on_estop))
+        self.create_timer(self.check_period_s, guarded(self, self.on_check))
+        self.diag = Diagnostics(self, hardware_id='safety_supervisor')
+        self.create_timer(1.0, guarded(self, self.report))
+        self.publish_state('ok: not tripped')
+        p = self.params
+        self.get_logger().info(
+            f'force limit {p["force_limit_n"]:g} N, voltage limit {p["voltage_limit_v"]:g} V, position '
+            f'[{p["position_min_m"]:g}, {p["position_max_m"]:g}] m, velocity {p["velocity_limit_m_per_s"]:g} m/s, '
+            f'timeouts force {p["force_timeout_s"]:g} s / command {p["command_trip_timeout_s"]:g} s, checks every '
+            f'{self.check_period_s:g} s on {"sim" if self.sim_time else "monotonic"} time')
+
+    def now_s(self) -> float:
+        """The supervisor's clock: sim time with use_sim_time, else the monotonic clock [s]."""
+        if self.sim_time:
+            return self.get_clock().now().nanoseconds * 1e-9
+        return time.monotonic()
+
+    # -- inputs -------------------------------------------------------------------------------------
+    def on_force(self, msg: WrenchStamped) -> None:
+        self.on_trip(self.sup.on_force(msg.wrench.force.z, self.now_s()))
+
+    def on_joint(self, msg: JointState) -> None:
+        x = msg.position[0] if msg.position else math.nan      # an empty sample counts as non-finite
+        v = msg.velocity[0] if msg.velocity else 0.0           # no velocity channel: not checked
+        self.on_trip(self.sup.on_position(x, v, self.now_s()))
+
+    def on_command(self, msg: JointState) -> None:
+        self.on_trip(self.sup.on_command(msg.position[0] if msg.position else math.nan, self.now_s()))
+
+    def on_check(self) -> None:
+        self.on_trip(self.sup.check(self.now_s()))
+
+    # -- trips --------------------------------------------------------------------------------------
+    def on_trip(self, trip: Trip | None) -> None:
+        """A new trip: log it as an error and publish it (latched)."""
+        if trip is None:
+            return
+        self.get_logger().error(f'SAFETY TRIP {trip.describe()}: 0 V, controller off'
+                                + (', retract' if trip.retracts else ''))
+        self.publish_state(f'tripped: {trip.describe()}')
+
+    def publish_state(self, message: str) -> None:
+        """Publish safety/tripped and safety/status from the supervisor's state."""
+        self.pub_tripped.publish(Bool(data=self.sup.tripped is not None))
+        self.pub_status.publish(status_message(self.sup.tripped, message))
+
+    def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        was = self.sup.tripped
+        response.success, response.message = self.sup.reset(self.now_s())
+        if was is not None and response.success:
+            self.get_logger().warning(response.message)
+            self.publish_state(response.message)
+        elif not response.success:
+            self.get_logger().warning(response.message)
+        return response
+
+    def on_estop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        already = self.sup.tripped is not None and self.sup.tripped.reason == 'estop'
+        trip = self.sup.estop(self.now_s())
+        if not already:
+            self.on_trip(trip)
+        response.success, response.message = True, f'e-stop: {trip.describe()}'
+        return response
+
+    def report(self) -> None:
+        trip = self.sup.tripped
+        level = DiagnosticStatus.OK if trip is None else DiagnosticStatus.ERROR
+        values: dict[str, Any] = {'tripped': trip is not None, 'reason': trip.reason if trip else ''}
+        values.update(self.sup.counters)
+        self.diag.publish(level, 'ok' if trip is None else f'tripped: {trip.describe()}', values)
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run ear_force_safety safety_supervisor``."""
+    return run_nodes([SafetySupervisorNode], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

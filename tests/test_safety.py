@@ -1,0 +1,546 @@
+"""The safety layer: the supervisor's trips, the drivers' command guard, its defaults, and the node over DDS."""
+
+from __future__ import annotations
+
+import math
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ear_force_common.params import ParamError, load_ros_params
+from ear_force_safety.core import (
+    NODE_SCHEMA,
+    REASONS,
+    RETRACT_REASONS,
+    SAFETY_SCHEMA,
+    CommandGuard,
+    Supervisor,
+    Trip,
+    resolve,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULTS = SAFETY_SCHEMA.defaults()
+TS = 0.001                                   # the graph's 1 kHz sample time
+RUPTURE_MAX_N = 0.443                        # highest measured human eardrum breaking load (the paper's [41])
+
+
+# -- schema and config ---------------------------------------------------------------------------------
+
+def test_schema_has_the_api_keys_with_units_ranges_and_descriptions() -> None:
+    required = {'force_limit_n', 'force_timeout_s', 'command_timeout_s', 'voltage_limit_v', 'position_min_m',
+                'position_max_m', 'velocity_limit_m_per_s', 'nonfinite_limit', 'retract_distance_m',
+                'retract_voltage_v', 'retract_timeout_s'}
+    assert required <= set(SAFETY_SCHEMA.names())
+    for spec in (*SAFETY_SCHEMA.specs, *NODE_SCHEMA.specs):
+        assert spec.unit and len(spec.description) > 30, spec.name
+        assert not spec.live, f'{spec.name}: a safety limit must not change while the loop runs'
+        spec.check(spec.default)              # every default inside its own range
+    assert resolve(None) == DEFAULTS
+    assert RETRACT_REASONS <= set(REASONS)
+
+
+def test_config_file_equals_the_schema_defaults() -> None:
+    """config/safety.yaml is a real ROS 2 parameter file holding exactly the schema's defaults."""
+    loaded = load_ros_params(ROOT / 'config' / 'safety.yaml', 'safety_supervisor')
+    expected = {**DEFAULTS, **NODE_SCHEMA.defaults()}
+    assert set(loaded) == set(expected)
+    for name, value in expected.items():
+        assert loaded[name] == value and type(loaded[name]) is type(value), name
+
+
+@pytest.mark.parametrize(('overrides', 'match'), [
+    ({'force_limit_n': 0.0}, r'force_limit_n = 0 is outside \(0, 1\]'),
+    ({'voltage_limit_v': 12.0}, r'voltage_limit_v = 12 is outside \(0, 10\]'),
+    ({'position_min_m': 0.001, 'position_max_m': 0.001}, 'position_min_m = 0.001 m must be below position_max_m'),
+    ({'nonfinite_limit': 2.5}, 'whole number'),
+])
+def test_bad_parameters_are_refused_with_the_reason(overrides: dict, match: str) -> None:
+    for cls in (Supervisor, CommandGuard):
+        with pytest.raises(ParamError, match=match):
+            cls(overrides)
+
+
+def test_defaults_let_the_papers_experiments_run(plant_params) -> None:
+    """Every law on the S-curve and the 1 Hz sine (the fastest profile): no trip, no clamp, no block."""
+    from force_analysis.runner import run_one
+    from trajectory_server.profiles import make_profile
+
+    worst = {'force_n': 0.0, 'voltage_v': 0.0, 'velocity_m_per_s': 0.0}
+    for law in ('pi', 'mb_itsmfc', 'mf_itsmfc', 'aitsmfc'):
+        for profile in ({'profile': 'scurve'}, {'profile': 'sine', 'sine.frequency_hz': 1.0}):
+            run = run_one(law, make_profile({**profile, 'scurve.duration_s': 3.0, 'sine.duration_s': 3.0}),
+                          plant_params, seed=1)
+            sup, guard = Supervisor(DEFAULTS), CommandGuard(DEFAULTS)
+            x, f, u = run.position_m, run.measured_force_n, run.command_v
+            v = np.concatenate([[0.0], np.diff(x) / TS])
+            for k, t in enumerate(run.t_s):
+                t = float(t)
+                assert sup.on_force(float(f[k]), t) is None
+                assert sup.on_position(float(x[k]), float(v[k]), t) is None
+                guard.command(float(u[k]), t)
+                assert guard.output(t, float(x[k]), float(v[k]), float(f[k])) == float(u[k])
+                assert sup.on_command(float(u[k]), t) is None
+                assert sup.check(t + 0.5 * TS) is None
+            assert sup.tripped is None and guard.tripped is None, (law, profile)
+            assert guard.counters['clamped'] == guard.counters['position_blocked'] == 0
+            assert guard.counters['velocity_blocked'] == guard.counters['stale_outputs'] == 0
+            worst = {'force_n': max(worst['force_n'], float(f.max())),
+                     'voltage_v': max(worst['voltage_v'], float(np.abs(u).max())),
+                     'velocity_m_per_s': max(worst['velocity_m_per_s'], float(np.abs(v).max()))}
+    # The margins docs/safety.md quotes: the limits sit well above what the laws do.
+    assert worst['force_n'] < 0.21 < 0.30 == DEFAULTS['force_limit_n']
+    assert worst['voltage_v'] < 0.6 and worst['velocity_m_per_s'] < 0.0075
+
+
+# -- the supervisor --------------------------------------------------------------------------------------
+
+def feed_force(sup: Supervisor, values: list[float], t0: float = 0.0) -> list[Trip | None]:
+    return [sup.on_force(f, t0 + k * TS) for k, f in enumerate(values)]
+
+
+def test_force_limit_trips_on_the_first_sample_over_it_and_latches() -> None:
+    sup = Supervisor(DEFAULTS)
+    trips = feed_force(sup, [0.1, 0.2, 0.29, 0.30, 0.34, 0.1])
+    assert trips[:4] == [None] * 4                        # 0.30 N is the limit itself: not above it
+    trip = trips[4]
+    assert trip == Trip('force_limit', 4 * TS, {'force_n': 0.34, 'limit_n': 0.30}) and trip.retracts
+    assert trips[5] is None and sup.tripped is trip       # latched: back below the limit does not clear it
+    assert sup.check(1.0) is None and sup.tripped is trip  # a later watchdog does not replace the first cause
+    assert sup.counters['trips'] == 1 and sup.counters['force_samples'] == 6
+
+
+def test_reset_is_refused_while_the_force_is_over_the_limit_and_accepted_after() -> None:
+    sup = Supervisor(DEFAULTS)
+    feed_force(sup, [0.1, 0.35])
+    ok, why = sup.reset(0.002)
+    assert not ok and 'force 0.35 N still above the limit 0.3 N' in why and 'force_limit latched' in why
+    assert sup.tripped is not None and sup.counters['resets_refused'] == 1
+    sup.on_force(0.12, 0.003)
+    assert sup.reset(0.004) == (True, 'reset: force_limit cleared')
+    assert sup.tripped is None and sup.counters['resets'] == 1
+    assert sup.reset(0.005) == (True, 'not tripped')
+
+
+def test_negative_force_trips_untared_sensor() -> None:
+    sup = Supervisor(DEFAULTS)
+    trip = sup.on_force(-0.2, 0.0)
+    assert trip is not None and trip.reason == 'force_low' and not trip.retracts
+    ok, why = sup.reset(0.001)
+    assert not ok and 'tare the sensor' in why
+
+
+def test_stale_force_trips_after_its_timeout_only_once_armed() -> None:
+    sup = Supervisor(DEFAULTS)
+    assert sup.check(10.0) is None                        # no force sample yet: not armed, no trip
+    sup.on_force(0.1, 10.0)
+    assert sup.check(10.0 + 0.0199) is None
+    trip = sup.check(10.0 + 0.0201)
+    assert trip is not None and trip.reason == 'force_stale'
+    assert trip.values['age_s'] == pytest.approx(0.0201) and trip.values['timeout_s'] == 0.02
+    ok, why = sup.reset(10.03)
+    assert not ok and 'force stream stale' in why         # the stream is still stale
+    sup.on_force(0.1, 10.031)
+    assert sup.reset(10.031)[0]
+    sup.on_force(0.1, 1.0)                                # lockstep times are exact multiples of 1 ms:
+    assert sup.check(1.020) is None                       # 1.020 - 1.000 > 0.020 in floats is not a trip,
+    assert sup.check(1.021).reason == 'force_stale'       # the next sample is
+
+
+def test_watchdogs_armed_from_the_start_when_configured() -> None:
+    sup = Supervisor({**DEFAULTS, 'arm_on_first_sample': False})
+    assert sup.check(5.0) is None                         # the first call starts the clock
+    sup.on_force(0.0, 5.001)
+    sup.on_position(0.0, 0.0, 5.001)
+    trip = sup.check(5.0 + 0.0201)
+    assert trip is not None and trip.reason == 'command_stale'   # no command ever came
+
+
+def test_stale_command_and_position_trip_the_supervisor() -> None:
+    for feed, reason, timeout in ((lambda s, t: s.on_command(0.1, t), 'command_stale', 'command_trip_timeout_s'),
+                                  (lambda s, t: s.on_position(0.0, 0.0, t), 'position_stale', 'position_timeout_s')):
+        sup = Supervisor({**DEFAULTS, timeout: 0.05})
+        feed(sup, 0.0)
+        assert sup.check(0.05) is None
+        trip = sup.check(0.0501)
+        assert trip is not None and trip.reason == reason
+
+
+def test_nonfinite_values_are_ignored_counted_and_trip_over_the_limit() -> None:
+    sup = Supervisor(DEFAULTS)
+    sup.on_force(0.1, 0.0)
+    for k in range(1, 6):                                 # nonfinite_limit = 5 are tolerated ...
+        assert sup.on_force(math.nan if k % 2 else math.inf, k * TS) is None
+    assert sup.counters['nonfinite_force'] == 5 and sup.tripped is None and sup.force_n == 0.1
+    sup.on_force(0.1, 0.006)
+    trip = sup.on_force(-math.inf, 0.007)                 # ... the sixth since the last reset trips
+    assert trip is not None and trip.reason == 'nonfinite_force' and trip.values['count'] == 6
+    ok, why = sup.reset(0.008)
+    assert not ok and 'the last force sample was not finite' in why
+    sup.on_force(0.1, 0.009)
+    assert sup.reset(0.009)[0]
+    assert sup.on_force(math.nan, 0.010) is None          # the count starts again after a reset
+    assert sup.counters['nonfinite_force'] == 7           # the counter is the total
+
+
+def test_nonfinite_samples_do_not_feed_the_watchdog() -> None:
+    sup = Supervisor({**DEFAULTS, 'nonfinite_limit': 1000})
+    sup.on_command(0.0, 0.0)
+    for k in range(1, 30):
+        sup.on_command(math.nan, k * TS)
+        sup.on_force(0.1, k * TS)
+        sup.on_position(0.0, 0.0, k * TS)
+        trip = sup.check(k * TS)
+        if trip is not None:
+            break
+    assert trip is not None and trip.reason == 'command_stale' and k == 21
+
+
+@pytest.mark.parametrize(('x', 'v', 'reason'), [
+    (0.00091, 0.0, 'position_max'), (-0.0051, 0.0, 'position_min'), (0.0005, 0.0101, 'velocity_limit'),
+    (0.0005, -0.0101, 'velocity_limit'), (0.0009, 0.01, None), (-0.005, -0.01, None),
+])
+def test_position_and_velocity_limits(x: float, v: float, reason: str | None) -> None:
+    sup = Supervisor(DEFAULTS)
+    trip = sup.on_position(x, v, 0.0)
+    if reason is None:                                    # the limits themselves are allowed
+        assert trip is None and sup.reset(0.001) == (True, 'not tripped')
+        return
+    assert trip is not None and trip.reason == reason and trip.retracts == (reason == 'position_max')
+    ok, why = sup.reset(0.001)
+    assert not ok and 'still' in why
+    sup.on_position(0.0, 0.0, 0.002)
+    assert sup.reset(0.002)[0]
+
+
+def test_nonfinite_encoder_velocity_counts_as_a_nonfinite_position_sample() -> None:
+    sup = Supervisor({**DEFAULTS, 'nonfinite_limit': 0})
+    trip = sup.on_position(0.0, math.nan, 0.0)
+    assert trip is not None and trip.reason == 'nonfinite_position' and sup.counters['nonfinite_position'] == 1
+
+
+def test_estop_trips_at_once_overrides_a_watchdog_trip_and_resets() -> None:
+    sup = Supervisor(DEFAULTS)
+    sup.on_force(0.1, 0.0)
+    assert sup.check(0.03).reason == 'force_stale'
+    trip = sup.estop(0.031)
+    assert trip.reason == 'estop' and trip.retracts and sup.tripped is trip
+    assert sup.estop(0.032) is trip                       # a second press keeps the first e-stop
+    sup.on_force(0.1, 0.033)
+    assert sup.reset(0.033) == (True, 'reset: estop cleared')
+    assert sup.counters['trips'] == 2
+
+
+# -- the command guard ------------------------------------------------------------------------------------
+
+def test_guard_clamps_to_the_soft_voltage_limit() -> None:
+    g = CommandGuard(DEFAULTS)
+    for u, expected in ((7.0, 5.0), (-12.0, -5.0), (3.5, 3.5), (-1.6, -1.6)):   # the paper's -1.6..+3.5 V pass
+        g.command(u, 0.0)
+        assert g.output(0.0, 0.0) == expected
+    assert g.counters['clamped'] == 2
+
+
+def test_guard_command_watchdog_zero_volts_within_the_timeout_plus_one_sample() -> None:
+    g = CommandGuard(DEFAULTS)
+    assert g.output(0.0, 0.0) == 0.0                      # no command yet: 0 V
+    out = []
+    for k in range(40):                                   # a 1 kHz driver; commands stop after sample 9
+        if k < 10:
+            g.command(0.2, k * TS)
+        out.append(g.output(k * TS, 0.0))
+    first_zero = out.index(0.0)
+    assert out[:first_zero] == [0.2] * first_zero and set(out[first_zero:]) == {0.0}
+    delay_s = (first_zero - 9) * TS                       # from the last command to the first 0 V sample
+    assert DEFAULTS['command_timeout_s'] < delay_s <= DEFAULTS['command_timeout_s'] + TS
+    g.command(0.3, 40 * TS)                               # not latched: a fresh command resumes
+    assert g.output(40 * TS, 0.0) == 0.3 and g.tripped is None
+
+
+def test_guard_position_and_velocity_soft_limits_block_only_the_offending_direction() -> None:
+    g = CommandGuard(DEFAULTS)
+    g.command(1.0, 0.0)
+    assert g.output(0.0, 0.0009) == 0.0                   # at position_max: no further push
+    assert g.output(0.0, 0.0008) == 1.0
+    assert g.output(0.0, 0.0005, 0.012) == 0.0            # faster than the limit towards the membrane
+    assert g.output(0.0, 0.0005, -0.012) == 1.0           # braking a fast retreat is allowed
+    g.command(-1.0, 0.0)
+    assert g.output(0.0, 0.0009) == -1.0                  # backing off the limit is allowed
+    assert g.output(0.0, -0.005) == 0.0                   # at position_min: no further retreat
+    assert g.counters['position_blocked'] == 2 and g.counters['velocity_blocked'] == 1
+    assert g.tripped is None                              # soft limits: the supervisor does the tripping
+
+
+def push_into_membrane(plant_params, u_push: float, seed: int = 0, n: int = 1500, **overrides: float) -> dict:
+    """A runaway controller: a constant push into the simulated membrane through the guard at 1 kHz."""
+    from membrane_sim.plant import Plant
+
+    plant, guard = Plant(plant_params, seed=seed), CommandGuard({**DEFAULTS, **overrides})
+    rows, x_prev = [], None
+    for k in range(n):
+        t = k * TS
+        x, f = plant.measure()
+        v = 0.0 if x_prev is None else (x - x_prev) / TS
+        x_prev = x
+        guard.command(u_push, t)
+        u = guard.output(t, x, v, f)
+        rows.append((t, x, f, plant.f_true, u, guard.tripped is not None, guard.retracting))
+        plant.step(u)
+    t, x, f, f_true, u, tripped, retracting = (np.array(c) for c in zip(*rows, strict=True))
+    return {'t': t, 'x': x, 'f': f, 'f_true': f_true, 'u': u, 'tripped': tripped.astype(bool),
+            'retracting': retracting.astype(bool), 'guard': guard}
+
+
+@pytest.mark.parametrize('u_push', [0.2, 1.0, 5.0])
+def test_force_limit_in_the_guard_retracts_the_distance_then_holds_zero(plant_params, u_push: float) -> None:
+    r = push_into_membrane(plant_params, u_push)
+    guard = r['guard']
+    over = np.flatnonzero(r['f'] > DEFAULTS['force_limit_n'])
+    k_trip = int(np.flatnonzero(r['tripped'])[0])
+    assert k_trip == over[0]                              # on the first sample over the limit
+    assert guard.tripped.reason == 'force_limit' and guard.tripped.time_s == pytest.approx(k_trip * TS)
+    assert r['u'][k_trip] == -DEFAULTS['retract_voltage_v']     # the same sample already retracts
+    assert r['f_true'].max() < 0.33 < RUPTURE_MAX_N       # overshoot bounded by the 1-sample delay and v limit
+    end = int(np.flatnonzero(r['tripped'] & ~r['retracting'])[0])
+    assert guard.retract_end == 'distance'
+    x_trip = r['x'][k_trip]
+    assert r['x'][end] <= x_trip - DEFAULTS['retract_distance_m'] < r['x'][end - 1]
+    assert set(r['u'][k_trip:end]) <= {-DEFAULTS['retract_voltage_v'], 0.0}   # retract, or coast when too fast
+    assert (end - k_trip) * TS < 0.2                      # about 0.16 s for 1 mm at 0.5 V in the sim
+    assert np.all(r['u'][end:] == 0.0) and r['f_true'][-1] == 0.0   # then 0 V, off the membrane
+
+
+def test_retract_ends_on_its_timeout_without_a_position_and_at_position_min() -> None:
+    g = CommandGuard(DEFAULTS)
+    g.command(1.0, 0.0)
+    g.trip('estop', 0.0, None)
+    out = [g.output(k * TS, None) for k in range(600)]
+    n = int(DEFAULTS['retract_timeout_s'] / TS)
+    assert out[:n] == [-DEFAULTS['retract_voltage_v']] * n and set(out[n:]) == {0.0}
+    assert g.retract_end == 'timeout' and g.tripped.reason == 'estop'
+    g = CommandGuard(DEFAULTS)
+    g.trip('force_limit', 0.0, -0.0045)
+    assert g.output(0.001, -0.0049) == -0.5 and g.output(0.002, -0.0050) == 0.0
+    assert g.retract_end == 'position_min'
+
+
+def test_guard_nonfinite_commands_are_ignored_then_trip() -> None:
+    g = CommandGuard(DEFAULTS)
+    g.command(0.2, 0.0)
+    for k in range(1, 6):
+        g.command(math.nan, k * 1e-4)
+        assert g.output(k * 1e-4, 0.0) == 0.2              # ignored: the last finite command still holds
+    assert g.counters['nonfinite_command'] == 5 and g.tripped is None
+    g.command(math.inf, 0.0006)
+    assert g.tripped.reason == 'nonfinite_command' and g.output(0.0006, 0.0) == 0.0
+    assert not g.retracting                                # a data fault holds 0 V, no motion
+
+
+def test_guard_external_trips_hold_zero_escalate_to_retract_and_reset() -> None:
+    g = CommandGuard(DEFAULTS)
+    g.command(0.4, 0.0)
+    g.trip('command_stale', 0.0, 0.0005)                   # the supervisor's safety/tripped
+    assert g.output(0.001, 0.0005, 0.0, 0.2) == 0.0 and not g.retracting
+    assert g.output(0.002, 0.0006, 0.0, 0.31) == -0.5      # then the force limit: retract anyway
+    assert g.tripped.reason == 'command_stale' and g.retracting
+    g.reset()
+    assert g.tripped is None and g.output(0.003, 0.0) == 0.0   # the command from before the trip is dropped
+    g.command(0.1, 0.004)
+    assert g.output(0.004, 0.0) == 0.1
+    g.trip('position_max', 0.005, 0.00095)
+    assert g.output(0.005, 0.00095) == -0.5                # beyond position_max: retract too
+
+
+# -- the node over DDS ---------------------------------------------------------------------------------
+
+def _wait(executor, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
+        executor.spin_once(timeout_sec=0.01)
+
+
+def _call(executor, client, what: str):
+    from std_srvs.srv import Trigger
+
+    assert client.wait_for_service(timeout_sec=20.0), f'{what} service not available'
+    future = client.call_async(Trigger.Request())
+    _wait(executor, future.done, 20.0, what)
+    return future.result()
+
+
+@pytest.mark.ros
+def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch) -> None:
+    """The safety_supervisor executable over DDS: force over the limit, late subscriber, reset, e-stop, stale."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from geometry_msgs.msg import WrenchStamped
+    from graph_util import clean_stale_fastdds_shm, ros_env
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Bool
+    from std_srvs.srv import Trigger
+
+    from ear_force_common import interfaces as itf
+    from ear_force_common.ros import qos
+
+    clean_stale_fastdds_shm()
+    env = ros_env()
+    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
+        monkeypatch.setenv(key, env[key])
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'ear_force_safety.node', '--ros-args', '--params-file', 'config/safety.yaml',
+         '-p', 'force_timeout_s:=0.3'], env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
+    executor = SingleThreadedExecutor(context=ctx)
+    try:
+        node = rclpy.create_node('safety_test', context=ctx)
+        executor.add_node(node)
+        tripped: list[bool] = []
+        status: list[DiagnosticStatus] = []
+        node.create_subscription(Bool, itf.SAFETY_TRIPPED.name, lambda m: tripped.append(m.data),
+                                 qos(itf.SAFETY_TRIPPED))
+        node.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, status.append, qos(itf.SAFETY_STATUS))
+        pub = node.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
+        reset = node.create_client(Trigger, itf.SRV_SAFETY_RESET)
+        estop = node.create_client(Trigger, itf.SRV_SAFETY_ESTOP)
+        _wait(executor, lambda: tripped == [False] and pub.get_subscription_count() > 0, 30.0,
+              'the supervisor (safety/tripped false at start, force reader matched)')
+
+        def publish_for(force_n: float, seconds: float, until: Callable[[], bool] = lambda: False) -> None:
+            msg = WrenchStamped()
+            msg.wrench.force.z = force_n
+            deadline = time.monotonic() + seconds
+            while time.monotonic() < deadline and not until():
+                pub.publish(msg)
+                executor.spin_once(timeout_sec=0.005)
+
+        publish_for(0.1, 0.3)
+        assert tripped == [False]
+        t0 = time.monotonic()
+        publish_for(0.4, 5.0, until=lambda: tripped[-1])
+        assert tripped[-1] is True, 'no trip on 0.4 N'
+        latency_s = time.monotonic() - t0
+        _wait(executor, lambda: status[-1].level == DiagnosticStatus.ERROR, 5.0, 'the trip status')
+        values = {kv.key: kv.value for kv in status[-1].values}
+        assert values['reason'] == 'force_limit' and float(values['force_n']) == 0.4
+        assert float(values['limit_n']) == 0.3
+
+        late = rclpy.create_node('safety_late', context=ctx)  # joins after the trip: gets it (latched)
+        executor.add_node(late)
+        late_seen: list[bool] = []
+        late.create_subscription(Bool, itf.SAFETY_TRIPPED.name, lambda m: late_seen.append(m.data),
+                                 qos(itf.SAFETY_TRIPPED))
+        publish_for(0.4, 5.0, until=lambda: bool(late_seen))
+        assert late_seen == [True]
+
+        refused = _call(executor, reset, 'reset')
+        assert not refused.success and 'still above the limit 0.3 N' in refused.message
+        publish_for(0.1, 0.2)
+        accepted = _call(executor, reset, 'reset')
+        assert accepted.success and accepted.message == 'reset: force_limit cleared', accepted.message
+        publish_for(0.1, 5.0, until=lambda: not tripped[-1] and not late_seen[-1])
+        assert tripped[-1] is False and late_seen == [True, False]
+
+        stopped = _call(executor, estop, 'estop')
+        assert stopped.success and stopped.message.startswith('e-stop: estop at')
+        publish_for(0.1, 5.0, until=lambda: tripped[-1])
+        assert tripped[-1] is True
+        _wait(executor, lambda: {kv.key: kv.value for kv in status[-1].values}['reason'] == 'estop', 5.0,
+              'the e-stop status')
+        publish_for(0.1, 0.1)
+        assert _call(executor, reset, 'reset').success
+
+        _wait(executor, lambda: not tripped[-1], 5.0, 'the reset state')
+        t_stop = time.monotonic()                          # the force stream stops: stale after 0.3 s
+        _wait(executor, lambda: tripped[-1], 5.0, 'the stale-force trip')
+        stale_after_s = time.monotonic() - t_stop
+        _wait(executor, lambda: {kv.key: kv.value for kv in status[-1].values}['reason'] == 'force_stale', 5.0,
+              'the stale-force status')
+        assert stale_after_s >= 0.25
+        print(f'force trip seen by a subscriber {latency_s * 1e3:.1f} ms after 0.4 N was first published; '
+              f'stale-force trip after {stale_after_s * 1e3:.0f} ms (timeout 300 ms)')
+    finally:
+        executor.shutdown()
+        rclpy.try_shutdown(context=ctx)
+        proc.send_signal(signal.SIGINT)
+        try:
+            log, _ = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            log, _ = proc.communicate()
+    assert proc.returncode == 0, log
+    assert 'SAFETY TRIP force_limit' in log and 'SAFETY TRIP force_stale' in log and 'reset refused' in log
+
+
+@pytest.mark.ros
+def test_supervisor_watchdog_runs_on_sim_time(monkeypatch) -> None:
+    """Lockstep: with use_sim_time the watchdog counts /clock time; a stopped clock is no trip."""
+    import rclpy
+    from graph_util import ros_env
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+
+    from ear_force_common import interfaces as itf
+    from ear_force_common.ros import qos
+    from ear_force_safety.node import SafetySupervisorNode
+
+    env = ros_env()
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
+    executor = SingleThreadedExecutor(context=ctx)
+    try:
+        sup_node = SafetySupervisorNode(context=ctx, parameter_overrides=[Parameter('use_sim_time', value=True)])
+        clock_node = rclpy.create_node('clock_source', context=ctx)
+        for n in (sup_node, clock_node):
+            executor.add_node(n)
+        pub = clock_node.create_publisher(Clock, itf.CLOCK_TOPIC.name, qos(itf.CLOCK_TOPIC))
+        _wait(executor, lambda: pub.get_subscription_count() > 0, 20.0, "the supervisor's /clock reader")
+
+        def advance_to(ns: int) -> None:
+            msg = Clock()
+            msg.clock.sec, msg.clock.nanosec = divmod(ns, 1_000_000_000)
+            pub.publish(msg)
+            _wait(executor, lambda: sup_node.get_clock().now().nanoseconds == ns, 5.0, f'sim time {ns} ns')
+
+        advance_to(1_000_000_000)
+        sup_node.sup.on_force(0.1, sup_node.now_s())       # the force stream's last sample at t = 1 s
+        t_end = time.monotonic() + 0.3                     # wall time passes, the sim clock stands still
+        while time.monotonic() < t_end:
+            executor.spin_once(timeout_sec=0.01)
+        assert sup_node.sup.tripped is None
+        for k in range(1, 40):                             # then /clock advances 1 ms at a time
+            advance_to(1_000_000_000 + k * 1_000_000)
+            for _ in range(3):
+                executor.spin_once(timeout_sec=0.002)      # the check timer fires on the new sim time
+            if sup_node.sup.tripped is not None:
+                break
+        trip = sup_node.sup.tripped
+        assert trip is not None and trip.reason == 'force_stale'
+        assert k == 21 and trip.time_s == pytest.approx(1.021, abs=1e-12)   # the first sample past 20 ms
+        assert trip.values['age_s'] == pytest.approx(0.021, abs=1e-12)
+        sup_node.destroy_node()
+        clock_node.destroy_node()
+    finally:
+        executor.shutdown()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_no_topic_or_service_string_is_repeated() -> None:
+    """The node takes every name from ear_force_common.interfaces."""
+    source = (ROOT / 'src' / 'ear_force_safety' / 'ear_force_safety' / 'node.py').read_text()
+    for name in ('safety/tripped', 'safety/status', 'safety/reset', 'safety/estop', 'force/wrench',
+                 'stage/joint_states', 'stage/command'):
+        assert f"'{name}'" not in source, name
