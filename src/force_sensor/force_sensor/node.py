@@ -1,0 +1,342 @@
+"""force_sensor: the FS1500NS behind an ADC as a lifecycle node publishing ``force/wrench``.
+
+It publishes what membrane_sim publishes in simulation (WrenchStamped, force.z in N along
+the tool axis, pushing positive, frame_id ``tool``, stamp = sample time), so nothing
+downstream changes. The work is done by :class:`force_sensor.pipeline.ForcePipeline` and a
+backend (:mod:`force_sensor.serial_backend`, :mod:`force_sensor.daq_backend`); this node
+wires them to a lifecycle, a topic, a service and diagnostics.
+
+Lifecycle (``rclpy.lifecycle``):
+
+* **configure**: read the parameters, load the calibration file, open the backend and start
+  reading (a thread); succeed once a valid sample has arrived within
+  ``configure_timeout_s``. Samples are checked and kept for tare, nothing is published.
+* **activate**: publish every sample. **deactivate**: stop publishing (still reading).
+* **cleanup** / **shutdown**: stop reading, close the device.
+* **error**: a fault (stale or frozen signal, overrange, excitation fault, a read error)
+  seen while inactive or active triggers a transition that returns ERROR, so the node
+  goes through ErrorProcessing (device closed) to *unconfigured*. Publishing stops at the
+  faulty sample; diagnostics say ERROR with the reason until the next configure. With
+  ``exit_on_error`` the process then ends with status 1.
+
+``autostart: true`` configures and activates in the constructor (``ros2 run`` and the
+launcher, which have no lifecycle manager); a failure there ends the process with a
+one-line error.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from std_srvs.srv import Trigger
+
+from ear_force_common import interfaces as itf
+from ear_force_common.params import ParamError, find_config
+from ear_force_common.ros import FAILURE, Diagnostics, declare_schema, guarded, qos, read_schema, run_nodes
+
+from .calibration import Calibration, CalibrationError
+from .daq_backend import DaqBackend
+from .pipeline import SCHEMA, ForcePipeline, PipelineConfig
+from .serial_backend import BackendError, SerialBackend
+
+WATCHDOG_PERIOD_S = 0.005
+"""How often the executor checks for a stale signal and latched faults (adds to stale_timeout_s)."""
+
+
+class SensorDiagnostics(Diagnostics):
+    """:class:`ear_force_common.ros.Diagnostics` with the array filled in.
+
+    ``ros.Diagnostics.publish`` builds ``DiagnosticArray(statuses=[...])``; the field is
+    ``status``, and rosidl ignores the unknown keyword, so it publishes empty arrays
+    (reported to the lead; drop this class once ros.py is fixed).
+    """
+
+    def publish(self, level: bytes, message: str, values: dict[str, Any]) -> None:
+        """Publish one status (level: DiagnosticStatus.OK / WARN / ERROR)."""
+        status = DiagnosticStatus(
+            level=level, name=self.node.get_fully_qualified_name(), message=message, hardware_id=self.hardware_id,
+            values=[KeyValue(key=k, value=(f'{v:.6g}' if isinstance(v, float) else str(v))) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.pub.publish(msg)
+
+
+class SensorError(ValueError):
+    """The sensor could not be started (autostart); run_nodes prints it as one line and exits 1."""
+
+
+def resolve_calibration(path: str) -> Path:
+    """An absolute calibration path as is; a relative one under config/ (find_config)."""
+    p = Path(path)
+    return p if p.is_absolute() else find_config(path)
+
+
+def make_backend(p: dict[str, Any], now_ns: Any) -> SerialBackend | DaqBackend:
+    """The backend the resolved parameters ``p`` ask for."""
+    if p['backend'] == 'serial':
+        return SerialBackend(p['serial.port'], p['serial.baudrate'], p['serial.read_timeout_s'], now_ns)
+    return DaqBackend(p['daq.channel'], p['daq.channel_type'], p['daq.min_v'], p['daq.max_v'], p['daq.terminal'],
+                      p['daq.excitation_v'], p['daq.bridge_resistance_ohm'], p['sample_rate_hz'], p['daq.buffer_s'],
+                      now_ns=now_ns)
+
+
+class ForceSensorNode(LifecycleNode):
+    """The FS1500NS driver: backend -> pipeline -> ``force/wrench``."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('force_sensor', **kwargs)
+        declare_schema(self, SCHEMA, read_only=False)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.pub = self.create_lifecycle_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
+        self.diag = SensorDiagnostics(self, hardware_id='force_sensor')
+        self.create_service(Trigger, itf.SRV_TARE, guarded(self, self.on_tare))
+        self.create_timer(WATCHDOG_PERIOD_S, guarded(self, self.watchdog))
+        self.create_timer(1.0, guarded(self, self.report))
+        self.state = 'unconfigured'
+        self.params: dict[str, Any] = {}
+        self.cal: Calibration | None = None
+        self.backend: SerialBackend | DaqBackend | None = None
+        self.pipeline: ForcePipeline | None = None
+        self.thread: threading.Thread | None = None
+        self.stop_reading = threading.Event()
+        self.first_sample = threading.Event()
+        self.active = False
+        self.reader_fault: str | None = None
+        self.fault: str | None = None          # the last fault; kept until the next successful configure
+        self.error_pending = False
+        self.last_error = ''
+        self.last_link: dict[str, Any] = {}
+        self.published = 0
+        self.window = (time.monotonic(), 0, 0, 0)   # (t, samples, losses, published) at the last report
+        msg = WrenchStamped()
+        msg.header.frame_id = itf.TOOL_FRAME
+        self.msg = msg
+        if self.get_parameter('autostart').value:
+            for name, trigger in (('configure', self.trigger_configure), ('activate', self.trigger_activate)):
+                if trigger() != TransitionCallbackReturn.SUCCESS:
+                    self.close()
+                    raise SensorError(f'force_sensor: autostart: {name} failed: {self.last_error or "see the log"}')
+
+    # -- parameters -------------------------------------------------------------------------------
+    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
+        for prm in params:
+            if prm.name not in SCHEMA:
+                continue
+            spec = SCHEMA[prm.name]
+            try:
+                spec.check(prm.value)
+            except ParamError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            if not spec.live and self.state != 'unconfigured':
+                return SetParametersResult(successful=False, reason=(
+                    f'{prm.name} can change only while unconfigured (now {self.state}: cleanup first)'))
+        return SetParametersResult(successful=True)
+
+    # -- lifecycle --------------------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Load calibration, open the backend, start reading; wait for the first valid sample."""
+        try:
+            p = read_schema(self, SCHEMA)
+            cal = Calibration.from_file(resolve_calibration(p['calibration_file']))
+            if p['backend'] == 'daq' and p['daq.channel_type'] == 'bridge' and cal.amplifier_gain != 1.0:
+                raise CalibrationError(f'{cal.source}: amplifier.gain = {cal.amplifier_gain:g}, but a daq bridge '
+                                       'channel measures the bridge directly: it must be 1')
+            backend = make_backend(p, lambda: self.get_clock().now().nanoseconds)
+            pipeline = ForcePipeline(cal, backend.raw_unit, PipelineConfig.from_params(p))
+            backend.open()
+        except (ParamError, CalibrationError, BackendError, ValueError) as exc:
+            return self._fail(f'configure: {exc}')
+        self.params, self.cal, self.backend, self.pipeline = p, cal, backend, pipeline
+        self.reader_fault = None
+        self.error_pending = False
+        self.stop_reading.clear()
+        self.first_sample.clear()
+        self.thread = threading.Thread(target=self._read_loop, name='force_sensor_reader', daemon=True)
+        self.thread.start()
+        if not self.first_sample.wait(p['configure_timeout_s']):
+            counters = backend.counters()
+            reason = self.reader_fault or f'no valid sample within {p["configure_timeout_s"]:g} s ({counters})'
+            self._close_backend()
+            return self._fail(f'configure: {backend.name}: {reason}')
+        self.fault = None
+        self.last_error = ''
+        self.published = 0
+        self.window = (time.monotonic(), 0, 0, 0)
+        self.diag.hardware_id = f'FS1500NS {cal.serial_number}'
+        self.get_logger().info(f'configured: {backend.name}, {cal.summary()}, filter {p["filter.type"]}')
+        if cal.serial_number.upper().startswith('EXAMPLE'):
+            self.get_logger().warning(f'{cal.source} holds example values, not a measured unit: calibrate')
+        self.state = 'inactive'
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Start publishing."""
+        super().on_activate(state)
+        self.active = True
+        self.state = 'active'
+        self.get_logger().info(f'active: publishing {itf.WRENCH.name}')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop publishing (keeps reading); ERROR when called for a fault."""
+        self.active = False
+        super().on_deactivate(state)
+        self.state = 'inactive'
+        return TransitionCallbackReturn.ERROR if self.error_pending else TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop reading and close the device; ERROR when called for a fault."""
+        self._close_backend()
+        self.state = 'unconfigured'
+        return TransitionCallbackReturn.ERROR if self.error_pending else TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop reading and close the device."""
+        self.active = False
+        self._close_backend()
+        self.state = 'finalized'
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """ErrorProcessing: make sure nothing is published and the device is closed; then unconfigured."""
+        self.active = False
+        self._close_backend()
+        self.error_pending = False
+        self.state = 'unconfigured'
+        self.get_logger().error(f'error: {self.fault}; unconfigured (configure to retry)')
+        return TransitionCallbackReturn.SUCCESS
+
+    def _fail(self, reason: str) -> TransitionCallbackReturn:
+        self.last_error = reason
+        self.get_logger().error(reason)
+        return TransitionCallbackReturn.FAILURE
+
+    # -- reading (its own thread) -----------------------------------------------------------------
+    def _read_loop(self) -> None:
+        backend, pipeline, msg = self.backend, self.pipeline, self.msg
+        stamp, force = msg.header.stamp, msg.wrench.force
+        while not self.stop_reading.is_set():
+            try:
+                batch = backend.read()
+            except BackendError as exc:
+                self.reader_fault = str(exc)
+                return
+            if not len(batch):
+                continue
+            out = pipeline.process(batch, time.monotonic_ns())
+            if len(out.force_n):
+                self.first_sample.set()
+                if self.active:
+                    for ns, f in zip(out.stamps_ns.tolist(), out.force_n.tolist(), strict=True):
+                        stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
+                        force.z = f
+                        self.pub.publish(msg)
+                    self.published += len(out.force_n)
+            if out.fault is not None:
+                return               # the watchdog makes the error transition
+
+    def _close_backend(self) -> None:
+        self.stop_reading.set()
+        if self.thread is not None and self.thread is not threading.current_thread():
+            self.thread.join(timeout=1.0)
+        self.thread = None
+        if self.backend is not None:
+            self.last_link = self.backend.counters()
+            try:
+                self.backend.close()
+            except Exception as exc:  # noqa: BLE001 - closing must not fail a transition
+                self.get_logger().warning(f'closing {self.backend.name}: {exc}')
+        self.backend = None
+
+    def close(self) -> None:
+        """Stop reading and close the device (run_nodes calls this before destroying the node)."""
+        self.active = False
+        self._close_backend()
+
+    # -- executor side ----------------------------------------------------------------------------
+    def watchdog(self) -> None:
+        """Stale signal and latched faults -> an error transition."""
+        if self.state not in ('inactive', 'active') or self.pipeline is None:
+            return
+        fault = self.pipeline.check_stale(time.monotonic_ns())
+        if self.reader_fault and fault is None:
+            fault = self.reader_fault
+        if fault is None:
+            return
+        self.active = False           # no further sample goes out, whatever the transition does
+        self.fault = fault
+        self.error_pending = True
+        self.get_logger().error(f'fault: {fault}')
+        self.report()
+        if self.state == 'active':
+            self.trigger_deactivate()
+        else:
+            self.trigger_cleanup()
+        if self.get_parameter('exit_on_error').value:
+            FAILURE.failed = True
+            if FAILURE.future is not None and not FAILURE.future.done():
+                FAILURE.future.set_result(False)
+
+    def on_tare(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """``force_sensor/tare``: zero on the latest samples if at rest and not in contact."""
+        if self.pipeline is None or self.state not in ('inactive', 'active'):
+            response.success, response.message = False, f'refused: not configured (state {self.state})'
+            return response
+        res = self.pipeline.tare(self.get_parameter('tare.samples').value, self.get_parameter('tare.max_std_n').value,
+                                 self.get_parameter('tare.max_contact_n').value)
+        if res.accepted:                  # rclpy: one call site may not log at two severities
+            self.get_logger().info(f'tare {res.message}')
+        else:
+            self.get_logger().warning(f'tare {res.message}')
+        response.success, response.message = res.accepted, res.message
+        return response
+
+    def report(self) -> None:
+        """Diagnostics: level, state, rate, link counters, checks, tare, stamps."""
+        now = time.monotonic()
+        values: dict[str, Any] = {'state': self.state}
+        level, text = DiagnosticStatus.OK, self.state
+        pl, be = self.pipeline, self.backend
+        if pl is not None:
+            link = be.counters() if be is not None else self.last_link
+            losses = int(link.get('lost_samples', 0)) + int(link.get('corrupt_frames', 0))
+            t0, s0, l0, p0 = self.window
+            dt = max(now - t0, 1e-9)
+            d_samples, d_losses = pl.stats.samples - s0, losses - l0
+            self.window = (now, pl.stats.samples, losses, self.published)
+            values.update({
+                'backend': be.name if be is not None else self.params.get('backend'),
+                'sensor': f'{self.cal.serial_number} ({self.cal.date})', 'calibration_file': self.cal.source,
+                'sample_rate_hz': d_samples / dt, 'publish_rate_hz': (self.published - p0) / dt,
+                'samples': pl.stats.samples, 'published': self.published, **link,
+                'overrange_samples': pl.stats.overrange, 'last_force_n': pl.stats.last_force_n,
+                'last_raw': pl.stats.last_raw, 'tare_offset_n': pl.offset_n, 'tares': pl.stats.tares,
+                'tares_refused': pl.stats.tares_refused, 'filter': self.params.get('filter.type'),
+                'stamp_latency_ms': pl.mapper.latency_ns * 1e-6, 'clock_resyncs': pl.mapper.resyncs})
+            if self.state in ('inactive', 'active') and d_losses:
+                frac = d_losses / max(d_samples + d_losses, 1)
+                level = (DiagnosticStatus.ERROR if frac > self.get_parameter('max_loss_fraction').value
+                         else DiagnosticStatus.WARN)
+                text = f'{self.state}: {d_losses} samples lost or corrupt in the last {dt:.1f} s'
+        if self.fault is not None:
+            level, text = DiagnosticStatus.ERROR, f'fault: {self.fault}'
+            values['fault'] = self.fault
+        elif self.state == 'unconfigured' and self.last_error:
+            level, text = DiagnosticStatus.ERROR, self.last_error
+        self.diag.publish(level, text, values)
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run force_sensor force_sensor``."""
+    return run_nodes([ForceSensorNode], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
