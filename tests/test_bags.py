@@ -263,3 +263,28 @@ def test_compare_a_set_with_itself_finds_no_difference(recorded, tmp_path: Path)
     entry = json.loads((tmp_path / 'compare.json').read_text())[0]
     assert entry['law'] == 'mb_itsmfc' and entry['case'] == 'scurve'
     assert entry['e_rms_diff'] == 0.0 and entry['p_value'] == pytest.approx(1.0)
+
+
+def test_analyze_across_runs_gives_table_ii_significance_and_one_html_report(tmp_path: Path) -> None:
+    """Two laws x two repeats of the paper's 0.5 Hz sine: Table II rows, Fig. 9 tests, a self-contained HTML page."""
+    from ear_force_recorder.benchmark import write_synthetic_bag
+
+    for law, noise in (('aitsmfc', 1e-3), ('pi', 3e-3)):
+        for seed in (0, 1):
+            write_synthetic_bag(tmp_path / 'bags' / f'{law}_s{seed}', 10.0, law=law, seed=seed, noise_n=noise)
+    out = tmp_path / 'out'
+    assert analyze.main([str(tmp_path / 'bags'), '--out', str(out)]) == 0
+    table = json.loads((out / 'table_ii.json').read_text())
+    rows = {r['law']: r for r in table['table']}
+    assert set(rows) == {'aitsmfc', 'pi'} and all(r['case'] == 'sine_0.5hz' and r['seeds'] == 2 for r in rows.values())
+    assert rows['aitsmfc']['e_rms_n'] == pytest.approx(1e-3, rel=0.05)     # the noise we put in
+    assert rows['pi']['e_rms_n'] == pytest.approx(3e-3, rel=0.05)
+    assert rows['pi']['paper_e_rms_n'] == 0.0079
+    (sig,) = table['significance']
+    assert sig['law'] == 'pi' and sig['p_per_sample'] < 1e-6 and 'p_across_runs' in sig
+    md = (out / 'analysis.md').read_text()
+    assert 'Table II layout over the recorded runs' in md and 'fig9_error_stats.png' in md
+    page = (out / 'report.html').read_text()
+    assert page.count('data:image/png;base64,') >= 5 and '<table>' in page
+    assert 'src="fig' not in page                        # every figure embedded, none linked
+    assert (out / 'table_ii.csv').is_file() and (out / 'significance.csv').is_file()

@@ -57,8 +57,12 @@ def _column(wrench: bool) -> object:
     return Column('value', lambda m: 0.0, set_z if wrench else set_p0)
 
 
-def write_synthetic_bag(path: Path, seconds: float) -> int:
-    """A lockstep-looking run of ``seconds`` at 1 kHz on six topics; returns the messages written."""
+def write_synthetic_bag(path: Path, seconds: float, law: str = 'aitsmfc', seed: int = 0,
+                        noise_n: float = 1e-3) -> int:
+    """A lockstep-looking run of ``seconds`` at 1 kHz on six topics; returns the messages written.
+
+    The measured force is the 0.5 Hz sine plus white noise of ``noise_n`` rms (``seed``).
+    """
     import struct
 
     from rosbags.typesys import Stores, get_typestore
@@ -94,13 +98,13 @@ def write_synthetic_bag(path: Path, seconds: float) -> int:
     # where position[0] (wrench.force.z) sits in each template, found as the analysis finds it
     value_at = {t: field_offset(bytes(b), templates[t][1], ts, _column(t is itf.WRENCH)) for t, b in raw.items()}
     profile = {'profile': 'sine', 'sine.amplitude_n': 0.2, 'sine.frequency_hz': 0.5, 'sine.duration_s': seconds}
-    meta = {'mode': 'lockstep', 'law': 'aitsmfc', 'profile': profile, 'synthetic': True,
+    meta = {'mode': 'lockstep', 'law': law, 'seed': seed, 'profile': profile, 'synthetic': True,
             'hardware': 'synthetic benchmark bag'}
     n = int(round(seconds * 1000))
     t = np.arange(n) * 1e-3
     fd = 0.1 * (1 - np.cos(2 * np.pi * 0.5 * t))
-    rng = np.random.default_rng(0)
-    fe = fd + rng.normal(0, 1e-3, n)
+    rng = np.random.default_rng(seed)
+    fe = fd + rng.normal(0, noise_n, n)
     written = 0
     status_type = 'std_msgs/msg/String'
     with BagWriter(path, run_metadata=meta) as bag:

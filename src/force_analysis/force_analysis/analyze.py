@@ -7,12 +7,17 @@ Usage::
 For every bag: e_rms, e_max, e_std, e_sem and mean |e| over the paper's window
 (the S-curve after b, sines over the whole run; read from the run metadata the
 recorder stored), beside the paper's numbers where the paper ran that case;
-across bags a table (``analysis.md``, ``analysis.csv``, ``analysis.json``).
+a table of the runs (``analysis.md``, ``analysis.csv``, ``analysis.json``).
+Across the runs of the paper's cases, the paper's Table II layout (ours, mean
+± sd over repeats, beside the paper's), its claim check, the ranking and
+Fig. 9's significance tests (``table_ii.csv``, ``table_ii.json``, and in
+``analysis.md``), with the paper's figures drawn from the bags (Figs. 4-11).
 Figures per bag: force and error, the controller's s, λ̂, m̂, b̂, k̂ (Fig. 5),
-command (Fig. 10), position (Fig. 11), and a timing panel (period histogram,
-sensor-to-command latency). Bad input gives one line naming the file and the
-problem, exit status 2; a bag missing a topic gives what can be computed and
-says what is missing.
+command (Fig. 10), position (Fig. 11), and in real time a timing panel
+(period histogram with the deadline, sensor-to-command latency). Everything
+also goes into one self-contained ``report.html``. Bad input gives one line
+naming the file and the problem, exit status 2; a bag missing a topic gives
+what can be computed and says what is missing.
 """
 
 from __future__ import annotations
@@ -69,7 +74,8 @@ def analyse_run(run: RunData) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     if per is not None and not lockstep:
         per = per[np.isfinite(per)]
         lat = run.state['lateness_s']
-        row.update(on_time_fraction=float(np.mean(per <= 1.5e-3)), latency_p99_ms=float(np.percentile(lat, 99) * 1e3))
+        row.update(on_time_fraction=float(np.mean(per <= 1.5e-3)), deadline_misses=int(np.sum(per > 1.5e-3)),
+                   latency_p99_ms=float(np.percentile(lat, 99) * 1e3))
     return row, trace
 
 
@@ -144,6 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('paths', nargs='+', help='bags (rosbag2 folders or .mcap files) or folders of bags')
     ap.add_argument('--out', default='out/analysis')
     ap.add_argument('--no-plots', action='store_true')
+    ap.add_argument('--no-html', action='store_true', help='no report.html')
     args = ap.parse_args(argv)
     out = Path(args.out)
     try:
@@ -155,9 +162,11 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     figures = []
+    results = []
     for run in runs:
         row, trace = analyse_run(run)
         rows.append(row)
+        results.append((run, row, trace))
         name = run.path.stem if run.path.is_file() else run.path.name
         if not args.no_plots:
             figures += _plots(run, trace, out, name)
@@ -177,7 +186,9 @@ def main(argv: list[str] | None = None) -> int:
                      f'{r["samples"]} | {_fmt(r["e_rms"])} | {_fmt(r.get("paper_e_rms"))} | {_fmt(r["e_max"])} | '
                      f'{_fmt(r.get("paper_e_max"))} | {_fmt(r["e_std"])} | {r["e_sem"] * 1e3:.4f} | '
                      f'{r["lost_messages"]} |')
-    lines += ['', *[f'![{p.stem}]({p.name})' for p in figures]]
+    n_run_lines = len(lines)
+    lines += _paper_layout(results, out, not args.no_plots)
+    lines += ['', '## Figures per run', '', *[f'![{p.stem}]({p.name})' for p in figures]]
     (out / 'analysis.md').write_text('\n'.join(lines) + '\n')
     (out / 'analysis.json').write_text(json.dumps(rows, indent=1, default=str))
     keys = sorted({k for r in rows for k in r})
@@ -186,8 +197,49 @@ def main(argv: list[str] | None = None) -> int:
         w.writeheader()
         w.writerows(rows)
     print('\n'.join(lines[4:6 + len(rows)]))
-    print(f'wrote {out / "analysis.md"} (+ .csv, .json, {len(figures)} figures)')
+    del n_run_lines
+    if not args.no_html:
+        from .report import write_html
+
+        pngs = sorted(out.glob('*.png'))
+        html = write_html(out / 'report.html', 'Analysis of recorded runs', '\n'.join(lines), pngs)
+        print(f'wrote {out / "analysis.md"} (+ .csv, .json, {len(pngs)} figures); report: {html.resolve()}')
+    else:
+        print(f'wrote {out / "analysis.md"} (+ .csv, .json, {len(figures)} figures)')
     return 0
+
+
+def _paper_layout(results: list[tuple[RunData, dict[str, Any], dict[str, np.ndarray]]], out: Path,
+                  plots: bool) -> list[str]:
+    """The Table II section over the runs of the paper's cases (nothing if there are none)."""
+    from .report import paper_cells
+    from .reproduce import build_table, markdown, significance
+
+    cells = paper_cells(results)
+    if not cells:
+        return []
+    table = build_table(cells)
+    sig = significance(cells)
+    n_runs = sum(len(c.seeds) for c in cells.values())
+    intro = (f'{n_runs} recorded runs in {len(cells)} cells (law x case). Ours: mean over the runs of a cell '
+             '(± sd across runs where a cell has more than one); paper: its reported value; all in mN. '
+             '"—": not reported by the paper.')
+    text = markdown(table, sig, sorted({s for c in cells.values() for s in c.seeds if isinstance(s, int)}) or [0],
+                    0.0, title='Table II layout over the recorded runs', intro=intro)
+    (out / 'table_ii.json').write_text(json.dumps({'table': table, 'significance': sig}, indent=1, default=str))
+    for name, data in (('table_ii.csv', table), ('significance.csv', sig)):
+        if data:
+            with (out / name).open('w', newline='') as fh:
+                w = csv.DictWriter(fh, fieldnames=sorted({k for r in data for k in r}))
+                w.writeheader()
+                w.writerows(data)
+    lines = ['', *[('#' + ln if ln.startswith('#') else ln) for ln in text.splitlines()]]
+    if plots:
+        from .plots import draw_all
+
+        lines += ['', '### The paper\'s figures, from the recorded runs', '',
+                  *[f'![{p.stem}]({p.name})' for p in draw_all(cells, out)]]
+    return lines
 
 
 if __name__ == '__main__':

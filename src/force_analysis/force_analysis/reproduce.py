@@ -48,6 +48,7 @@ class Cell:
     first: RunResult          # the first seed's run, kept whole for the figures
     abs_errors: np.ndarray    # pooled |e| in the window over all seeds (for the significance test)
     seconds: float
+    window_text: str | None = None   # when the runs' window differs from the case's (runs read from bags)
 
     def mean(self, key: str) -> float:
         return float(np.mean([getattr(s, key) for s in self.stats]))
@@ -85,12 +86,14 @@ def _fmt_mn(v: float | None) -> str:
 
 
 def build_table(cells: dict[tuple[str, str], Cell]) -> list[dict[str, Any]]:
-    """One row per (case, law): ours (mean and sd over seeds) beside the paper's."""
+    """One row per (case, law) present: ours (mean and sd over seeds) beside the paper's."""
     rows = []
     for case in CASES:
         for law in LAW_NAMES:
-            cell = cells[(law, case.key)]
-            row: dict[str, Any] = {'case': case.key, 'law': law, 'window': case.window_text,
+            cell = cells.get((law, case.key))
+            if cell is None:
+                continue
+            row: dict[str, Any] = {'case': case.key, 'law': law, 'window': cell.window_text or case.window_text,
                                    'seeds': len(cell.seeds)}
             for key in STATS:
                 row[f'{key}_n'] = cell.mean(key)
@@ -103,14 +106,14 @@ def build_table(cells: dict[tuple[str, str], Cell]) -> list[dict[str, Any]]:
 
 
 def significance(cells: dict[tuple[str, str], Cell]) -> list[dict[str, Any]]:
-    """AITSMFC against each other law per case, as Fig. 9 does (two tests, see metrics)."""
+    """AITSMFC against each other law per case, as Fig. 9 does (two tests, see metrics); cells present only."""
     out = []
     for case in CASES:
-        ait = cells[('aitsmfc', case.key)]
+        ait = cells.get(('aitsmfc', case.key))
         for law in LAW_NAMES:
-            if law == 'aitsmfc':
+            other = cells.get((law, case.key))
+            if law == 'aitsmfc' or ait is None or other is None:
                 continue
-            other = cells[(law, case.key)]
             per_sample = compare_abs_errors(ait.abs_errors, other.abs_errors)
             entry = {'case': case.key, 'law': law, 'mean_abs_aitsmfc_n': per_sample.mean_a,
                      'mean_abs_other_n': per_sample.mean_b, 'p_per_sample': per_sample.p_value,
@@ -122,14 +125,15 @@ def significance(cells: dict[tuple[str, str], Cell]) -> list[dict[str, Any]]:
     return out
 
 
-def markdown(rows: list[dict[str, Any]], sig: list[dict[str, Any]], seeds: list[int], seconds: float) -> str:
+def markdown(rows: list[dict[str, Any]], sig: list[dict[str, Any]], seeds: list[int], seconds: float,
+             title: str = 'Offline reproduction of Table II and the S-curve results', intro: str | None = None) -> str:
     """The report: Table II layout, ours beside the paper's, in mN."""
     lines = [
-        '# Offline reproduction of Table II and the S-curve results',
+        f'# {title}',
         '',
-        f'Simulated plant `config/membrane_sim.yaml`, Table I gains, seeds {seeds[0]}..{seeds[-1]} '
-        f'({len(seeds)} per cell), {seconds:.1f} s wall time. Ours: mean over seeds (± sd across seeds); '
-        'paper: its reported value; all in mN. "—": not reported by the paper.',
+        intro or (f'Simulated plant `config/membrane_sim.yaml`, Table I gains, seeds {seeds[0]}..{seeds[-1]} '
+                  f'({len(seeds)} per cell), {seconds:.1f} s wall time. Ours: mean over seeds (± sd across seeds); '
+                  'paper: its reported value; all in mN. "—": not reported by the paper.'),
         '',
         '| case | window | law | e_rms ours | e_rms paper | e_max ours | e_max paper '
         '| e_std ours | e_std paper |',
@@ -138,7 +142,8 @@ def markdown(rows: list[dict[str, Any]], sig: list[dict[str, Any]], seeds: list[
     for r in rows:
         cells = []
         for key in STATS:
-            cells.append(f'{r[key + "_n"] * 1e3:.2f} ± {r[key + "_sd_n"] * 1e3:.2f}')
+            sd = f' ± {r[key + "_sd_n"] * 1e3:.2f}' if r['seeds'] > 1 else ''
+            cells.append(f'{r[key + "_n"] * 1e3:.2f}{sd}')
             cells.append(_fmt_mn(r[f'paper_{key}_n']))
         lines.append(f'| {r["case"]} | {r["window"]} | {LAW_LABELS[r["law"]]} | ' + ' | '.join(cells) + ' |')
     lines += ['', '## The paper\'s claim for AITSMFC', '',
@@ -156,7 +161,8 @@ def markdown(rows: list[dict[str, Any]], sig: list[dict[str, Any]], seeds: list[
     for case in CASES:
         case_rows = sorted((r for r in rows if r['case'] == case.key), key=lambda r: r['e_rms_n'])
         ours = ' < '.join(LAW_LABELS[r['law']] for r in case_rows)
-        lines.append(f'- {case.key}: {ours}')
+        if ours:
+            lines.append(f'- {case.key}: {ours}')
     lines += ['', '## Significance, AITSMFC against each law (Fig. 9)', '',
               'Welch t-test on per-sample |e_f| pooled over seeds (what a mean ± SEM chart compares; '
               'samples are autocorrelated, so p is optimistic), and Welch t-test on per-run e_rms '
