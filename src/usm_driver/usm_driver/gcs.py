@@ -1,0 +1,283 @@
+"""The C-867 over GCS 2.0 with PI's pipython: connect, identify, limits, open/closed-loop output, stop.
+
+Only pipython's pure-Python gateways are used (no PI GCS DLL):
+``PISerial`` for RS-232 and for USB (the C-867's USB port appears as a virtual
+serial port, ``/dev/ttyUSB*`` on Linux: unverified with a real controller), and
+``PISocket`` for TCP/IP. pipython's ``GCSDevice`` sends ``CSV?`` (and, with its
+error check, ``ERR?``) when it is created on a connected gateway.
+
+Round trips: with ``errcheck`` on (pipython's default) every command is followed
+by ``ERR?``, doubling the round trips. At 115200 baud a ``POS? 1`` round trip is
+about 19 bytes = 1.65 ms of wire time alone, so a poll loop of ``SMO`` + ``POS?``
+cannot reach 1 kHz; :class:`GcsBackend` measures what it reaches.
+
+Two pipython 2.11.0.6 quirks handled in :meth:`GcsController.close`: gateways
+keep their connection callbacks in a *class-level* list and ``GCSDevice.close()``
+does not remove its own, so a closed device would react to the next gateway's
+connection (and fail on its closed port): it is unregistered first. And
+``GCSDevice.__del__`` closes again, which ``PISocket`` does not survive: the
+gateway's second close is made a no-op.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from .units import gcs_from_m, m_from_gcs, smo_from_volts
+
+INTERFACES = ('serial', 'tcp')
+MODES = ('smo', 'mov')
+E_STOP = 10          # GCS error 10: "Controller was stopped by command" (set by STP, HLT, #24)
+
+
+class ControllerError(RuntimeError):
+    """The controller cannot be used: wrong device, no answer, a GCS error; the message says which."""
+
+
+@dataclass(frozen=True)
+class ControllerInfo:
+    """What configure learned from the controller."""
+
+    idn: str
+    gcs_version: float
+    axis: str
+    tmn_mm: float
+    tmx_mm: float
+    velocity_mm_s: float
+
+    def as_dict(self) -> dict[str, Any]:
+        """For diagnostics and logs."""
+        return {'idn': self.idn, 'gcs_version': self.gcs_version, 'axis': self.axis, 'tmn_mm': self.tmn_mm,
+                'tmx_mm': self.tmx_mm, 'velocity_mm_s': self.velocity_mm_s}
+
+
+class GcsController:
+    """One C-867 axis over pipython.
+
+    Args:
+        interface: 'serial' (RS-232 or the USB virtual port) or 'tcp'.
+        port: serial device path (serial) or TCP port number as text (tcp).
+        baud: serial baud rate (the C-867 default is 115200).
+        host: TCP host (tcp).
+        timeout_ms: how long pipython waits for an answer; also how long a dead link
+            takes to be noticed when nothing fails faster.
+        errcheck: pipython's error check (an ``ERR?`` after every command).
+        axis: the axis to drive ('' = the first of ``SAI?``).
+        expect_idn: a text ``*IDN?`` must contain ('' = accept any).
+    """
+
+    def __init__(self, interface: str, port: str, baud: int = 115200, host: str = '127.0.0.1',
+                 timeout_ms: int = 100, errcheck: bool = True, axis: str = '', expect_idn: str = 'C-867') -> None:
+        if interface not in INTERFACES:
+            raise ValueError(f'gcs interface = {interface!r} is unknown; allowed: {", ".join(INTERFACES)}')
+        self.interface, self.port, self.baud, self.host = interface, port, baud, host
+        self.timeout_ms, self.errcheck, self.axis, self.expect_idn = timeout_ms, errcheck, axis, expect_idn
+        self.dev: Any = None
+        self.info: ControllerInfo | None = None
+
+    @property
+    def where(self) -> str:
+        """The connection as text."""
+        return f'{self.host}:{self.port}' if self.interface == 'tcp' else f'{self.port} @ {self.baud} baud'
+
+    def connect(self) -> ControllerInfo:
+        """Open the connection, identify (``*IDN?``, ``CSV?``) and read the limits (``TMN?``, ``TMX?``, ``VEL?``).
+
+        Nothing moves. Raises:
+            ControllerError: no connection, not the expected controller, or no answer.
+        """
+        from pipython import GCSDevice
+        from pipython.pidevice.interfaces.piserial import PISerial
+        from pipython.pidevice.interfaces.pisocket import PISocket
+
+        try:
+            if self.interface == 'tcp':
+                gateway = PISocket(self.host, int(self.port))
+            else:
+                gateway = PISerial(self.port, self.baud)
+        except (OSError, ValueError) as exc:
+            raise ControllerError(f'C-867 at {self.where}: cannot connect ({exc})') from None
+        try:
+            self.dev = GCSDevice(gateway=gateway)
+            self.dev.timeout = self.timeout_ms
+            self.dev.errcheck = self.errcheck
+            idn = self.dev.qIDN().strip()
+            if self.expect_idn and self.expect_idn not in idn:
+                raise ControllerError(f'{self.where} answers *IDN? with {idn!r}, which does not name '
+                                      f'{self.expect_idn!r}; refusing to drive it')
+            csv = float(self.dev.qCSV())
+            axes = list(self.dev.qSAI())
+            axis = self.axis or (axes[0] if axes else '')
+            if axis not in axes:
+                raise ControllerError(f'{self.where}: axis {axis!r} is not among SAI? {axes}')
+            self.axis = axis
+            tmn = float(self.dev.qTMN(axis)[axis])
+            tmx = float(self.dev.qTMX(axis)[axis])
+            vel = float(self.dev.qVEL(axis)[axis])
+        except ControllerError:
+            self.close()
+            raise
+        except Exception as exc:  # noqa: BLE001 - pipython raises GCSError, OSError, serial errors
+            self.close()
+            raise ControllerError(f'C-867 at {self.where}: identify failed ({exc!r})') from None
+        self.info = ControllerInfo(idn, csv, axis, tmn, tmx, vel)
+        return self.info
+
+    # -- motion -------------------------------------------------------------------------------
+    def servo(self, on: bool) -> None:
+        """``SVO axis 0|1``."""
+        self.dev.SVO(self.axis, bool(on))
+
+    def smo(self, voltage_v: float) -> None:
+        """Open-loop control value equivalent to ``voltage_v`` (``SMO axis counts``)."""
+        self.dev.SMO(self.axis, smo_from_volts(voltage_v))
+
+    def mov(self, target_mm: float) -> None:
+        """Closed-loop target (``MOV axis mm``)."""
+        self.dev.MOV(self.axis, float(target_mm))
+
+    def position_mm(self) -> float:
+        """``POS? axis`` [mm]."""
+        return float(self.dev.qPOS(self.axis)[self.axis])
+
+    def halt(self) -> None:
+        """``HLT axis``: stop this axis (error 10, which it sets, is masked)."""
+        self.dev.HLT(self.axis, noraise=True)
+
+    def stop_all(self) -> None:
+        """``#24``: stop all axes at once (error 10 masked)."""
+        self.dev.StopAll(noraise=True)
+
+    def close(self) -> None:
+        """Close the connection (best effort: the link may already be dead)."""
+        dev, self.dev = self.dev, None
+        if dev is not None:
+            close_device(dev)
+
+
+def close_device(dev: Any) -> None:
+    """Close a pipython ``GCSDevice`` once and for all, around two pipython 2.11.0.6 quirks (module doc)."""
+    try:
+        from pipython.pidevice.interfaces.pigateway import PIGateway
+
+        PIGateway.unregister_connection_status_changed_callback(dev.connection_status_changed)
+    except Exception:  # noqa: BLE001
+        pass
+    try:
+        dev.close()
+    except Exception:  # noqa: BLE001 - a dead socket or pty fails to close; nothing left to do
+        pass
+    # GCSDevice.__del__ closes again, and PISocket.close() fails on a closed socket.
+    gateway = getattr(dev.gcsdevice, 'dll', None)
+    if gateway is not None:
+        gateway.close = gateway.unload = lambda: None
+
+
+class GcsBackend:
+    """The ``gcs`` command path: GCS only, polled as fast as the link allows (not 1 kHz).
+
+    ``mode`` 'smo': servo off (``SVO 0``), the command's voltage as the open-loop
+    control value (``SMO``). 'mov': servo on (``SVO 1``), the voltage integrated
+    into a streamed closed-loop target, ``target += mov_gain * v * dt`` (the
+    stage then moves at about ``mov_gain`` mm/s per volt, like the analog input's
+    velocity-like response), clipped to TMN/TMX. Position by ``POS?``.
+
+    Args:
+        controller: the connected-on-open controller.
+        mode: 'smo' or 'mov'.
+        zero_mm: GCS position that is 0 m on the ROS side (None: the position at open).
+        sign: +1 or -1, so that positive is towards the membrane.
+        mov_gain_mm_s_per_v: 'mov' mode only.
+    """
+
+    name = 'gcs'
+    self_paced = False
+
+    def __init__(self, controller: GcsController, mode: str = 'smo', zero_mm: float | None = None, sign: int = 1,
+                 mov_gain_mm_s_per_v: float = 19.9) -> None:
+        if mode not in MODES:
+            raise ValueError(f'gcs mode = {mode!r} is unknown; allowed: {", ".join(MODES)}')
+        self.ctl, self.mode, self.zero_mm, self.sign = controller, mode, zero_mm, sign
+        self.mov_gain = mov_gain_mm_s_per_v
+        self._target_mm = 0.0
+        self._last_write_s: float | None = None
+        self._enabled = False
+
+    def open(self) -> dict[str, Any]:
+        """Connect and identify; nothing moves (servo off, output 0)."""
+        info = self.ctl.connect()
+        self.ctl.servo(False)
+        if self.zero_mm is None:
+            self.zero_mm = self.ctl.position_mm()
+        return {**info.as_dict(), 'zero_mm': self.zero_mm, 'mode': self.mode}
+
+    def travel_m(self) -> tuple[float, float]:
+        """The controller's travel (TMN?, TMX?) as ROS positions [m], low first."""
+        info = self.ctl.info
+        a, b = (m_from_gcs(v, self.zero_mm, self.sign) for v in (info.tmn_mm, info.tmx_mm))
+        return min(a, b), max(a, b)
+
+    def read(self) -> float:
+        """The stage position [m]."""
+        return m_from_gcs(self.ctl.position_mm(), self.zero_mm, self.sign)
+
+    def enable(self) -> None:
+        """Accept outputs: 'smo' servo off and 0; 'mov' servo on with the target at the position."""
+        if self.mode == 'smo':
+            self.ctl.servo(False)
+            self.ctl.smo(0.0)
+        else:
+            self.ctl.servo(True)
+            self._target_mm = self.ctl.position_mm()
+            self.ctl.mov(self._target_mm)
+        self._last_write_s = None
+        self._enabled = True
+
+    def write(self, voltage_v: float) -> None:
+        """Apply the output voltage (inactive: only 0 V is ever written, as SMO 0 or a held target)."""
+        now = time.monotonic()
+        if self.mode == 'smo':
+            self.ctl.smo(voltage_v if self._enabled else 0.0)
+        elif self._enabled:
+            dt = 0.0 if self._last_write_s is None else min(now - self._last_write_s, 0.05)
+            if voltage_v != 0.0 and dt > 0.0:
+                info = self.ctl.info
+                step = self.sign * self.mov_gain * voltage_v * dt
+                self._target_mm = min(max(self._target_mm + step, info.tmn_mm), info.tmx_mm)
+                self.ctl.mov(self._target_mm)
+        self._last_write_s = now
+
+    def disable(self) -> None:
+        """Halt and output 0 (deactivate): SMO 0 / HLT; then servo off."""
+        self._enabled = False
+        if self.mode == 'smo':
+            self.ctl.smo(0.0)
+        else:
+            self.ctl.halt()
+        self.ctl.servo(False)
+
+    def estop(self) -> None:
+        """``#24`` at once, then servo off and output 0 (open loop: SMO 0)."""
+        self._enabled = self.mode == 'smo' and self._enabled   # the open-loop retract may follow
+        self.ctl.stop_all()
+        self.ctl.servo(False)
+        self.ctl.smo(0.0)
+
+    def stop(self) -> None:
+        """Error/shutdown: ``#24``, servo off, output 0 (each step best effort)."""
+        self._enabled = False
+        for step in (self.ctl.stop_all, lambda: self.ctl.servo(False), lambda: self.ctl.smo(0.0)):
+            try:
+                step()
+            except Exception:  # noqa: BLE001 - the link may be what failed
+                pass
+
+    def close(self) -> None:
+        """Close the connection."""
+        self.ctl.close()
+
+    def gcs_from_ros_m(self, position_m: float) -> float:
+        """A ROS position as the GCS position [mm] (for logs)."""
+        return gcs_from_m(position_m, self.zero_mm or 0.0, self.sign)

@@ -1,0 +1,477 @@
+"""usm_driver without ROS: the fake C-867 through pipython's own gateways, both backends, fault injection.
+
+The fake controller (usm_driver.fake_c867) is driven over a pty with pipython's
+PISerial and over localhost TCP with PISocket. The daq backend is tested at the
+nidaqmx API boundary with a fake Task / WatchdogTask (no NI driver here).
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+from pipython import GCSDevice, GCSError
+from pipython.pidevice.interfaces.piserial import PISerial
+from pipython.pidevice.interfaces.pisocket import PISocket
+
+from usm_driver import units
+from usm_driver.daq import DaqBackend
+from usm_driver.driver import Driver
+from usm_driver.fake_c867 import FakeC867, PtyTransport, TcpTransport
+from usm_driver.gcs import ControllerError, GcsBackend, GcsController, close_device
+
+TIMEOUT_MS = 300
+"""pipython answer timeout in these tests (2 shared cores: a 100 ms default could fire on load alone)."""
+
+
+def wait_for(cond: Callable[[], bool], timeout_s: float = 2.0) -> float:
+    """Poll ``cond`` until true; returns the time it took (raises on timeout)."""
+    t0 = time.monotonic()
+    while not cond():
+        if time.monotonic() - t0 > timeout_s:
+            raise AssertionError(f'condition not met within {timeout_s} s')
+        time.sleep(0.002)
+    return time.monotonic() - t0
+
+
+def release(dev: Any) -> None:
+    """Close a GCSDevice around pipython's quirks (usm_driver.gcs.close_device)."""
+    close_device(dev)
+
+
+@pytest.fixture(params=['pty', 'tcp'])
+def transport(request: pytest.FixtureRequest) -> Iterator[tuple[str, FakeC867, Any]]:
+    """A running fake C-867 on a pty (115200 baud wire time) or on TCP."""
+    if request.param == 'pty':
+        fake = FakeC867(baud=115200)
+        t = PtyTransport(fake).start()
+    else:
+        fake = FakeC867()
+        t = TcpTransport(fake).start()
+    yield request.param, fake, t
+    t.close()
+
+
+def gateway(kind: str, t: Any) -> Any:
+    return PISerial(t.path, 115200) if kind == 'pty' else PISocket('127.0.0.1', t.port)
+
+
+def controller(kind: str, t: Any, **kw: Any) -> GcsController:
+    if kind == 'pty':
+        return GcsController('serial', t.path, timeout_ms=TIMEOUT_MS, **kw)
+    return GcsController('tcp', str(t.port), timeout_ms=TIMEOUT_MS, **kw)
+
+
+# -- units ---------------------------------------------------------------------------------------
+
+def test_units() -> None:
+    assert units.smo_from_volts(10.0) == 32767
+    assert units.smo_from_volts(-20.0) == -32767           # clipped
+    assert units.smo_from_volts(1.0) == 3277
+    assert units.volts_from_smo(units.smo_from_volts(2.5)) == pytest.approx(2.5, abs=1e-3)
+    assert units.m_from_gcs(1.5, zero_mm=1.0) == pytest.approx(0.0005)
+    assert units.m_from_gcs(1.5, zero_mm=1.0, sign=-1) == pytest.approx(-0.0005)
+    assert units.gcs_from_m(units.m_from_gcs(3.25, 1.0, -1), 1.0, -1) == pytest.approx(3.25)
+    assert units.m_from_counts(10_000, zero_counts=0) == pytest.approx(0.001)   # 0.1 um per count
+
+
+# -- the fake through pipython's gateways ----------------------------------------------------------
+
+def test_fake_c867_with_pipython(transport: tuple[str, FakeC867, Any]) -> None:
+    kind, fake, t = transport
+    dev = GCSDevice(gateway=gateway(kind, t))
+    try:
+        # What GCSDevice sends on a connected gateway (found by experiment): CSV? and its error check.
+        assert fake.log[:2] == ['CSV?', 'ERR?']
+        assert 'C-867' in dev.qIDN()
+        assert dev.qCSV() == 2.0
+        assert dev.qSAI() == ['1']
+        assert dev.qTMN('1')['1'] == -9.5 and dev.qTMX('1')['1'] == 9.5
+        assert dev.qVEL('1')['1'] == 10.0
+        # Open loop: SMO moves the stage, in the direction of its sign.
+        dev.SVO('1', False)
+        assert dev.qSVO('1')['1'] is False
+        dev.SMO('1', units.smo_from_volts(0.5))
+        assert dev.qSMO('1')['1'] == units.smo_from_volts(0.5)
+        time.sleep(0.1)
+        assert dev.qPOS('1')['1'] > 0.2                        # ~10 mm/s for ~0.1 s
+        # Errors as the controller gives them.
+        with pytest.raises(GCSError) as err:
+            dev.MOV('1', 0.0)                                  # servo off
+        assert err.value.val == 5
+        with pytest.raises(GCSError) as err:
+            dev.SMO('1', 40000)                                # out of range
+        assert err.value.val == 17
+        with pytest.raises(GCSError) as err:
+            dev.send('XYZ 1')                                  # unknown command
+        assert err.value.val == 2
+        with pytest.raises(GCSError) as err:
+            dev.send('SVO 2 1')                                # invalid axis
+        assert err.value.val == 15
+        with pytest.raises(GCSError) as err:
+            dev.send('MOV 1 abc')                              # parameter syntax
+        assert err.value.val == 1
+        with pytest.raises(GCSError) as err:
+            dev.SPA('1', 0x12345, 1)                           # unknown parameter
+        assert err.value.val == 54
+        assert dev.qSPA('1', 0x3C)['1'][0x3C] == 'M-663.465'
+        # An unknown query gets no answer (error 2 is set): the host times out, then reads the error.
+        dev.timeout = 200
+        with pytest.raises(GCSError) as err:
+            dev.read('XYZ?')
+        assert err.value.val == -7
+        assert dev.qERR() == 2
+        dev.timeout = TIMEOUT_MS
+        # Closed loop: MOV to a target; open-loop values are refused; limits checked.
+        dev.SVO('1', True)
+        with pytest.raises(GCSError) as err:
+            dev.SMO('1', 100)
+        assert err.value.val == 79
+        with pytest.raises(GCSError) as err:
+            dev.MOV('1', 12.0)                                 # beyond TMX
+        assert err.value.val == 7
+        dev.MOV('1', -1.0)
+        wait_for(lambda: dev.qONT('1')['1'] is True)
+        assert dev.qPOS('1')['1'] == pytest.approx(-1.0, abs=1e-3)
+        # #24 stops everything and sets error 10, which pipython raises unless told not to.
+        dev.SVO('1', False)
+        dev.SMO('1', 1000)
+        with pytest.raises(GCSError) as err:
+            dev.StopAll()
+        assert err.value.val == 10
+        assert fake.smo == 0 and fake.counts['#24'] == 1
+        dev.StopAll(noraise=True)
+        dev.STP(noraise=True)
+        dev.HLT('1', noraise=True)
+        assert fake.counts['#24'] == 2 and fake.counts['STP'] == 1 and fake.counts['HLT'] == 1
+        assert dev.qERR() == 0                                 # ERR? clears
+        assert 'SMO' in dev.qHLP() and '0x3C' in dev.qHPA()
+    finally:
+        release(dev)
+
+
+def test_fake_standalone_cli() -> None:
+    """``python -m usm_driver.fake_c867 --tcp 0`` serves pipython until SIGTERM, then exits 0."""
+    proc = subprocess.Popen([sys.executable, '-m', 'usm_driver.fake_c867', '--tcp', '0'], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert 'fake C-867 ready on tcp 127.0.0.1:' in line, line
+        port = int(line.split('127.0.0.1:')[1].split(',')[0])
+        dev = GCSDevice(gateway=PISocket('127.0.0.1', port))
+        assert 'C-867' in dev.qIDN()
+        release(dev)
+    finally:
+        proc.terminate()
+        out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    assert "'*IDN?': 1" in err
+
+
+# -- the gcs backend -------------------------------------------------------------------------------
+
+def test_gcs_backend_poll_rate() -> None:
+    """The rate the gcs path reaches over a 115200-baud line (printed; only a sanity floor asserted)."""
+    rates = {}
+    for errcheck in (True, False):
+        fake = FakeC867(baud=115200)
+        with PtyTransport(fake).start() as t:
+            d = Driver(GcsBackend(controller('pty', t, errcheck=errcheck)), {})
+            d.configure()
+            time.sleep(0.3)
+            d.rate_report()
+            time.sleep(1.0)
+            rates[errcheck], worst = d.rate_report()
+            d.shutdown()
+        print(f'\ngcs backend, SMO + POS? at 115200 baud (emulated), errcheck={errcheck}: '
+              f'{rates[errcheck]:.0f} Hz, longest cycle {worst * 1e3:.1f} ms')
+        # Sanity: it runs; and it cannot beat the wire (SMO + POS? alone are > 2.6 ms).
+        assert 20.0 < rates[errcheck] < 400.0
+
+
+def test_gcs_backend_refuses_other_controllers() -> None:
+    fake = FakeC867()
+    with TcpTransport(fake).start() as t:
+        with pytest.raises(ControllerError, match='does not name'):
+            controller('tcp', t, expect_idn='E-727').connect()
+    with pytest.raises(ControllerError, match='cannot connect'):
+        GcsController('tcp', str(t.port), timeout_ms=TIMEOUT_MS).connect()     # nobody listens any more
+
+
+def test_gcs_smo_safety(transport: tuple[str, FakeC867, Any]) -> None:
+    """Commands reach the fake as SMO; clamp, stale command, NaN, deactivate and e-stop all give 0 V."""
+    kind, fake, t = transport
+    d = Driver(GcsBackend(controller(kind, t)), {'command_timeout_s': 0.02, 'voltage_limit_v': 0.1})
+    info = d.configure()
+    assert info['tmn_mm'] == -9.5 and info['zero_mm'] == 0.0
+    assert d.limits_m == (-0.005, 0.0009)                   # the safety limits, within the travel
+    try:
+        d.command(1.0)                                      # inactive: ignored
+        time.sleep(0.05)
+        assert d.ignored_commands == 1 and fake.smo == 0
+        d.activate()
+        assert fake.servo is False
+
+        def hold(v: float, seconds: float) -> None:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                d.command(v)
+                time.sleep(0.003)
+
+        hold(0.05, 0.1)
+        assert fake.smo == units.smo_from_volts(0.05)
+        hold(0.5, 0.05)                                     # clamped to voltage_limit_v (0.1 V here)
+        assert fake.smo == units.smo_from_volts(0.1)
+        assert d.guard.counters['clamped'] > 0
+        fake.stage.x_mm = 0.0                               # stay inside the soft limits
+        hold(0.05, 0.05)
+        dt = wait_for(lambda: fake.smo == 0)                # stale command -> 0 V
+        assert dt < 0.2
+        d.command(math.nan)
+        assert d.guard.counters['nonfinite_command'] == 1
+        hold(0.05, 0.05)
+        d.deactivate()
+        assert fake.smo == 0 and fake.servo is False
+        time.sleep(0.05)
+        n = d.samples
+        time.sleep(0.05)
+        assert d.samples > n                                # inactive: still publishing
+        d.activate()
+        hold(0.05, 0.05)
+        assert fake.smo != 0
+        msg = d.estop()
+        assert '#24' in msg and fake.counts['#24'] == 1
+        wait_for(lambda: d.guard.retract_end is not None, 1.0)  # the guard's bounded retract, then 0 V
+        time.sleep(0.02)
+        assert fake.smo == 0
+        d.reset_trip()
+        hold(0.05, 0.05)
+        assert fake.smo == 0                                # after an e-stop: no command until re-activation
+    finally:
+        d.shutdown()
+    assert fake.counts['#24'] == 2 and fake.servo is False and fake.smo == 0   # shutdown: #24, servo off, 0
+
+
+def test_gcs_mov_mode() -> None:
+    """mode mov: servo on, the voltage streamed as MOV targets; 0 V holds the position."""
+    fake = FakeC867()
+    with TcpTransport(fake).start() as t:
+        backend = GcsBackend(controller('tcp', t), mode='mov')
+        d = Driver(backend, {'command_timeout_s': 0.02})
+        d.configure()
+        d.activate()
+        assert fake.servo is True
+        end = time.monotonic() + 0.2
+        while time.monotonic() < end:
+            d.command(0.05)                                 # ~1 mm/s
+            time.sleep(0.003)
+        time.sleep(0.05)                                    # the command goes stale (20 ms)
+        moved = fake.target_mm
+        assert 0.05 < moved < 0.5 and fake.counts['MOV'] > 10
+        time.sleep(0.1)
+        assert fake.target_mm == moved                      # 0 V: the target holds
+        d.deactivate()
+        assert fake.servo is False and fake.counts['HLT'] == 1
+        d.shutdown()
+
+
+@pytest.mark.parametrize('kind', ['pty', 'tcp'])
+def test_fault_injection_controller_dies(kind: str) -> None:
+    """The controller's link closes mid-run: the driver faults, stops and says why within the stated time."""
+    fake = FakeC867(baud=115200 if kind == 'pty' else 0)
+    t = (PtyTransport(fake) if kind == 'pty' else TcpTransport(fake)).start()
+    faults: list[str] = []
+    d = Driver(GcsBackend(controller(kind, t)), {}, on_fault=faults.append)
+    d.configure()
+    d.activate()
+    time.sleep(0.1)
+    t0 = time.monotonic()
+    t.close()                                               # the controller is gone
+    dt = wait_for(lambda: d.state == 'fault', 3.0)
+    print(f'\n{kind}: fault detected {dt * 1e3:.0f} ms after the link closed (timeout {TIMEOUT_MS} ms): '
+          f'{faults[0]}')
+    # pty: the next write fails at once (EIO); tcp: the answer times out after gcs.timeout_ms.
+    assert dt < (0.5 if kind == 'pty' else TIMEOUT_MS / 1e3 + 1.0)
+    assert len(faults) == 1 and 'link failed' in faults[0] and not d.active
+    assert time.monotonic() - t0 < 5.0
+    d.shutdown()
+    assert d.state == 'unconfigured'
+
+
+# -- the daq backend against a fake nidaqmx --------------------------------------------------------
+
+class FakeTask:
+    """A stand-in for nidaqmx.Task: records the configuration and every write; reads pace at 1 kHz."""
+
+    def __init__(self, name: str = '', world: FakeNidaqmx | None = None) -> None:
+        self.name, self.world = name, world
+        self.channels: list[tuple[str, str, dict[str, Any]]] = []
+        self.timing_cfg: dict[str, Any] = {}
+        self.writes: list[float] = []
+        self.started = self.closed = False
+        self.ao_channels = self.ci_channels = self
+        self.timing = self
+        world.tasks.append(self)
+
+    def add_ao_voltage_chan(self, physical_channel: str, **kw: Any) -> None:
+        self.channels.append(('ao', physical_channel, kw))
+
+    def add_ci_lin_encoder_chan(self, counter: str, **kw: Any) -> None:
+        self.channels.append(('ci', counter, kw))
+
+    def cfg_samp_clk_timing(self, rate: float, **kw: Any) -> None:
+        self.timing_cfg = {'rate': rate, **kw}
+
+    def write(self, data: float, **kw: Any) -> None:
+        if self.world.expired:
+            raise RuntimeError('watchdog expired')
+        self.writes.append(float(data))
+        self.world.ao_v = float(data)
+
+    def read(self, timeout: float = 10.0) -> float:
+        if self.world.fail_reads:
+            raise RuntimeError('DaqError: the counter read timed out (fake)')
+        time.sleep(0.001)                                   # the sample clock
+        self.world.counts += self.world.ao_v * 20.0 * 1e-3 * 1e4  # ~20 mm/s per V, 1e4 counts per mm
+        return self.world.counts
+
+    def start(self) -> None:
+        self.started = True
+
+    def stop(self) -> None:
+        self.started = False
+
+    def close(self) -> None:
+        self.closed = True
+
+
+class FakeWatchdog:
+    """A stand-in for nidaqmx.system.WatchdogTask."""
+
+    def __init__(self, device_name: str, task_name: str = '', timeout: float = 10.0, world: Any = None) -> None:
+        self.device, self.timeout, self.world = device_name, timeout, world
+        self.states: list[Any] = []
+        self.resets = 0
+        self.started = self.closed = False
+        world.watchdogs.append(self)
+
+    def cfg_watchdog_ao_expir_states(self, states: list[Any]) -> None:
+        self.states = list(states)
+
+    def start(self) -> None:
+        self.started = True
+
+    def reset_timer(self) -> None:
+        self.resets += 1
+
+    def stop(self) -> None:
+        self.started = False
+
+    def close(self) -> None:
+        self.closed = True
+
+
+class FakeNidaqmx:
+    """What DaqBackend uses of the nidaqmx package: Task and system.WatchdogTask."""
+
+    def __init__(self) -> None:
+        self.tasks: list[FakeTask] = []
+        self.watchdogs: list[FakeWatchdog] = []
+        self.ao_v = 0.0
+        self.counts = 0.0
+        self.expired = False
+        self.fail_reads = False
+        world = self
+        self.Task = lambda name='': FakeTask(name, world)
+        self.system = type('system', (), {'WatchdogTask': staticmethod(
+            lambda device, task_name='', timeout=10.0: FakeWatchdog(device, task_name, timeout, world))})
+
+
+def test_daq_backend_with_fake_nidaqmx() -> None:
+    from nidaqmx.constants import AcquisitionType, EncoderType, LengthUnits, WatchdogAOExpirState
+
+    nd = FakeNidaqmx()
+    fake = FakeC867()
+    with TcpTransport(fake).start() as t:
+        backend = DaqBackend(controller('tcp', t), 'Dev1', 'Dev1/ao0', 'Dev1/ctr0', 1000.0, 0.01,
+                             nidaqmx_module=nd)
+        d = Driver(backend, {'command_timeout_s': 0.02})
+        info = d.configure()
+        assert 'C-867' in info['idn'] and fake.counts['*IDN?'] >= 1      # supervised over GCS
+        ao, ci = nd.tasks
+        assert ao.channels == [('ao', 'Dev1/ao0', {'min_val': -10.0, 'max_val': 10.0})]
+        assert ao.timing_cfg == {'rate': 1000.0, 'sample_mode': AcquisitionType.HW_TIMED_SINGLE_POINT}
+        assert ci.channels[0][:2] == ('ci', 'Dev1/ctr0')
+        assert ci.channels[0][2]['decoding_type'] == EncoderType.X_4
+        assert ci.channels[0][2]['units'] == LengthUnits.TICKS
+        assert ci.timing_cfg['source'] == '/Dev1/ao/SampleClock'
+        assert ao.started and ci.started
+        time.sleep(0.1)
+        rate, _ = d.rate_report()
+        assert set(ao.writes) == {0.0} and not nd.watchdogs   # inactive: 0 V, watchdog not armed yet
+        d.activate()
+        (wd,) = nd.watchdogs
+        assert wd.started and wd.device == 'Dev1' and wd.timeout == 0.01
+        (state,) = wd.states
+        assert (state.physical_channel, state.expiration_state, state.output_type) == \
+            ('Dev1/ao0', 0.0, WatchdogAOExpirState.VOLTAGE)
+        end = time.monotonic() + 0.1
+        while time.monotonic() < end:
+            d.command(0.25)
+            time.sleep(0.002)
+        assert 0.25 in ao.writes
+        assert d.last.position_m > 0 and d.last.velocity_m_per_s > 0   # encoder counts -> m, m/s
+        resets, writes = wd.resets, len(ao.writes)
+        time.sleep(0.1)
+        assert ao.writes[-1] == 0.0                                     # stale -> 0 V
+        assert wd.resets - resets >= len(ao.writes) - writes - 1 > 10   # reset every write
+        d.shutdown()
+        assert ao.writes[-1] == 0.0 and ao.closed and ci.closed and wd.closed
+        assert fake.counts['#24'] == 1 and fake.servo is False          # 0 V, #24, servo off
+        print(f'\ndaq backend against the fake nidaqmx: {rate:.0f} Hz inactive')
+
+
+def test_daq_fault_on_counter_error() -> None:
+    """A DAQ error in the loop is a fault like a dead link: stop, 0 V, say why."""
+    nd = FakeNidaqmx()
+    faults: list[str] = []
+    d = Driver(DaqBackend(None, nidaqmx_module=nd), {}, on_fault=faults.append)
+    d.configure()
+    d.activate()
+    time.sleep(0.05)
+    nd.fail_reads = True
+    wait_for(lambda: d.state == 'fault', 1.0)
+    assert 'counter read timed out' in faults[0]
+    assert nd.tasks[0].writes[-1] == 0.0 and nd.tasks[0].closed and nd.watchdogs[0].closed
+    d.shutdown()
+
+
+def test_estop_while_loop_runs_is_serialised() -> None:
+    """e-stop from another thread while the loop polls: both go through, nothing interleaves on the wire."""
+    fake = FakeC867(baud=115200)
+    with PtyTransport(fake).start() as t:
+        d = Driver(GcsBackend(controller('pty', t)), {})
+        d.configure()
+        d.activate()
+        errors: list[BaseException] = []
+
+        def spam() -> None:
+            try:
+                for _ in range(5):
+                    d.estop()
+                    time.sleep(0.01)
+            except BaseException as exc:  # noqa: BLE001
+                errors.append(exc)
+
+        th = threading.Thread(target=spam)
+        th.start()
+        th.join()
+        time.sleep(0.05)
+        assert not errors and d.state == 'active' and fake.counts['#24'] == 5
+        d.shutdown()
