@@ -433,6 +433,8 @@ def test_daq_backend_bridge_channel_and_no_driver() -> None:
 
 # -- the lifecycle node over DDS ----------------------------------------------------------------------
 
+STALE_S = 0.15
+
 @pytest.mark.ros
 def test_lifecycle_node_on_fake_pty() -> None:
     import rclpy
@@ -457,7 +459,7 @@ def test_lifecycle_node_on_fake_pty() -> None:
     try:
         node = ForceSensorNode(context=ctx, parameter_overrides=[
             Parameter('serial.port', value=fake.path), Parameter('autostart', value=False),
-            Parameter('tare.samples', value=200), Parameter('stale_timeout_s', value=0.05)])
+            Parameter('tare.samples', value=200), Parameter('stale_timeout_s', value=STALE_S)])
         cli = rclpy.create_node('fs_test_client', context=ctx)
         msgs: list[tuple[int, float, str]] = []
         diags: list[DiagnosticStatus] = []
@@ -519,23 +521,94 @@ def test_lifecycle_node_on_fake_pty() -> None:
         # Stall: error state within stale_timeout_s + watchdog period (+ scheduling).
         fake.stall()
         t_stall = time.monotonic()
-        n_before = None
         while time.monotonic() - t_stall < 2.0 and node.state != 'unconfigured':
             ex.spin_once(timeout_sec=0.005)
-            if n_before is None:
-                n_before = len(msgs)
         t_error = time.monotonic() - t_stall
-        assert node.state == 'unconfigured' and t_error < 0.3, f'{t_error:.3f} s'
+        # Stated: stale_timeout_s + the 5 ms watchdog; 0.15 s more allowed for this shared machine.
+        assert node.state == 'unconfigured' and STALE_S < t_error < STALE_S + 0.15, f'{t_error:.3f} s'
         assert state() == State.PRIMARY_STATE_UNCONFIGURED
         spin_for(1.2)
         errors = [d for d in diags if d.level == DiagnosticStatus.ERROR]
         assert errors and 'stale signal' in errors[-1].message
-        # The fake resumes; configure again works.
+        # The fake resumes; configure and activate again work; an overrange sample -> error state.
         fake.resume()
+        n_second = len(msgs)
         assert call(change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_CONFIGURE))).success
+        assert call(change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_ACTIVATE))).success
+        spin_for(0.2)
+        n_active = len(msgs)
+        assert n_active > n_second + 50
+        fake.overrange(1)
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end and node.state != 'unconfigured':
+            ex.spin_once(timeout_sec=0.005)
+        assert node.state == 'unconfigured' and 'ADC overrange' in node.fault
+        n_after = len(msgs)
+        spin_for(0.3)
+        assert len(msgs) == n_after and max(m[1] for m in msgs[n_second:]) < 1.0   # the rail sample never went out
+        # A fault while inactive (configured, not publishing) also ends in the error transition.
+        assert call(change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_CONFIGURE))).success
+        fake.stall(0.5)
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end and node.state != 'unconfigured':
+            ex.spin_once(timeout_sec=0.005)
+        assert node.state == 'unconfigured' and 'stale signal' in node.fault
+        assert state() == State.PRIMARY_STATE_UNCONFIGURED
         print(f'lifecycle test: {rate:.0f} Hz published, stall -> unconfigured in {t_error * 1e3:.0f} ms')
         node.close()
     finally:
         fake.stop()
         ex.shutdown()
         rclpy.shutdown(context=ctx)
+
+
+@pytest.mark.ros
+def test_node_process_autostart_and_exit_on_stall(tmp_path: Path) -> None:
+    """What a launcher does: the fake's CLI, then the node on config/force_sensor.yaml (autostart, exit_on_error)."""
+    import signal
+    import subprocess
+    import sys
+    import threading
+
+    from graph_util import ROOT, ros_env
+
+    env = ros_env()
+    fake = subprocess.Popen([sys.executable, '-m', 'force_sensor.fake_sensor', '--pty', '--link', str(tmp_path / 'fs'),
+                             '--force-n', '0.05'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    node = None
+    try:
+        port = fake.stdout.readline().strip()
+        assert port == str(tmp_path / 'fs')
+        node = subprocess.Popen([sys.executable, '-m', 'force_sensor.node', '--ros-args', '--params-file',
+                                 str(ROOT / 'config/force_sensor.yaml'), '-p', f'serial.port:={port}',
+                                 '-p', 'stale_timeout_s:=0.2'], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True, env=env, cwd=ROOT)
+        lines: list[str] = []
+        active = threading.Event()
+
+        def pump() -> None:
+            for line in node.stdout:
+                lines.append(line)
+                if 'active: publishing' in line:
+                    active.set()
+
+        threading.Thread(target=pump, daemon=True).start()
+        assert active.wait(30.0), ''.join(lines)
+        time.sleep(0.5)
+        assert node.poll() is None, ''.join(lines)              # running on the fake
+        fake.send_signal(signal.SIGUSR1)                         # stall
+        t0 = time.monotonic()
+        rc = node.wait(timeout=10.0)
+        elapsed = time.monotonic() - t0
+        text = ''.join(lines)
+        assert rc == 1 and 'stale signal' in text, text
+        assert elapsed < 3.0, f'{elapsed:.2f} s'
+    finally:
+        for p in (node, fake):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                try:
+                    p.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()

@@ -24,7 +24,8 @@ Standalone, for end-to-end tests::
         [--sine-amplitude-n 0.1 --sine-frequency-hz 1] [--at 2.0:stall=1.0 --at 3.5:corrupt=5]
 
 prints the device path (the pty's slave, or the link) on its first stdout line, then streams
-until SIGINT/SIGTERM and prints what it sent and injected on stderr.
+until SIGINT/SIGTERM and prints what it sent and injected on stderr. SIGUSR1 toggles a stall
+(stop sending / resume), for a test that wants to stall at a moment of its choosing.
 """
 
 from __future__ import annotations
@@ -159,6 +160,11 @@ class FakeSerialSensor:
         """Send nothing for ``seconds`` (0: until :meth:`resume`)."""
         self.inject('stall', seconds)
 
+    @property
+    def stalled(self) -> bool:
+        """True while a stall is under way."""
+        return time.monotonic() < self._stall_until
+
     def resume(self) -> None:
         """End a stall now."""
         with self._lock:
@@ -291,6 +297,8 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    toggles = []
+    signal.signal(signal.SIGUSR1, lambda *_: toggles.append(1))
     print(path, flush=True)
     fake.start()
     schedule = sorted(args.at)
@@ -301,6 +309,14 @@ def main(argv: list[str] | None = None) -> int:
             _, fault, amount = schedule.pop(0)
             fake.inject(fault, amount)
             print(f'{t:.3f} s: {fault} {amount:g}', file=sys.stderr, flush=True)
+        while toggles:
+            toggles.pop()
+            stalled = fake.stalled
+            if stalled:
+                fake.resume()
+            else:
+                fake.stall()
+            print(f'{t:.3f} s: SIGUSR1: {"resumed" if stalled else "stalled"}', file=sys.stderr, flush=True)
         if t >= t_end:
             break
         stop.wait(0.005)

@@ -114,6 +114,7 @@ class ForceSensorNode(LifecycleNode):
         self.last_error = ''
         self.last_link: dict[str, Any] = {}
         self.published = 0
+        self.max_gap_ns = 0                          # longest wait between two batches since the last report
         self.window = (time.monotonic(), 0, 0, 0)   # (t, samples, losses, published) at the last report
         msg = WrenchStamped()
         msg.header.frame_id = itf.TOOL_FRAME
@@ -222,6 +223,7 @@ class ForceSensorNode(LifecycleNode):
     def _read_loop(self) -> None:
         backend, pipeline, msg = self.backend, self.pipeline, self.msg
         stamp, force = msg.header.stamp, msg.wrench.force
+        last = time.monotonic_ns()
         while not self.stop_reading.is_set():
             try:
                 batch = backend.read()
@@ -230,7 +232,10 @@ class ForceSensorNode(LifecycleNode):
                 return
             if not len(batch):
                 continue
-            out = pipeline.process(batch, time.monotonic_ns())
+            now = time.monotonic_ns()
+            self.max_gap_ns = max(self.max_gap_ns, now - last)
+            last = now
+            out = pipeline.process(batch, now)
             if len(out.force_n):
                 self.first_sample.set()
                 if self.active:
@@ -319,7 +324,9 @@ class ForceSensorNode(LifecycleNode):
                 'overrange_samples': pl.stats.overrange, 'last_force_n': pl.stats.last_force_n,
                 'last_raw': pl.stats.last_raw, 'tare_offset_n': pl.offset_n, 'tares': pl.stats.tares,
                 'tares_refused': pl.stats.tares_refused, 'filter': self.params.get('filter.type'),
+                'max_batch_gap_ms': self.max_gap_ns * 1e-6,
                 'stamp_latency_ms': pl.mapper.latency_ns * 1e-6, 'clock_resyncs': pl.mapper.resyncs})
+            self.max_gap_ns = 0
             if self.state in ('inactive', 'active') and d_losses:
                 frac = d_losses / max(d_samples + d_losses, 1)
                 level = (DiagnosticStatus.ERROR if frac > self.get_parameter('max_loss_fraction').value
