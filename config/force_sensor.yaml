@@ -28,6 +28,9 @@ force_sensor:
       type: none
       cutoff_hz: 100.0
     tare:
+      # Start tared (the tool is retracted at start): configure fails if the tare is refused
+      # (in contact, moving, or the calibration file's offset more than max_contact_n off).
+      at_configure: true
       # 0.5 s at rest; the std bound is 20x the 0.5 mN noise of the simulated sensor.
       samples: 500
       max_std_n: 0.01

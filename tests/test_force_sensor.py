@@ -490,6 +490,14 @@ def test_lifecycle_node_on_fake_pty() -> None:
             return call(get_state, GetState.Request()).current_state.id
 
         assert state() == State.PRIMARY_STATE_UNCONFIGURED
+        # tare.at_configure with the tool pressing 0.3 N: configure fails, nothing is published.
+        fake.set_force(0.3)
+        assert node.set_parameters([Parameter('tare.at_configure', value=True)])[0].successful
+        assert not call(change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_CONFIGURE))).success
+        assert 'tare at configure refused: in contact?' in node.last_error
+        assert state() == State.PRIMARY_STATE_UNCONFIGURED
+        fake.set_force(0.05)
+        assert node.set_parameters([Parameter('tare.at_configure', value=False)])[0].successful
         assert call(change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_CONFIGURE))).success
         spin_for(0.5)
         assert state() == State.PRIMARY_STATE_INACTIVE and not msgs           # configured: nothing published

@@ -10,7 +10,8 @@ Lifecycle (``rclpy.lifecycle``):
 
 * **configure**: read the parameters, load the calibration file, open the backend and start
   reading (a thread); succeed once a valid sample has arrived within
-  ``configure_timeout_s``. Samples are checked and kept for tare, nothing is published.
+  ``configure_timeout_s`` (and, with ``tare.at_configure``, once a tare has been accepted).
+  Samples are checked and kept for tare, nothing is published.
 * **activate**: publish every sample. **deactivate**: stop publishing (still reading).
 * **cleanup** / **shutdown**: stop reading, close the device.
 * **error**: a fault (stale or frozen signal, overrange, excitation fault, a read error)
@@ -43,7 +44,7 @@ from ear_force_common.ros import FAILURE, Diagnostics, declare_schema, guarded, 
 
 from .calibration import Calibration, CalibrationError
 from .daq_backend import DaqBackend
-from .pipeline import SCHEMA, ForcePipeline, PipelineConfig
+from .pipeline import SCHEMA, ForcePipeline, PipelineConfig, TareResult
 from .serial_backend import BackendError, SerialBackend
 
 WATCHDOG_PERIOD_S = 0.005
@@ -166,6 +167,12 @@ class ForceSensorNode(LifecycleNode):
             reason = self.reader_fault or f'no valid sample within {p["configure_timeout_s"]:g} s ({counters})'
             self._close_backend()
             return self._fail(f'configure: {backend.name}: {reason}')
+        if p['tare.at_configure']:
+            res = self._tare_at_configure(p)
+            if not res.accepted:
+                self._close_backend()
+                return self._fail(f'configure: tare at configure {res.message}')
+            self.get_logger().info(f'tare at configure: {res.message}')
         self.fault = None
         self.last_error = ''
         self.published = 0
@@ -176,6 +183,16 @@ class ForceSensorNode(LifecycleNode):
             self.get_logger().warning(f'{cal.source} holds example values, not a measured unit: calibrate')
         self.state = 'inactive'
         return TransitionCallbackReturn.SUCCESS
+
+    def _tare_at_configure(self, p: dict[str, Any]) -> TareResult:
+        """Wait until tare.samples samples are in (or the reader fails), then tare."""
+        deadline = time.monotonic() + p['configure_timeout_s'] + 2.0 * p['tare.samples'] / p['sample_rate_hz']
+        while (len(self.pipeline.window) < p['tare.samples'] and time.monotonic() < deadline
+               and self.pipeline.fault is None and self.reader_fault is None):
+            time.sleep(0.01)
+        if self.reader_fault is not None:
+            return TareResult(False, f'refused: {self.reader_fault}', 0.0)
+        return self.pipeline.tare(p['tare.samples'], p['tare.max_std_n'], p['tare.max_contact_n'])
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Start publishing."""

@@ -79,6 +79,8 @@ SCHEMA = Schema('force_sensor', (
               'signal moves)', lo=0.0, lo_open=True),
     ParamSpec('tare.max_contact_n', 0.1, 'N', 'tare is refused while |force| relative to the current tare '
               'exceeds this (in contact; about the FS1500NS repeatability of +-10 g)', lo=0.0, lo_open=True),
+    ParamSpec('tare.at_configure', False, '-', 'configure ends with a tare (waiting for tare.samples samples) and '
+              'fails if it is refused: the node never starts untared, in contact or moving', live=False),
     ParamSpec('stale_timeout_s', 0.05, 's', 'no new sample for this long: fault (error transition)', lo=0.002,
               hi=10.0, live=False),
     ParamSpec('frozen_timeout_s', 0.2, 's', 'the raw value unchanged for this long of device time: fault '
