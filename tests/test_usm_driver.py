@@ -207,7 +207,7 @@ def test_gcs_backend_refuses_other_controllers() -> None:
 def test_gcs_smo_safety(transport: tuple[str, FakeC867, Any]) -> None:
     """Commands reach the fake as SMO; clamp, stale command, NaN, deactivate and e-stop all give 0 V."""
     kind, fake, t = transport
-    d = Driver(GcsBackend(controller(kind, t)), {'command_timeout_s': 0.02, 'voltage_limit_v': 0.1})
+    d = Driver(GcsBackend(controller(kind, t)), {'command_timeout_s': 0.05, 'voltage_limit_v': 0.1})
     info = d.configure()
     assert info['tmn_mm'] == -9.5 and info['zero_mm'] == 0.0
     assert d.limits_m == (-0.005, 0.0009)                   # the safety limits, within the travel
@@ -218,18 +218,24 @@ def test_gcs_smo_safety(transport: tuple[str, FakeC867, Any]) -> None:
         d.activate()
         assert fake.servo is False
 
-        def hold(v: float, seconds: float) -> None:
+        def hold(v: float, seconds: float) -> list[str]:
+            """Command v every 3 ms for a while; returns the commands the fake received meanwhile."""
+            i = len(fake.log)
             end = time.monotonic() + seconds
             while time.monotonic() < end:
                 d.command(v)
                 time.sleep(0.003)
+            return fake.log[i:]
 
-        hold(0.05, 0.1)
-        assert fake.smo == units.smo_from_volts(0.05)
-        hold(0.5, 0.05)                                     # clamped to voltage_limit_v (0.1 V here)
-        assert fake.smo == units.smo_from_volts(0.1)
+        def smo(v: float) -> str:
+            return f'SMO 1 {units.smo_from_volts(v)}'
+
+        assert smo(0.05) in hold(0.05, 0.1)                 # the command reaches the fake as SMO
+        assert smo(0.1) in hold(0.5, 0.05)                  # clamped to voltage_limit_v (0.1 V here)
+        assert smo(0.5) not in fake.log
         assert d.guard.counters['clamped'] > 0
-        fake.stage.x_mm = 0.0                               # stay inside the soft limits
+        with fake.lock:
+            fake.stage.x_mm = 0.0                           # stay inside the soft limits
         hold(0.05, 0.05)
         dt = wait_for(lambda: fake.smo == 0)                # stale command -> 0 V
         assert dt < 0.2
@@ -242,17 +248,17 @@ def test_gcs_smo_safety(transport: tuple[str, FakeC867, Any]) -> None:
         n = d.samples
         time.sleep(0.05)
         assert d.samples > n                                # inactive: still publishing
+        assert smo(0.05) not in hold(0.05, 0.05)            # inactive: commands ignored
         d.activate()
-        hold(0.05, 0.05)
-        assert fake.smo != 0
+        assert smo(0.05) in hold(0.05, 0.05)
         msg = d.estop()
         assert '#24' in msg and fake.counts['#24'] == 1
         wait_for(lambda: d.guard.retract_end is not None, 1.0)  # the guard's bounded retract, then 0 V
         time.sleep(0.02)
         assert fake.smo == 0
         d.reset_trip()
-        hold(0.05, 0.05)
-        assert fake.smo == 0                                # after an e-stop: no command until re-activation
+        assert smo(0.05) not in hold(0.05, 0.05)            # after an e-stop: no command until re-activation
+        assert fake.smo == 0
     finally:
         d.shutdown()
     assert fake.counts['#24'] == 2 and fake.servo is False and fake.smo == 0   # shutdown: #24, servo off, 0
@@ -475,3 +481,36 @@ def test_estop_while_loop_runs_is_serialised() -> None:
         time.sleep(0.05)
         assert not errors and d.state == 'active' and fake.counts['#24'] == 5
         d.shutdown()
+
+
+def test_position_sign_flips_position_and_drive() -> None:
+    """position_sign -1 (stage mounted the other way): positive ROS position and voltage still mean 'towards'."""
+    fake = FakeC867()
+    with TcpTransport(fake).start() as t:
+        backend = GcsBackend(controller('tcp', t), sign=-1)
+        backend.open()
+        assert backend.travel_m() == (-0.0095, 0.0095)
+        with fake.lock:
+            fake.stage.x_mm = 0.25
+        assert backend.read() == pytest.approx(-0.00025)
+        backend.enable()
+        backend.write(0.05)
+        assert fake.smo == -units.smo_from_volts(0.05)
+        backend.disable()
+        assert fake.smo == 0
+        backend.stop()
+        backend.close()
+
+
+def test_config_file_and_safety_defaults() -> None:
+    """config/usm_driver.yaml sets every driver parameter validly; the safety defaults are config/safety.yaml's."""
+    from ear_force_common.params import load_ros_params
+    from usm_driver.driver import DRIVER_SCHEMA
+    from usm_driver.node import safety_schema
+
+    values = load_ros_params('config/usm_driver.yaml', 'usm_driver')
+    assert set(values) == set(DRIVER_SCHEMA.names())
+    DRIVER_SCHEMA.resolve(values)
+    supervisor = load_ros_params('config/safety.yaml', 'safety_supervisor')
+    defaults = safety_schema().defaults()
+    assert defaults and all(defaults[k] == supervisor[k] for k in defaults)

@@ -44,7 +44,7 @@ class DaqBackend:
         rate_hz: sample clock of AO and counter.
         watchdog_s: hardware watchdog timeout.
         resolution_m: encoder resolution per count (X4).
-        sign: +1 or -1 so that positive is towards the membrane.
+        sign: +1 or -1 so that positive is towards the membrane (flips the encoder and the output).
         read_timeout_s: how long a counter read may wait for its sample clock edge.
         nidaqmx_module: the nidaqmx package (tests pass a fake).
     """
@@ -135,7 +135,7 @@ class DaqBackend:
 
     def write(self, voltage_v: float) -> None:
         """Write the output for the next sample clock edge and reset the watchdog."""
-        self.ao.write(float(voltage_v) if self._enabled else 0.0)
+        self.ao.write(self.sign * float(voltage_v) if self._enabled else 0.0)
         if self.wd is not None:
             self.wd.reset_timer()
 

@@ -188,7 +188,9 @@ class GcsBackend:
         controller: the connected-on-open controller.
         mode: 'smo' or 'mov'.
         zero_mm: GCS position that is 0 m on the ROS side (None: the position at open).
-        sign: +1 or -1, so that positive is towards the membrane.
+        sign: +1 or -1, so that positive is towards the membrane; it flips the drive too
+            (controller output = sign * the command's voltage), so a positive command still
+            moves towards the membrane.
         mov_gain_mm_s_per_v: 'mov' mode only.
     """
 
@@ -239,7 +241,7 @@ class GcsBackend:
         """Apply the output voltage (inactive: only 0 V is ever written, as SMO 0 or a held target)."""
         now = time.monotonic()
         if self.mode == 'smo':
-            self.ctl.smo(voltage_v if self._enabled else 0.0)
+            self.ctl.smo(self.sign * voltage_v if self._enabled else 0.0)
         elif self._enabled:
             dt = 0.0 if self._last_write_s is None else min(now - self._last_write_s, 0.05)
             if voltage_v != 0.0 and dt > 0.0:

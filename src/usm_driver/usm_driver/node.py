@@ -1,0 +1,315 @@
+"""usm_driver: the PI C-867 + M-663 stage as a lifecycle node, behind membrane_sim's stage topics.
+
+Publishes ``stage/joint_states`` (position m, velocity m/s, stamp = sample time)
+and takes ``stage/command`` (position[0] = volts) exactly as membrane_sim does,
+so swapping sim for hardware changes nothing downstream (the gcs backend
+publishes at the rate it reaches, below 1 kHz, and says so in its diagnostics).
+The core is :class:`usm_driver.driver.Driver`; this node maps the lifecycle onto it:
+
+* configure: connect, identify (``*IDN?``, ``CSV?``), read the travel (``TMN?``/``TMX?``,
+  ``VEL?``), start publishing the position; nothing moves;
+* activate: arm the watchdogs, accept commands;
+* deactivate: halt, 0 V, keep publishing;
+* cleanup / shutdown / error: ``#24``, servo off, 0 V, close.
+
+A fault in the sample loop (link lost, controller silent for ``gcs.timeout_ms``)
+takes the node through ErrorProcessing to Unconfigured and says why in its log
+and diagnostics (ERROR). With ``autostart`` (default) it configures and
+activates itself at start (``ros2 run``, the launcher); a failed autostart ends
+the process with status 1.
+
+Parameters: :data:`usm_driver.driver.DRIVER_SCHEMA` (config/usm_driver.yaml) and
+the safety parameters under ``safety.``, whose defaults are config/safety.yaml's
+(the supervisor's file), so that both enforce the same limits.
+
+Safety: ``safety/tripped`` true trips the driver's guard (0 V; a retract when
+``safety/status`` names a retracting reason); false releases it. The
+``safety/estop`` service is served here too: ``#24`` to the controller at once.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+
+from ear_force_common import interfaces as itf
+from ear_force_common.params import ParamError, Schema, find_config, load_ros_params
+from ear_force_common.ros import Diagnostics, check_parameters, declare_schema, guarded, qos, read_schema, run_nodes
+from ear_force_safety.core import RETRACT_REASONS, SAFETY_SCHEMA
+
+from .driver import DRIVER_SCHEMA, Driver, DriverError, Sample
+from .gcs import GcsBackend, GcsController
+
+SAFETY_PREFIX = 'safety.'
+SAFETY_FILE, SAFETY_NODE = 'safety.yaml', 'safety_supervisor'
+
+
+def safety_schema() -> Schema:
+    """SAFETY_SCHEMA with config/safety.yaml's values as defaults: driver and supervisor read one file.
+
+    Without the file (an installed package run elsewhere) the schema's own defaults stand.
+    """
+    import dataclasses
+
+    try:
+        path = find_config(SAFETY_FILE)
+    except ParamError:
+        return SAFETY_SCHEMA
+    values = SAFETY_SCHEMA.resolve(load_ros_params(path, SAFETY_NODE), strict=False)   # a bad value raises
+    return Schema(SAFETY_SCHEMA.name, tuple(dataclasses.replace(s, default=values[s.name])
+                                            for s in SAFETY_SCHEMA.specs))
+GCS_RATE_NOTE = ('gcs backend: polled over GCS (POS? round trip ~1.65 ms wire time at 115200 baud, doubled by '
+                 'errcheck): below 1 kHz, published at the rate reached')
+
+
+def make_backend(p: dict[str, Any], nidaqmx_module: Any = None) -> Any:
+    """The backend the parameters ask for (not opened)."""
+    ctl = None
+    if p['backend'] == 'gcs' or p['daq.gcs_supervision']:
+        tcp = p['gcs.interface'] == 'tcp'
+        ctl = GcsController(p['gcs.interface'], str(p['gcs.tcp_port']) if tcp else p['gcs.device'],
+                            baud=p['gcs.baud'], host=p['gcs.host'], timeout_ms=p['gcs.timeout_ms'],
+                            errcheck=p['gcs.errcheck'], axis=p['gcs.axis'], expect_idn=p['gcs.expect_idn'])
+    if p['position_sign'] not in (-1, 1):
+        raise ParamError(f'position_sign = {p["position_sign"]} must be +1 or -1')
+    if p['backend'] == 'gcs':
+        return GcsBackend(ctl, p['gcs.mode'], zero_mm=None if p['zero_at_configure'] else p['gcs.zero_mm'],
+                          sign=p['position_sign'], mov_gain_mm_s_per_v=p['gcs.mov_gain_mm_s_per_v'])
+    from .daq import DaqBackend
+
+    return DaqBackend(ctl, p['daq.device'], p['daq.ao_channel'], p['daq.counter'], p['daq.rate_hz'],
+                      p['daq.watchdog_s'], p['daq.encoder_resolution_m'], p['position_sign'],
+                      nidaqmx_module=nidaqmx_module)
+
+
+class UsmDriverNode(LifecycleNode):
+    """The C-867/M-663 driver: lifecycle transitions, topics, e-stop, diagnostics around :class:`Driver`.
+
+    Args:
+        nidaqmx_module: for tests, a fake nidaqmx (the daq backend); None imports the real one.
+    """
+
+    def __init__(self, nidaqmx_module: Any = None, **kwargs: Any) -> None:
+        super().__init__('usm_driver', **kwargs)
+        self.nidaqmx_module = nidaqmx_module
+        self.safety_schema = safety_schema()
+        declare_schema(self, DRIVER_SCHEMA)
+        declare_schema(self, self.safety_schema, SAFETY_PREFIX)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.p = read_schema(self, DRIVER_SCHEMA)
+        self.safety = read_schema(self, self.safety_schema, SAFETY_PREFIX)
+        self.driver: Driver | None = None
+        self.fault: str | None = None
+        self.faults = 0
+        self.supervisor_tripped = False
+        self._fault_pending = threading.Event()
+        self._js = JointState(name=[itf.STAGE_JOINT], position=[0.0], velocity=[0.0])
+        self.pub_joint = self.create_publisher(JointState, itf.JOINT_STATES.name, qos(itf.JOINT_STATES))
+        self.create_subscription(JointState, itf.COMMAND.name, guarded(self, self.on_command), qos(itf.COMMAND))
+        self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
+                                 qos(itf.SAFETY_TRIPPED))
+        self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, guarded(self, self.on_safety_status),
+                                 qos(itf.SAFETY_STATUS))
+        self.create_service(Trigger, itf.SRV_SAFETY_ESTOP, guarded(self, self.on_estop))
+        self.diag = Diagnostics(self, hardware_id=f'PI C-867 ({self.p["backend"]})')
+        self.create_timer(1.0, guarded(self, self.report))
+        self.create_timer(0.02, guarded(self, self.watch_fault))
+        if self.p['autostart']:
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise ValueError(f'usm_driver: autostart: configure failed: {self.fault}')
+            if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+                raise ValueError(f'usm_driver: autostart: activate failed: {self.fault}')
+
+    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
+        return check_parameters(params, {'': DRIVER_SCHEMA, SAFETY_PREFIX: self.safety_schema})
+
+    # -- lifecycle ----------------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Connect, identify, read limits, start publishing; nothing moves."""
+        try:
+            backend = make_backend(self.p, self.nidaqmx_module)
+            self.driver = Driver(backend, self.safety, self.p['gcs.poll_rate_hz'], on_sample=self.on_sample,
+                                 on_fault=self.on_fault)
+            info = self.driver.configure()
+        except (DriverError, ParamError, ValueError, ImportError) as exc:
+            self.fault = f'configure failed: {exc}'
+            self.get_logger().error(self.fault)
+            self.driver = None
+            return TransitionCallbackReturn.FAILURE
+        self.fault = None
+        self.get_logger().info('configured: ' + ', '.join(f'{k}={v}' for k, v in info.items()))
+        if self.p['backend'] == 'gcs':
+            self.get_logger().warning(GCS_RATE_NOTE)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Arm the watchdogs and accept commands."""
+        if self.driver is None:
+            return TransitionCallbackReturn.FAILURE
+        try:
+            self.driver.activate()
+        except Exception as exc:  # noqa: BLE001 - DriverError or the link failing
+            self.fault = f'activate failed: {exc}'
+            self.get_logger().error(self.fault)
+            return TransitionCallbackReturn.ERROR
+        if self.supervisor_tripped:
+            self.driver.trip('external')
+        self.get_logger().info('active: accepting commands on ' + itf.COMMAND.name)
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Halt, 0 V, keep publishing (a faulted driver goes to ErrorProcessing instead)."""
+        if self.driver is None or self.driver.fault:
+            return TransitionCallbackReturn.ERROR
+        try:
+            self.driver.deactivate()
+        except Exception as exc:  # noqa: BLE001
+            self.fault = f'deactivate failed: {exc}'
+            self.get_logger().error(self.fault)
+            return TransitionCallbackReturn.ERROR
+        self.get_logger().info('inactive: 0 V, halted, still publishing')
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop and close (a faulted driver goes to ErrorProcessing)."""
+        faulted = self.driver is not None and self.driver.fault is not None
+        self._close()
+        return TransitionCallbackReturn.ERROR if faulted else TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """``#24``, servo off, 0 V, close."""
+        self._close()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """``#24``, servo off, 0 V, close; then Unconfigured (the fault stays in the diagnostics)."""
+        self._close()
+        self.get_logger().error(f'error processing: controller stopped and closed ({self.fault})')
+        return TransitionCallbackReturn.SUCCESS
+
+    def _close(self) -> None:
+        if self.driver is not None:
+            self.driver.shutdown()
+            self.driver = None
+
+    def close(self) -> None:
+        """Process end (run_nodes): stop and close the controller whatever the state."""
+        self._close()
+
+    # -- faults -------------------------------------------------------------------------------
+    def on_fault(self, reason: str) -> None:
+        """From the I/O thread: the loop died; the executor's timer takes the transition."""
+        self.fault = reason
+        self.faults += 1
+        self._fault_pending.set()
+
+    def watch_fault(self) -> None:
+        """Take a faulted driver through ErrorProcessing (deactivate or cleanup returning ERROR)."""
+        if not self._fault_pending.is_set():
+            return
+        self._fault_pending.clear()
+        self.get_logger().error(f'fault: {self.fault}; output 0 V, controller stopped and closed')
+        label = self._state_machine.current_state[1]
+        if label == 'active':
+            self.trigger_deactivate()
+        elif label == 'inactive':
+            self.trigger_cleanup()
+        self.report()
+
+    # -- topics and services ------------------------------------------------------------------
+    def on_sample(self, sample: Sample) -> None:
+        """From the I/O thread: publish one encoder sample (stamp = the node clock at the read)."""
+        js = self._js
+        ns = self.get_clock().now().nanoseconds
+        js.header.stamp.sec, js.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        js.position[0], js.velocity[0] = sample.position_m, sample.velocity_m_per_s
+        self.pub_joint.publish(js)
+
+    def on_command(self, msg: JointState) -> None:
+        driver = self.driver
+        if driver is None:
+            return
+        driver.command(float(msg.position[0]) if msg.position else float('nan'))
+
+    def on_tripped(self, msg: Bool) -> None:
+        was, self.supervisor_tripped = self.supervisor_tripped, bool(msg.data)
+        if self.driver is None or was == self.supervisor_tripped:
+            return
+        if self.supervisor_tripped:
+            self.driver.trip('external')
+            self.get_logger().warning('safety/tripped: holding 0 V / retracting')
+        else:
+            self.driver.reset_trip()
+            self.get_logger().info('safety/tripped cleared: commands pass again')
+
+    def on_safety_status(self, msg: DiagnosticStatus) -> None:
+        """A retracting trip reason on safety/status (key 'reason') starts the guard's retract."""
+        reason = next((kv.value for kv in msg.values if kv.key == 'reason'), None)
+        if self.driver is not None and reason in RETRACT_REASONS and msg.level == DiagnosticStatus.ERROR:
+            self.driver.trip(reason)
+
+    def on_estop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self.driver is None:
+            response.success, response.message = False, f'usm_driver not configured ({self.fault or "no link"})'
+            return response
+        try:
+            response.message = self.driver.estop()
+            response.success = True
+            self.get_logger().error('E-STOP: ' + response.message)
+        except Exception as exc:  # noqa: BLE001 - the link may be dead: say so
+            response.success, response.message = False, f'e-stop failed: {exc}'
+        return response
+
+    # -- diagnostics --------------------------------------------------------------------------
+    def _publish_diag(self, level: bytes, message: str, values: dict[str, Any]) -> None:
+        # ear_force_common.ros.Diagnostics.publish builds DiagnosticArray(statuses=...), a field the
+        # message does not have (it is 'status'), and rosidl drops it silently: its arrays arrive empty.
+        # Until that is fixed there, this node fills the right field on the same publisher.
+        status = DiagnosticStatus(
+            level=level, name=self.get_fully_qualified_name(), message=message, hardware_id=self.diag.hardware_id,
+            values=[KeyValue(key=k, value=(f'{v:.6g}' if isinstance(v, float) else str(v))) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag.pub.publish(msg)
+
+    def report(self) -> None:
+        driver = self.driver
+        values: dict[str, Any] = {'backend': self.p['backend'], 'faults': self.faults,
+                                  'lifecycle': self._state_machine.current_state[1]}
+        if driver is None:
+            level = DiagnosticStatus.ERROR if self.fault else DiagnosticStatus.WARN
+            self._publish_diag(level, f'fault: {self.fault}' if self.fault else 'unconfigured', values)
+            return
+        rate, worst = driver.rate_report()
+        g = driver.guard
+        values.update(rate_hz=rate, cycle_max_s=worst, samples=driver.samples, state=driver.state,
+                      tripped=g.tripped.describe() if g.tripped else 'no', estopped=driver.estopped,
+                      ignored_commands=driver.ignored_commands, position_min_m=driver.limits_m[0],
+                      position_max_m=driver.limits_m[1], **g.counters)
+        level, message = DiagnosticStatus.OK, driver.state
+        if self.p['backend'] == 'gcs':
+            values['target_rate_hz'] = self.p['gcs.poll_rate_hz'] or 'max'
+            values['rate_note'] = GCS_RATE_NOTE
+            level, message = DiagnosticStatus.WARN, f'{driver.state}: gcs path at {rate:.0f} Hz (not 1 kHz)'
+        if driver.fault:
+            level, message = DiagnosticStatus.ERROR, f'fault: {driver.fault}'
+        elif g.tripped or driver.estopped:
+            reason = g.tripped.reason if g.tripped else 'estop'
+            level, message = DiagnosticStatus.ERROR, f'{driver.state}: tripped ({reason})'
+        self._publish_diag(level, message, values)
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run usm_driver usm_driver``."""
+    return run_nodes([UsmDriverNode], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,165 @@
+"""The usm_driver lifecycle node over DDS against the fake C-867 (TCP), in one process.
+
+configure -> JointState in SI; activate -> commands reach the fake as SMO; a
+stale command -> 0 V; deactivate -> 0 V; e-stop -> #24 at the fake; the
+controller dies -> ErrorProcessing -> Unconfigured, said in the diagnostics.
+Lifecycle transitions go through the node's own change_state service, as
+``ros2 lifecycle set`` would.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+
+from usm_driver import units
+from usm_driver.fake_c867 import FakeC867, TcpTransport
+
+pytestmark = pytest.mark.ros
+
+
+def _wait(cond: Callable[[], bool], timeout_s: float, what: str) -> float:
+    t0 = time.monotonic()
+    while not cond():
+        if time.monotonic() - t0 > timeout_s:
+            raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
+        time.sleep(0.005)
+    return time.monotonic() - t0
+
+
+def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from graph_util import clean_stale_fastdds_shm, ros_env
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import Trigger
+
+    from ear_force_common import interfaces as itf
+    from ear_force_common.ros import qos
+    from usm_driver.node import UsmDriverNode
+
+    clean_stale_fastdds_shm()
+    env = ros_env()
+    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
+        monkeypatch.setenv(key, env[key])
+    fake = FakeC867()
+    transport = TcpTransport(fake).start()
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
+    executor = SingleThreadedExecutor(context=ctx)
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+
+    spinner = threading.Thread(target=spin)
+    driver = None
+    try:
+        overrides = [Parameter('backend', value='gcs'), Parameter('autostart', value=False),
+                     Parameter('gcs.interface', value='tcp'), Parameter('gcs.tcp_port', value=transport.port),
+                     Parameter('gcs.timeout_ms', value=500), Parameter('gcs.poll_rate_hz', value=200.0),
+                     Parameter('safety.command_timeout_s', value=0.05)]
+        driver = UsmDriverNode(context=ctx, parameter_overrides=overrides)
+        node = rclpy.create_node('usm_driver_test', context=ctx)
+        executor.add_node(driver)
+        executor.add_node(node)
+        samples: list[JointState] = []
+        diags: list[Any] = []
+        node.create_subscription(JointState, itf.JOINT_STATES.name, samples.append, qos(itf.JOINT_STATES))
+        node.create_subscription(DiagnosticArray, itf.DIAGNOSTICS_TOPIC.name,
+                                 lambda m: diags.extend(s for s in m.status if 'usm_driver' in s.name),
+                                 qos(itf.DIAGNOSTICS_TOPIC))
+        pub = node.create_publisher(JointState, itf.COMMAND.name, qos(itf.COMMAND))
+        change = node.create_client(ChangeState, '/usm_driver/change_state')
+        get_state = node.create_client(GetState, '/usm_driver/get_state')
+        estop = node.create_client(Trigger, itf.SRV_SAFETY_ESTOP)
+        spinner.start()
+
+        def call(client: Any, request: Any, what: str) -> Any:
+            _wait(client.service_is_ready, 20.0, f'the {what} service')
+            future = client.call_async(request)
+            _wait(future.done, 10.0, f'the {what} response')
+            return future.result()
+
+        def transition(label: str) -> bool:
+            return call(change, ChangeState.Request(transition=Transition(label=label)), label).success
+
+        def state() -> str:
+            return call(get_state, GetState.Request(), 'get_state').current_state.label
+
+        assert state() == 'unconfigured' and not samples
+        assert transition('configure')
+        assert state() == 'inactive'
+        _wait(lambda: len(samples) > 20, 20.0, 'joint states after configure')
+        js = samples[-1]
+        assert list(js.name) == [itf.STAGE_JOINT] and js.position[0] == pytest.approx(0.0, abs=1e-9)
+        with fake.lock:
+            fake.stage.x_mm = 0.25                           # the stage is moved by hand: 0.25 mm = 0.00025 m
+        n = len(samples)
+        _wait(lambda: len(samples) > n + 5, 5.0, 'more samples')
+        assert samples[-1].position[0] == pytest.approx(0.00025, abs=1e-9)
+        assert fake.smo == 0 and fake.servo is False        # nothing moves while inactive
+        stamps = [s.header.stamp.sec + s.header.stamp.nanosec * 1e-9 for s in samples[-20:]]
+        assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
+
+        smo = f'SMO 1 {units.smo_from_volts(0.05)}'
+
+        def command_for(volts: float, seconds: float) -> list[str]:
+            """Publish a command every 2 ms for a while; returns what the fake received meanwhile."""
+            i = len(fake.log)
+            msg = JointState(name=[itf.COMMAND_CHANNEL], position=[volts])
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                pub.publish(msg)
+                time.sleep(0.002)
+            return fake.log[i:]
+
+        assert smo not in command_for(0.05, 0.1)            # inactive: commands are ignored
+        assert transition('activate') and state() == 'active'
+        _wait(lambda: pub.get_subscription_count() > 0, 10.0, 'the command reader')
+        assert smo in command_for(0.05, 0.2)                # the command reached the fake as SMO
+        dt = _wait(lambda: fake.smo == 0, 1.0, 'SMO 0 after the commands stop')   # stale -> 0 V
+        assert smo in command_for(0.05, 0.1)
+        assert transition('deactivate') and state() == 'inactive'
+        assert fake.smo == 0 and fake.servo is False
+        n = len(samples)
+        _wait(lambda: len(samples) > n + 10, 5.0, 'samples while inactive')
+        assert transition('activate')
+        assert smo in command_for(0.05, 0.1)
+        response = call(estop, Trigger.Request(), 'e-stop')
+        assert response.success and '#24' in response.message
+        assert fake.counts['#24'] == 1
+        assert smo not in command_for(0.05, 0.6)             # after an e-stop: no command passes
+        assert fake.smo == 0
+        _wait(lambda: any(d.level == b'\x02' and 'tripped' in d.message for d in diags), 5.0,
+              'the e-stop in the diagnostics')
+        gcs_rates = [float({kv.key: kv.value for kv in d.values}.get('rate_hz', 0)) for d in diags]
+        # The controller dies: ErrorProcessing, then Unconfigured, said in the diagnostics.
+        t0 = time.monotonic()
+        transport.close()
+        fault_s = _wait(lambda: state() == 'unconfigured', 5.0, 'unconfigured after the link died')
+        _wait(lambda: any(d.level == b'\x02' and d.message.startswith('fault:') for d in diags), 5.0,
+              'the fault in the diagnostics')
+        print(f'\nusm_driver node: stale command -> SMO 0 after {dt * 1e3:.0f} ms; controller lost -> unconfigured '
+              f'after {fault_s * 1e3:.0f} ms (gcs.timeout_ms 500); gcs rates reported {max(gcs_rates):.0f} Hz')
+        assert time.monotonic() - t0 < 5.0
+        assert not transition('activate')                    # no controller, no activation
+    finally:
+        stop.set()
+        if spinner.is_alive():
+            spinner.join(timeout=5.0)
+        if driver is not None:
+            driver.close()
+        executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=ctx)
+        transport.close()
