@@ -26,8 +26,8 @@ from usm_driver.driver import Driver
 from usm_driver.fake_c867 import FakeC867, PtyTransport, TcpTransport
 from usm_driver.gcs import ControllerError, GcsBackend, GcsController, close_device
 
-TIMEOUT_MS = 300
-"""pipython answer timeout in these tests (2 shared cores: a 100 ms default could fire on load alone)."""
+TIMEOUT_MS = 1000
+"""pipython answer timeout in these tests (2 shared cores under load: cycles of 0.4 s were seen)."""
 
 
 def wait_for(cond: Callable[[], bool], timeout_s: float = 2.0) -> float:
@@ -176,23 +176,29 @@ def test_fake_standalone_cli() -> None:
 
 # -- the gcs backend -------------------------------------------------------------------------------
 
-def test_gcs_backend_poll_rate() -> None:
-    """The rate the gcs path reaches over a 115200-baud line (printed; only a sanity floor asserted)."""
-    rates = {}
-    for errcheck in (True, False):
-        fake = FakeC867(baud=115200)
-        with PtyTransport(fake).start() as t:
-            d = Driver(GcsBackend(controller('pty', t, errcheck=errcheck)), {})
-            d.configure()
-            time.sleep(0.3)
-            d.rate_report()
-            time.sleep(1.0)
-            rates[errcheck], worst = d.rate_report()
-            d.shutdown()
-        print(f'\ngcs backend, SMO + POS? at 115200 baud (emulated), errcheck={errcheck}: '
-              f'{rates[errcheck]:.0f} Hz, longest cycle {worst * 1e3:.1f} ms')
-        # Sanity: it runs; and it cannot beat the wire (SMO + POS? alone are > 2.6 ms).
-        assert 20.0 < rates[errcheck] < 400.0
+@pytest.mark.parametrize('kind', ['pty', 'tcp'])
+@pytest.mark.parametrize('errcheck', [True, False])
+def test_gcs_backend_poll_rate(kind: str, errcheck: bool) -> None:
+    """The rate the gcs path reaches (printed; only a sanity floor, and the wire's ceiling, asserted).
+
+    pty: with the wire time of a 115200-baud RS-232 line emulated by the fake. tcp: no wire
+    time at all (localhost; the fake answers at once): pipython's and Python's own cost.
+    """
+    fake = FakeC867(baud=115200 if kind == 'pty' else 0)
+    with (PtyTransport(fake) if kind == 'pty' else TcpTransport(fake)).start() as t:
+        d = Driver(GcsBackend(controller(kind, t, errcheck=errcheck)), {})
+        d.configure()
+        time.sleep(0.3)
+        d.rate_report()
+        time.sleep(1.0)
+        rate, worst = d.rate_report()
+        d.shutdown()
+    line = '115200 baud (emulated wire time)' if kind == 'pty' else 'localhost TCP, no wire time'
+    print(f'\ngcs backend, SMO + POS? per sample, {line}, errcheck={errcheck}: {rate:.0f} Hz, '
+          f'longest cycle {worst * 1e3:.1f} ms')
+    assert rate > 20.0
+    if kind == 'pty':
+        assert rate < 400.0          # SMO + POS? alone are > 2.6 ms of wire time: it cannot reach 1 kHz
 
 
 def test_gcs_backend_refuses_other_controllers() -> None:
@@ -230,8 +236,17 @@ def test_gcs_smo_safety(transport: tuple[str, FakeC867, Any]) -> None:
         def smo(v: float) -> str:
             return f'SMO 1 {units.smo_from_volts(v)}'
 
-        assert smo(0.05) in hold(0.05, 0.1)                 # the command reaches the fake as SMO
-        assert smo(0.1) in hold(0.5, 0.05)                  # clamped to voltage_limit_v (0.1 V here)
+        def hold_until(v: float, text: str, timeout_s: float = 10.0) -> None:
+            """Command v every 3 ms until the fake has received ``text`` (a loaded machine is slow)."""
+            i = len(fake.log)
+            end = time.monotonic() + timeout_s
+            while text not in fake.log[i:]:
+                assert time.monotonic() < end, f'{text!r} did not reach the fake within {timeout_s} s'
+                d.command(v)
+                time.sleep(0.003)
+
+        hold_until(0.05, smo(0.05))                         # the command reaches the fake as SMO
+        hold_until(0.5, smo(0.1))                           # clamped to voltage_limit_v (0.1 V here)
         assert smo(0.5) not in fake.log
         assert d.guard.counters['clamped'] > 0
         with fake.lock:
@@ -250,7 +265,7 @@ def test_gcs_smo_safety(transport: tuple[str, FakeC867, Any]) -> None:
         assert d.samples > n                                # inactive: still publishing
         assert smo(0.05) not in hold(0.05, 0.05)            # inactive: commands ignored
         d.activate()
-        assert smo(0.05) in hold(0.05, 0.05)
+        hold_until(0.05, smo(0.05))
         msg = d.estop()
         assert '#24' in msg and fake.counts['#24'] == 1
         wait_for(lambda: d.guard.retract_end is not None, 1.0)  # the guard's bounded retract, then 0 V
@@ -261,7 +276,7 @@ def test_gcs_smo_safety(transport: tuple[str, FakeC867, Any]) -> None:
         assert fake.smo == 0
     finally:
         d.shutdown()
-    assert fake.counts['#24'] == 2 and fake.servo is False and fake.smo == 0   # shutdown: #24, servo off, 0
+    wait_for(lambda: fake.counts['#24'] == 2 and fake.log[-2:] == ['SVO 1 0', 'SMO 1 0'])  # #24, servo off, 0
 
 
 def test_gcs_mov_mode() -> None:
@@ -287,9 +302,14 @@ def test_gcs_mov_mode() -> None:
         d.shutdown()
 
 
-@pytest.mark.parametrize('kind', ['pty', 'tcp'])
-def test_fault_injection_controller_dies(kind: str) -> None:
-    """The controller's link closes mid-run: the driver faults, stops and says why within the stated time."""
+@pytest.mark.parametrize('kind, how', [('pty', 'close'), ('tcp', 'close'), ('pty', 'silent'), ('tcp', 'silent')])
+def test_fault_injection_controller_dies(kind: str, how: str) -> None:
+    """The controller goes away mid-run: the driver faults, stops and says why within the stated time.
+
+    close: the pty or the socket is closed (pty: the next read fails with EIO; tcp: the
+    socket reports EOF). silent: the controller stops answering on an open link (a hung
+    controller, an RS-232 cable pulled): noticed after gcs.timeout_ms.
+    """
     fake = FakeC867(baud=115200 if kind == 'pty' else 0)
     t = (PtyTransport(fake) if kind == 'pty' else TcpTransport(fake)).start()
     faults: list[str] = []
@@ -297,16 +317,19 @@ def test_fault_injection_controller_dies(kind: str) -> None:
     d.configure()
     d.activate()
     time.sleep(0.1)
-    t0 = time.monotonic()
-    t.close()                                               # the controller is gone
-    dt = wait_for(lambda: d.state == 'fault', 3.0)
-    print(f'\n{kind}: fault detected {dt * 1e3:.0f} ms after the link closed (timeout {TIMEOUT_MS} ms): '
-          f'{faults[0]}')
-    # pty: the next write fails at once (EIO); tcp: the answer times out after gcs.timeout_ms.
-    assert dt < (0.5 if kind == 'pty' else TIMEOUT_MS / 1e3 + 1.0)
+    if how == 'close':
+        t.close()
+    else:
+        fake.silent = True
+    dt = wait_for(lambda: d.state == 'fault', 5.0)
+    print(f'\n{kind} {how}: fault detected {dt * 1e3:.0f} ms later (timeout {TIMEOUT_MS} ms): {faults[0]}')
+    limit_s = 0.5 if how == 'close' else TIMEOUT_MS / 1e3 + 0.5
+    assert dt < limit_s
+    if how == 'silent':
+        assert dt >= TIMEOUT_MS / 1e3 * 0.9 and 'Timeout' in faults[0]
     assert len(faults) == 1 and 'link failed' in faults[0] and not d.active
-    assert time.monotonic() - t0 < 5.0
     d.shutdown()
+    t.close()
     assert d.state == 'unconfigured'
 
 
@@ -439,7 +462,7 @@ def test_daq_backend_with_fake_nidaqmx() -> None:
         assert wd.resets - resets >= len(ao.writes) - writes - 1 > 10   # reset every write
         d.shutdown()
         assert ao.writes[-1] == 0.0 and ao.closed and ci.closed and wd.closed
-        assert fake.counts['#24'] == 1 and fake.servo is False          # 0 V, #24, servo off
+        wait_for(lambda: fake.counts.get('#24') == 1 and fake.log[-1] == 'SVO 1 0')   # 0 V, #24, servo off
         print(f'\ndaq backend against the fake nidaqmx: {rate:.0f} Hz inactive')
 
 

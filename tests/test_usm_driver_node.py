@@ -124,18 +124,28 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
                 time.sleep(0.002)
             return fake.log[i:]
 
+        def command_until(volts: float, text: str, timeout_s: float = 10.0) -> None:
+            """Publish a command every 2 ms until the fake has received ``text``."""
+            i = len(fake.log)
+            msg = JointState(name=[itf.COMMAND_CHANNEL], position=[volts])
+            end = time.monotonic() + timeout_s
+            while text not in fake.log[i:]:
+                assert time.monotonic() < end, f'{text!r} did not reach the fake within {timeout_s} s'
+                pub.publish(msg)
+                time.sleep(0.002)
+
         assert smo not in command_for(0.05, 0.1)            # inactive: commands are ignored
         assert transition('activate') and state() == 'active'
         _wait(lambda: pub.get_subscription_count() > 0, 10.0, 'the command reader')
-        assert smo in command_for(0.05, 0.2)                # the command reached the fake as SMO
+        command_until(0.05, smo)                            # the command reaches the fake as SMO
         dt = _wait(lambda: fake.smo == 0, 1.0, 'SMO 0 after the commands stop')   # stale -> 0 V
-        assert smo in command_for(0.05, 0.1)
+        command_until(0.05, smo)
         assert transition('deactivate') and state() == 'inactive'
         assert fake.smo == 0 and fake.servo is False
         n = len(samples)
         _wait(lambda: len(samples) > n + 10, 5.0, 'samples while inactive')
         assert transition('activate')
-        assert smo in command_for(0.05, 0.1)
+        command_until(0.05, smo)
         response = call(estop, Trigger.Request(), 'e-stop')
         assert response.success and '#24' in response.message
         assert fake.counts['#24'] == 1

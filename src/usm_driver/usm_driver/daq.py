@@ -159,6 +159,8 @@ class DaqBackend:
         self._enabled = False
         steps = [lambda: self.ao.write(0.0)]
         if self.ctl is not None:
+            if self.ctl.dev is not None:
+                self.ctl.dev.errcheck = False      # send-only: a dead link does not hold the stop up
             steps += [self.ctl.stop_all, lambda: self.ctl.servo(False)]
         for step in steps:
             try:

@@ -58,6 +58,8 @@ DRIVER_SCHEMA = Schema('usm_driver', (
               'after this long', lo=5, hi=10000, live=False),
     ParamSpec('gcs.errcheck', True, '-', "pipython's error check (ERR? after every command; halves the poll rate)",
               live=False),
+    ParamSpec('gcs.wait_read', True, '-', "read answers blocking in the OS (usm_driver.gcs.WaitingSerial/"
+              "WaitingSocket); false: pipython's own gateways, which spin a core while waiting", live=False),
     ParamSpec('gcs.axis', '', '-', "axis identifier ('' = the first of SAI?)", live=False),
     ParamSpec('gcs.expect_idn', 'C-867', '-', "*IDN? must contain this text, else configure fails ('' = any)",
               live=False),
@@ -290,12 +292,14 @@ class Driver:
             self._fault(f'{self.backend.name} link failed in the sample loop: {type(exc).__name__}: {exc}')
 
     def _fault(self, reason: str) -> None:
+        # Say so first (the node reports it and takes its lifecycle to ErrorProcessing), then stop
+        # and close: on a silent link each stop step may wait for its own timeout.
         self._active = False
         self.fault = reason
-        self._close_quietly()
         self.state = 'fault'
         if self.on_fault is not None:
             self.on_fault(reason)
+        self._close_quietly()
 
     def _close_quietly(self) -> None:
         with self._io:

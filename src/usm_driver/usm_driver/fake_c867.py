@@ -143,6 +143,8 @@ class FakeC867:
         """Every command received, in order (tests read it)."""
         self.counts: dict[str, int] = {}
         """Commands received per name ('SMO', 'POS?', '#24', ...)."""
+        self.silent = False
+        """Fault injection: True makes the controller stop answering (a hung controller, a cut RS-232 line)."""
 
     # -- parsing ------------------------------------------------------------------------------
     def feed(self, buffer: bytearray) -> bytes:
@@ -172,6 +174,8 @@ class FakeC867:
 
     def execute(self, line: str) -> bytes:
         """Run one command; returns its answer (b'' for a set command or an unknown one)."""
+        if self.silent:
+            return b''
         self._wire(len(line) + (0 if line.startswith('#') else 1))
         parts = line.split()
         name = parts[0].upper() if not line.startswith('#') else line

@@ -3,7 +3,9 @@
 Only pipython's pure-Python gateways are used (no PI GCS DLL):
 ``PISerial`` for RS-232 and for USB (the C-867's USB port appears as a virtual
 serial port, ``/dev/ttyUSB*`` on Linux: unverified with a real controller), and
-``PISocket`` for TCP/IP. pipython's ``GCSDevice`` sends ``CSV?`` (and, with its
+``PISocket`` for TCP/IP; by default as :class:`WaitingSerial` / :class:`WaitingSocket`,
+subclasses whose ``read()`` blocks for data instead of returning at once (pipython
+then spins a core per link while it waits for an answer). pipython's ``GCSDevice`` sends ``CSV?`` (and, with its
 error check, ``ERR?``) when it is created on a connected gateway.
 
 Round trips: with ``errcheck`` on (pipython's default) every command is followed
@@ -21,11 +23,51 @@ gateway's second close is made a no-op.
 
 from __future__ import annotations
 
+import select
 import time
 from dataclasses import dataclass
 from typing import Any
 
+from pipython.pidevice.interfaces.pigateway import PI_CONTROLLER_CODEPAGE
+from pipython.pidevice.interfaces.piserial import PISerial
+from pipython.pidevice.interfaces.pisocket import PISocket
+
 from .units import gcs_from_m, m_from_gcs, smo_from_volts
+
+
+class WaitingSerial(PISerial):
+    """pipython's PISerial, but a read waits for the first byte instead of spinning.
+
+    pipython's answer loop calls ``read()`` until a reply is complete, and PISerial's
+    ``read()`` returns at once (``read_all``): the host spins a core and holds the GIL
+    while it waits. Here ``read()`` blocks in the OS (up to the port timeout) for the
+    first byte, then takes the rest. The GCS protocol is still pipython's.
+    """
+
+    def read(self) -> str:
+        """The bytes that have arrived, waiting for at least one (or the timeout)."""
+        first = self._ser.read(1)
+        data = first + self._ser.read_all() if first else b''
+        return data.decode(encoding=PI_CONTROLLER_CODEPAGE, errors='ignore')
+
+
+class WaitingSocket(PISocket):
+    """pipython's PISocket, but a read waits in ``select`` for data instead of spinning (see WaitingSerial)."""
+
+    def read(self) -> str:
+        """The bytes that have arrived, waiting for some (or the timeout).
+
+        Raises:
+            ConnectionError: the controller closed the connection (readable, but no data).
+        """
+        ready, _, _ = select.select([self._socket], [], [], self._timeout / 1000.0)
+        if not ready:
+            return ''
+        data = self._socket.recv(2048)
+        if not data:
+            raise ConnectionError(f'{self}: the controller closed the TCP connection')
+        return data.decode(encoding=PI_CONTROLLER_CODEPAGE, errors='ignore')
+
 
 INTERFACES = ('serial', 'tcp')
 MODES = ('smo', 'mov')
@@ -66,14 +108,18 @@ class GcsController:
         errcheck: pipython's error check (an ``ERR?`` after every command).
         axis: the axis to drive ('' = the first of ``SAI?``).
         expect_idn: a text ``*IDN?`` must contain ('' = accept any).
+        wait: read answers with :class:`WaitingSerial` / :class:`WaitingSocket` (block, do not
+            spin); False: pipython's own PISerial / PISocket.
     """
 
     def __init__(self, interface: str, port: str, baud: int = 115200, host: str = '127.0.0.1',
-                 timeout_ms: int = 100, errcheck: bool = True, axis: str = '', expect_idn: str = 'C-867') -> None:
+                 timeout_ms: int = 100, errcheck: bool = True, axis: str = '', expect_idn: str = 'C-867',
+                 wait: bool = True) -> None:
         if interface not in INTERFACES:
             raise ValueError(f'gcs interface = {interface!r} is unknown; allowed: {", ".join(INTERFACES)}')
         self.interface, self.port, self.baud, self.host = interface, port, baud, host
         self.timeout_ms, self.errcheck, self.axis, self.expect_idn = timeout_ms, errcheck, axis, expect_idn
+        self.wait = wait
         self.dev: Any = None
         self.info: ControllerInfo | None = None
 
@@ -89,14 +135,13 @@ class GcsController:
             ControllerError: no connection, not the expected controller, or no answer.
         """
         from pipython import GCSDevice
-        from pipython.pidevice.interfaces.piserial import PISerial
-        from pipython.pidevice.interfaces.pisocket import PISocket
 
+        gateways = {'tcp': (WaitingSocket, PISocket), 'serial': (WaitingSerial, PISerial)}[self.interface]
         try:
             if self.interface == 'tcp':
-                gateway = PISocket(self.host, int(self.port))
+                gateway = gateways[0 if self.wait else 1](self.host, int(self.port))
             else:
-                gateway = PISerial(self.port, self.baud)
+                gateway = gateways[0 if self.wait else 1](self.port, self.baud)
         except (OSError, ValueError) as exc:
             raise ControllerError(f'C-867 at {self.where}: cannot connect ({exc})') from None
         try:
@@ -268,8 +313,14 @@ class GcsBackend:
         self.ctl.smo(0.0)
 
     def stop(self) -> None:
-        """Error/shutdown: ``#24``, servo off, output 0 (each step best effort)."""
+        """Error/shutdown: ``#24``, servo off, output 0 (each step best effort).
+
+        Sent without pipython's error check: no step waits for an answer, so a dead or
+        silent link does not hold the stop up for a timeout per step.
+        """
         self._enabled = False
+        if self.ctl.dev is not None:
+            self.ctl.dev.errcheck = False
         for step in (self.ctl.stop_all, lambda: self.ctl.servo(False), lambda: self.ctl.smo(0.0)):
             try:
                 step()

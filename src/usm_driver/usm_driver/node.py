@@ -76,7 +76,8 @@ def make_backend(p: dict[str, Any], nidaqmx_module: Any = None) -> Any:
         tcp = p['gcs.interface'] == 'tcp'
         ctl = GcsController(p['gcs.interface'], str(p['gcs.tcp_port']) if tcp else p['gcs.device'],
                             baud=p['gcs.baud'], host=p['gcs.host'], timeout_ms=p['gcs.timeout_ms'],
-                            errcheck=p['gcs.errcheck'], axis=p['gcs.axis'], expect_idn=p['gcs.expect_idn'])
+                            errcheck=p['gcs.errcheck'], axis=p['gcs.axis'], expect_idn=p['gcs.expect_idn'],
+                            wait=p['gcs.wait_read'])
     if p['position_sign'] not in (-1, 1):
         raise ParamError(f'position_sign = {p["position_sign"]} must be +1 or -1')
     if p['backend'] == 'gcs':
