@@ -33,7 +33,7 @@ def _wait(cond: Callable[[], bool], timeout_s: float, what: str) -> float:
 
 def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
     import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from graph_util import clean_stale_fastdds_shm, ros_env
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState, GetState
@@ -41,6 +41,7 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import Bool
     from std_srvs.srv import Trigger
 
     from ear_force_common import interfaces as itf
@@ -80,6 +81,8 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
                                  lambda m: diags.extend(s for s in m.status if 'usm_driver' in s.name),
                                  qos(itf.DIAGNOSTICS_TOPIC))
         pub = node.create_publisher(JointState, itf.COMMAND.name, qos(itf.COMMAND))
+        tripped_pub = node.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
+        status_pub = node.create_publisher(DiagnosticStatus, itf.SAFETY_STATUS.name, qos(itf.SAFETY_STATUS))
         change = node.create_client(ChangeState, '/usm_driver/change_state')
         get_state = node.create_client(GetState, '/usm_driver/get_state')
         estop = node.create_client(Trigger, itf.SRV_SAFETY_ESTOP)
@@ -145,6 +148,17 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         n = len(samples)
         _wait(lambda: len(samples) > n + 10, 5.0, 'samples while inactive')
         assert transition('activate')
+        command_until(0.05, smo)
+        # safety/tripped (latched, as the supervisor publishes it): 0 V while true; a retracting
+        # reason on safety/status: the guard's retract (negative SMO); false: commands pass again.
+        tripped_pub.publish(Bool(data=True))
+        _wait(lambda: driver.driver.guard.tripped is not None, 5.0, 'the trip from safety/tripped')
+        assert smo not in command_for(0.05, 0.1)[5:]
+        status_pub.publish(DiagnosticStatus(level=DiagnosticStatus.ERROR, name='safety_supervisor',
+                                            values=[KeyValue(key='reason', value='force_limit')]))
+        retract = f'SMO 1 {units.smo_from_volts(-driver.safety["retract_voltage_v"])}'
+        command_until(0.05, retract)
+        tripped_pub.publish(Bool(data=False))
         command_until(0.05, smo)
         response = call(estop, Trigger.Request(), 'e-stop')
         assert response.success and '#24' in response.message
