@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import signal
 import subprocess
 import sys
 import textwrap
@@ -151,6 +152,23 @@ def test_a_trace_without_the_recorded_rate_falls_back_and_says_so(run_bag) -> No
     assert 1e-6 < np.max(np.abs(rep.difference_v)) < 1.0      # close, not exact: the analytic rate is lost
 
 
+def test_samples_missing_from_a_bag_are_reported(run_bag) -> None:
+    from force_analysis.analyze import analyse_run
+    from force_analysis.bags import read_run
+
+    bag, _ = run_bag
+    run = read_run(bag)
+    _, trace = analyse_run(run)
+    keep = np.ones(trace['t_s'].size, dtype=bool)
+    keep[200:203] = False                                      # a recorder that missed three samples
+    lines: list[str] = []
+    rep = replay.replay_trace({k: v[keep] for k, v in trace.items()}, run.meta, bag, LAW, log=lines.append)
+    assert rep.missing_samples == 3 and rep.first_gap_s == pytest.approx(0.199)
+    assert any('3 samples are not in the bag' in line for line in lines)
+    assert np.max(np.abs(rep.difference_v[:200])) == 0.0 and np.max(np.abs(rep.difference_v[200:])) > 1e-6
+    assert 'not exact from there on' in replay.format_summary(rep)
+
+
 @pytest.mark.ros
 def test_a_lockstep_graph_bag_replays_exactly(tmp_path: Path) -> None:
     """A bag recorded from the real node graph: the same law and gains give back its commands to 1e-9 V."""
@@ -160,8 +178,12 @@ def test_a_lockstep_graph_bag_replays_exactly(tmp_path: Path) -> None:
                            '--record', '--bag-dir', str(tmp_path / 'bags'), *sets, timeout_s=120)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     rep = replay.replay(summary['bag'], 'mf_itsmfc')
-    assert rep.recorded_law == 'mf_itsmfc' and rep.t_s.size >= 600
-    assert np.max(np.abs(rep.difference_v)) <= 1e-9
+    assert rep.recorded_law == 'mf_itsmfc' and rep.t_s.size + rep.missing_samples == int(round(rep.t_s[-1] * 1e3)) + 1
+    # A recorder that falls behind on a loaded machine can miss samples (seen once: 15 of 5114); the replay says
+    # so and is exact up to there.
+    exact = rep.t_s.size if rep.first_gap_s is None else int(np.searchsorted(rep.t_s, rep.first_gap_s, 'right'))
+    assert exact >= 300
+    assert np.max(np.abs(rep.difference_v[:exact])) <= 1e-9
     assert replay.replay(summary['bag'], 'mf_itsmfc', {'sigma2': 100.0}).summary()['difference_max_v'] > 1e-4
 
 
@@ -235,6 +257,29 @@ def test_player_republishes_every_message_byte_identical_with_a_clock(run_bag, t
     clock_ns = [s.sec * 1_000_000_000 + s.nanosec for s in stamps]
     assert clock_ns == list(range(0, last_ns + 1, itf.SAMPLE_TIME_NS))   # advances 1 ms a step to the last stamp
     assert wall > last_ns * 1e-9 / 2                                      # paced: rate 2 takes half the bag's span
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_a_looping_player_stops_cleanly_on_a_signal(run_bag, sig) -> None:
+    bag, _ = run_bag
+    proc = subprocess.Popen([sys.executable, '-m', 'ear_force_recorder.player', str(bag), '--loop', '--rate', '4'],
+                            env=ros_env(), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        seen = ''
+        while 'loop 1 done' not in seen and time.monotonic() < deadline:
+            seen += proc.stderr.readline()
+        assert 'loop 1 done' in seen, seen
+        proc.send_signal(sig)
+        t0 = time.monotonic()
+        _, err = proc.communicate(timeout=10)
+        assert time.monotonic() - t0 < 3.0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0 and 'player: stopped after' in err and 'Traceback' not in err, err
 
 
 def test_player_refuses_bad_input_in_one_line(run_bag, tmp_path: Path) -> None:

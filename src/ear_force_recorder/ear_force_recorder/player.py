@@ -222,6 +222,11 @@ class PlayerNode(Node):
         self.pacer = Pacer(self.opts.rate, bag0, time.monotonic())
         self.last_clock_ns = None
 
+    @property
+    def finished(self) -> bool:
+        """True once the whole window was played (a stop signal completes ``done`` with None)."""
+        return self.done.done() and self.done.result() is True
+
     def tick(self) -> None:
         """Publish every message that is due (within a time budget); finish or loop at the end."""
         if self.done.done():
@@ -248,6 +253,7 @@ class PlayerNode(Node):
             self._publish_clock(self.last_ns, force=True)     # the clock ends at the last stamp
         if self.opts.loop and self.last_ns is not None:
             self.loops += 1
+            self.get_logger().info(f'loop {self.loops} done ({self.published} messages so far); again from the start')
             self._restart()
             return
         self._finish()
@@ -345,6 +351,8 @@ def main(args: list[str] | None = None) -> int:
     try:
         node = PlayerNode(opts)
         status = 0 if spin([node], done=node.done) else 1
+        if not node.finished:
+            print(f'player: stopped after {node.published} messages (last stamp {node.last_ns} ns)', file=sys.stderr)
     except PlayerError as exc:
         print(f'player: {exc}', file=sys.stderr)
         status = 2

@@ -88,6 +88,8 @@ class Replay:
     replayed_command_v: np.ndarray
     rate_source: str = 'recorded'
     notes: list[str] = field(default_factory=list)
+    missing_samples: int = 0
+    first_gap_s: float | None = None
 
     @property
     def difference_v(self) -> np.ndarray:
@@ -108,7 +110,8 @@ class Replay:
                 'recorded_rms_v': rms(self.recorded_command_v), 'recorded_max_v': peak(self.recorded_command_v),
                 'replayed_rms_v': rms(self.replayed_command_v), 'replayed_max_v': peak(self.replayed_command_v),
                 'difference_rms_v': rms(d), 'difference_max_v': peak(d),
-                'difference_max_at_s': float(self.t_s[int(np.argmax(np.abs(d)))]) if d.size else float('nan')}
+                'difference_max_at_s': float(self.t_s[int(np.argmax(np.abs(d)))]) if d.size else float('nan'),
+                'missing_samples': self.missing_samples, 'first_gap_s': self.first_gap_s}
 
 
 def parse_sets(items: Sequence[str], law: str) -> dict[str, Any]:
@@ -217,15 +220,32 @@ def replay_trace(trace: Mapping[str, np.ndarray], meta: Mapping[str, Any], path:
     recorded_law = str(meta.get('law', '?'))
     if recorded_law == '?':
         notes.append(f'{path}: no run metadata: the recorded law and its gains are unknown')
-    if meta.get('mode', 'lockstep') != 'lockstep':
+    lockstep = meta.get('mode', 'lockstep') == 'lockstep'
+    if not lockstep:
         notes.append(f'{path}: a real-time run: the controller stepped on the latest encoder and desired '
                      'samples, which may differ from the aligned ones by a sample; the replay is close, not exact')
+    missing, first_gap = _gaps(trace['stamp_ns'], trace['t_s']) if lockstep else (0, None)
+    if missing:
+        notes.append(f'{path}: {missing} samples are not in the bag (the first after t = {first_gap:g} s): the '
+                     'controller stepped on them, the replay cannot, so it is not exact from there on')
     for line in notes:
         log(f'replay: {line}')
     u = _step_law(law, params, trace['stamp_ns'], trace['position_m'], trace['measured_force_n'], fd, rate)
     return Replay(Path(path), law, params, recorded_law, dict(meta.get('law_params') or {}), changed,
                   trace['stamp_ns'], trace['t_s'], fd, rate, trace['measured_force_n'], trace['position_m'],
-                  np.array(trace['command_v'], dtype=float), u, rate_source, notes)
+                  np.array(trace['command_v'], dtype=float), u, rate_source, notes, missing, first_gap)
+
+
+def _gaps(stamp_ns: np.ndarray, t_s: np.ndarray) -> tuple[int, float | None]:
+    """Lockstep samples absent from the trace (the graph steps every sample): (count, time before the first)."""
+    k = np.array([itf.sample_index(int(s)) for s in stamp_ns.tolist()], dtype=np.int64)
+    if k.size < 2:
+        return 0, None
+    step = np.diff(k)
+    holes = np.flatnonzero(step > 1)
+    if not holes.size:
+        return 0, None
+    return int(np.sum(step[holes] - 1)), float(t_s[holes[0]])
 
 
 def _step_law(name: str, params: Mapping[str, Any], stamp_ns: np.ndarray, position_m: np.ndarray,
@@ -312,6 +332,8 @@ def format_summary(rep: Replay) -> str:
              f'  replayed {_describe(rep.law, rep.changed)} on the sensor stream recorded under '
              f'{_describe(rep.recorded_law, {})}; {s["samples"]} samples, '
              f'{rep.t_s[0]:g}-{rep.t_s[-1]:g} s; desired rate: {rep.rate_source}',
+             *([f'  {rep.missing_samples} samples missing from the bag, the first after {rep.first_gap_s:g} s: '
+                'not exact from there on'] if rep.missing_samples else []),
              '',
              f'| {OPEN_LOOP}: command | rms [mV] | max abs [mV] |',
              '|---|---|---|',
