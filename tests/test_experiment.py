@@ -34,17 +34,45 @@ def test_a_bad_matrix_is_refused_before_any_run(tmp_path: Path, text: str, match
 
 
 @pytest.mark.ros
-def test_a_small_matrix_records_and_analyses(tmp_path: Path) -> None:
+def test_a_matrix_on_one_running_graph_equals_the_offline_runner(tmp_path: Path) -> None:
+    """Four cells (2 laws x 2 seeds) on ONE lockstep graph: each bag gives the offline runner's statistics (1e-9)."""
+    from force_analysis.metrics import error_stats
+    from force_analysis.runner import run_one
+    from membrane_sim.plant import PlantParams
+    from trajectory_server.profiles import SCurve
+
     f = tmp_path / 'small.yaml'
     f.write_text('name: small\nmode: lockstep\nlaws: [aitsmfc, pi]\n'
-                 'profiles: {short: {profile: scurve, scurve.duration_s: 2.0}}\nseeds: [4]\n')
+                 'profiles: {short: {profile: scurve, scurve.duration_s: 2.0}}\nseeds: [4, 5]\n')
     proc = subprocess.run([sys.executable, '-m', 'ear_force_bringup.experiment', str(f), '--bag-dir',
                            str(tmp_path / 'bags'), '--out', str(tmp_path / 'out')], cwd=ROOT, env=ros_env(),
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     bags = sorted((tmp_path / 'bags').iterdir())
-    assert [b.name.split('_', 1)[1] for b in bags] == ['aitsmfc_short_s4_lockstep', 'pi_short_s4_lockstep']
+    assert [b.name.split('_', 1)[1] for b in bags] == ['aitsmfc_short_s4_lockstep', 'aitsmfc_short_s5_lockstep',
+                                                       'pi_short_s4_lockstep', 'pi_short_s5_lockstep']
     out = next((tmp_path / 'out').iterdir())
     rows = json.loads((out / 'analysis.json').read_text())
-    assert {r['law'] for r in rows} == {'aitsmfc', 'pi'} and all(r['lost_messages'] == 0 for r in rows)
-    assert all(r['e_rms'] < 0.005 for r in rows)
+    assert all(r['lost_messages'] == 0 and r['missing_samples'] == 0 for r in rows), rows
+    plant = PlantParams.from_file()
+    for r in rows:
+        run = run_one(r['law'], SCurve(duration_s=2.0), plant, seed=r['seed'])
+        st = error_stats(run.t_s, run.error_n, (1.6, 2.0))
+        for key in ('e_rms', 'e_max', 'e_std', 'e_sem'):
+            assert abs(r[key] - getattr(st, key)) < 1e-9, (r['bag'], key, r[key], getattr(st, key))
+    assert (out / 'report.html').is_file() and (out / 'table_ii.json').is_file()
+
+
+@pytest.mark.ros
+def test_a_matrix_with_a_fresh_graph_per_cell(tmp_path: Path) -> None:
+    f = tmp_path / 'one.yaml'
+    f.write_text('name: one\nmode: lockstep\nlaws: [mf_itsmfc]\n'
+                 'profiles: {short: {profile: sine, sine.duration_s: 1.0}}\nseeds: [2]\n')
+    proc = subprocess.run([sys.executable, '-m', 'ear_force_bringup.experiment', str(f), '--fresh-graph',
+                           '--bag-dir', str(tmp_path / 'bags'), '--out', str(tmp_path / 'out')], cwd=ROOT,
+                          env=ros_env(), capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    (bag,) = (tmp_path / 'bags').iterdir()
+    assert bag.name.endswith('_mf_itsmfc_short_s2_lockstep')
+    (row,) = json.loads((next((tmp_path / 'out').iterdir()) / 'analysis.json').read_text())
+    assert row['missing_samples'] == 0 and row['e_rms'] < 0.01

@@ -3,17 +3,20 @@
 Usage::
 
     python -m ear_force_bringup.experiment config/experiments/paper.yaml [--mode lockstep|realtime]
-        [--bag-dir bags] [--out out/experiments] [--compose] [--only LAW/CASE ...]
+        [--bag-dir bags] [--out out/experiments] [--compose] [--only LAW/CASE ...] [--fresh-graph]
 
-Each cell starts the graph afresh with ``ear_force_bringup.launch --record``:
-the law and its gains and the profile are set as the nodes' parameters, the
-recorder writes one bag named ``<date>_<law>_<case>_s<seed>_<mode>`` under
-``bags/``, and the graph stops when the profile ends. A fresh graph per cell
-means that every run starts from the same plant state, so a lockstep cell is
-the offline runner's run for that seed, bit for bit. (Switching cells inside
-one running graph would need a plant reset in membrane_sim; not done yet.)
-A progress bar shows the cell and the elapsed time; at the end every bag is
-analysed (``force_analysis.analyze``) into ``<out>/<name>/``.
+By default every cell runs against ONE running graph
+(:mod:`ear_force_bringup.session`): for each cell the runner sets the
+controller's law and gains and the profile through the nodes' parameters,
+resets the controller and the simulated plant (seed) through their services,
+starts a recorder, starts the profile, waits for it to end and stops the
+recorder. One bag per run, named ``<date>_<law>_<case>_s<seed>_<mode>``, under
+``bags/``. In lockstep a cell is the offline runner's run for that seed, bit
+for bit. ``--fresh-graph`` instead starts a whole new graph per cell with
+``ear_force_bringup.launch --record`` (slower; each cell then also gets the
+launcher's own summary). A progress bar shows the cell and the elapsed time;
+at the end every bag is analysed (``force_analysis.analyze``) into
+``<out>/<name>/`` with the Table II layout and ``report.html``.
 """
 
 from __future__ import annotations
@@ -91,8 +94,6 @@ def _launch_args(cell: Cell, mode: str, name: str, bag_dir: Path, run_dir: Path,
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns 0 when every cell finished, 1 otherwise."""
-    from tqdm import tqdm
-
     ap = argparse.ArgumentParser(prog='experiment', description=__doc__.split('\n')[0])
     ap.add_argument('matrix', help='experiment file (config/experiments/*.yaml)')
     ap.add_argument('--mode', choices=('lockstep', 'realtime'), help='override the file\'s mode')
@@ -100,6 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--out', default='out/experiments')
     ap.add_argument('--compose', action='store_true')
     ap.add_argument('--only', action='append', metavar='LAW/CASE', help='run only these cells')
+    ap.add_argument('--fresh-graph', action='store_true', help='a new graph per cell instead of one running graph')
+    ap.add_argument('--graph', default='config/graph_sim.yaml', help='graph profile (one running graph)')
     args = ap.parse_args(argv)
     try:
         name, mode, cells = load_matrix(args.matrix)
@@ -112,6 +115,56 @@ def main(argv: list[str] | None = None) -> int:
     stamp = time.strftime('%Y%m%d-%H%M%S')
     logs = Path('log') / 'experiments' / f'{stamp}_{name}'
     bags: list[Path] = []
+    failed: list[str] = []
+    t0 = time.monotonic()
+    if not args.fresh_graph:
+        failed += _run_live(args, mode, cells, stamp, logs, bags, name)
+    else:
+        failed += _run_fresh(args, mode, cells, stamp, logs, bags, name)
+    print(f'{len(bags)} of {len(cells)} runs recorded in {time.monotonic() - t0:.0f} s under {args.bag_dir}/')
+    for f in failed:
+        print(f'FAILED {f}', file=sys.stderr)
+    if bags:
+        from force_analysis import analyze
+
+        analyze.main([*map(str, bags), '--out', str(Path(args.out) / f'{stamp}_{name}')])
+    return 0 if not failed else 1
+
+
+def _run_live(args: argparse.Namespace, mode: str, cells: list[Cell], stamp: str, logs: Path, bags: list[Path],
+              name: str) -> list[str]:
+    """Every cell on one running graph (see ear_force_bringup.session)."""
+    from tqdm import tqdm
+
+    from .graph import GraphSpec
+    from .session import run_cells
+
+    failed: list[str] = []
+    t0 = time.monotonic()
+    spec = GraphSpec.from_yaml(args.graph, root=Path.cwd())
+    with tqdm(total=len(cells), unit='run', file=sys.stderr, desc=name) as bar:
+        def done(cell: Cell, bag: Path | None, why: str) -> None:
+            if bag is not None:
+                bags.append(bag)
+            else:
+                failed.append(f'{cell.key}: {why} (logs {logs})')
+            bar.update()
+            bar.set_postfix_str(f'{cell.key} done, {time.monotonic() - t0:.0f} s')
+
+        codes = run_cells(spec, mode, cells,
+                          lambda c: Path(args.bag_dir) / f'{stamp}_{c.law}_{c.case}_s{c.seed}_{mode}',
+                          logs, args.compose, done)
+    bad = {n: c for n, c in codes.items() if c != 0}
+    if bad:
+        failed.append(f'graph node exit codes {bad} (logs {logs / "graph"})')
+    return failed
+
+
+def _run_fresh(args: argparse.Namespace, mode: str, cells: list[Cell], stamp: str, logs: Path, bags: list[Path],
+               name: str) -> list[str]:
+    """A new graph per cell, through the launcher."""
+    from tqdm import tqdm
+
     failed: list[str] = []
     t0 = time.monotonic()
     with tqdm(total=len(cells), unit='run', file=sys.stderr, desc=name) as bar:
@@ -130,14 +183,7 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 failed.append(f'{cell.key} (exit {rc}, log {run_dir / "launch.out"})')
             bar.update()
-    print(f'{len(bags)} of {len(cells)} runs recorded in {time.monotonic() - t0:.0f} s under {args.bag_dir}/')
-    for f in failed:
-        print(f'FAILED {f}', file=sys.stderr)
-    if bags:
-        from force_analysis import analyze
-
-        analyze.main([*map(str, bags), '--out', str(Path(args.out) / f'{stamp}_{name}')])
-    return 0 if not failed else 1
+    return failed
 
 
 if __name__ == '__main__':

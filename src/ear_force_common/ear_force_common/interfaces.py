@@ -29,8 +29,10 @@ class QosSpec:
     depth: int = 100
 
 
-STREAM = QosSpec('reliable', 'volatile', 100)
-"""1 kHz sample streams: reliable (lockstep must lose nothing), a 100 ms queue."""
+STREAM = QosSpec('reliable', 'volatile', 1000)
+"""1 kHz sample streams: reliable (lockstep must lose nothing), a 1 s history. With KEEP_LAST a reliable
+writer drops what a stalled reader has not acknowledged once its history is full: at 100 samples a
+recorder that stalled for 0.15 s while lockstep ran at 1.5 kHz lost 231 samples (seen once)."""
 LATCHED = QosSpec('reliable', 'transient_local', 1)
 """State that a late joiner must still get (active law, profile status)."""
 DIAGNOSTICS = QosSpec('reliable', 'volatile', 10)
@@ -109,7 +111,9 @@ SRV_ENABLE = 'force_controller/enable'        # std_srvs/SetBool: False -> 0 V
 SRV_TRAJ_START = 'trajectory_server/start'    # std_srvs/Trigger
 SRV_TRAJ_STOP = 'trajectory_server/stop'      # std_srvs/Trigger
 SRV_SIM_START = 'membrane_sim/start'          # std_srvs/Trigger: lockstep start (autostart: false)
-SRV_SAFETY_RESET = 'safety/reset'             # std_srvs/Trigger: clear a latched trip (refused while the cause persists)
+SRV_SIM_RESET = 'membrane_sim/reset'          # std_srvs/Trigger: fresh plant (seed parameter); lockstep: pause
+SRV_CTRL_RESET = 'force_controller/reset'     # std_srvs/Trigger: the active law from scratch, current parameters
+SRV_SAFETY_RESET = 'safety/reset'             # std_srvs/Trigger: clear a latched trip (refused while its cause lasts)
 SRV_SAFETY_ESTOP = 'safety/estop'             # std_srvs/Trigger: trip at once (drivers: GCS #24, 0 V)
 SRV_TARE = 'force_sensor/tare'                # std_srvs/Trigger: zero the force at rest
 
@@ -140,7 +144,13 @@ def markdown() -> str:
               'restarts from 0 V |',
               f'| `{SRV_TRAJ_START}` | `std_srvs/srv/Trigger` | start the profile set by the parameters |',
               f'| `{SRV_TRAJ_STOP}` | `std_srvs/srv/Trigger` | stop it (desired force 0 N) |',
-              f'| `{SRV_SIM_START}` | `std_srvs/srv/Trigger` | lockstep with `autostart: false`: start stepping |',
+              f'| `{SRV_SIM_START}` | `std_srvs/srv/Trigger` | lockstep with `autostart: false`: start stepping '
+              '(and resume after a reset) |',
+              f'| `{SRV_SIM_RESET}` | `std_srvs/srv/Trigger` | a fresh plant at rest, drawn from the `seed` parameter; '
+              'lockstep: pauses until the next start, whose first sample comes two samples on (so the '
+              "trajectory_server's pre-published next sample is never used) |",
+              f'| `{SRV_CTRL_RESET}` | `std_srvs/srv/Trigger` | the active law from scratch with the current '
+              'parameters (no bumpless handover: a new run) |',
               f'| `{SRV_SAFETY_RESET}` | `std_srvs/srv/Trigger` | clear a latched safety trip (refused while its '
               'cause persists) |',
               f'| `{SRV_SAFETY_ESTOP}` | `std_srvs/srv/Trigger` | trip at once: 0 V everywhere, the C-867 stops '

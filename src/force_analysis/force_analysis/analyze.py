@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from ear_force_common import interfaces as itf
+
 from .bags import BagReadError, RunData, find_bags, read_run
 from .metrics import error_stats
 from .paper import PAPER
@@ -53,6 +55,10 @@ def analyse_run(run: RunData) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         row['profile'] = profile.get('profile', '?')
     lost = {t: run.received[t] - run.counts.get(t, 0) for t in run.received if t in run.counts}
     row['lost_messages'] = sum(max(v, 0) for v in lost.values())
+    if lockstep and len(run.force) > 1:
+        # In lockstep every sample exists: a gap in the force stamps is a sample the bag never got.
+        k = (run.force.stamps + itf.SAMPLE_TIME_NS // 2) // itf.SAMPLE_TIME_NS
+        row['missing_samples'] = int(k[-1] - k[0] + 1 - np.unique(k).size)
     try:
         lo, hi, text = stats_window(profile) if profile else (-1.0, np.inf, 'whole run (no profile metadata)')
     except ValueError as exc:
@@ -140,6 +146,12 @@ def _plots(run: RunData, trace: dict[str, np.ndarray], out: Path, name: str) -> 
     return paths
 
 
+def _lost(r: dict[str, Any]) -> str:
+    """Messages the recorder received but did not store, and (lockstep) sample stamps the bag lacks."""
+    missing = r.get('missing_samples')
+    return f'{r["lost_messages"]}' + (f' ({missing})' if missing is not None else '')
+
+
 def _fmt(v: Any) -> str:
     return '—' if v is None else (f'{v * 1e3:.2f}' if isinstance(v, float) else str(v))
 
@@ -176,16 +188,16 @@ def main(argv: list[str] | None = None) -> int:
     lines = ['# Analysis of recorded runs', '',
              'All errors in mN; the paper\'s value beside ours where the paper ran that case.', '',
              '| bag | law | profile | mode | window | samples | e_rms | paper | e_max | paper | e_std | e_sem '
-             '| lost msgs |', '|---|---|---|---|---|---|---|---|---|---|---|---|---|']
+             '| lost msgs (samples missing) |', '|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     for r in rows:
         if 'e_rms' not in r:
             lines.append(f'| {Path(r["bag"]).name} | {r["law"]} | {r["profile"]} | {r["mode"]} | {r["window"]} | '
-                         f'{r["samples"]} | {r.get("stats_error", "?")} | | | | | | {r["lost_messages"]} |')
+                         f'{r["samples"]} | {r.get("stats_error", "?")} | | | | | | {_lost(r)} |')
             continue
         lines.append(f'| {Path(r["bag"]).name} | {r["law"]} | {r["profile"]} | {r["mode"]} | {r["window"]} | '
                      f'{r["samples"]} | {_fmt(r["e_rms"])} | {_fmt(r.get("paper_e_rms"))} | {_fmt(r["e_max"])} | '
                      f'{_fmt(r.get("paper_e_max"))} | {_fmt(r["e_std"])} | {r["e_sem"] * 1e3:.4f} | '
-                     f'{r["lost_messages"]} |')
+                     f'{_lost(r)} |')
     n_run_lines = len(lines)
     lines += _paper_layout(results, out, not args.no_plots)
     lines += ['', '## Figures per run', '', *[f'![{p.stem}]({p.name})' for p in figures]]

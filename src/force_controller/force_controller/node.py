@@ -29,7 +29,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from std_srvs.srv import SetBool
+from std_srvs.srv import SetBool, Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError
@@ -101,6 +101,7 @@ class ForceControllerNode(Node):
                                  qos(itf.JOINT_STATES))
         self.create_subscription(JointState, itf.DESIRED.name, guarded(self, self.on_desired), qos(itf.DESIRED))
         self.create_service(SetBool, itf.SRV_ENABLE, guarded(self, self.on_enable))
+        self.create_service(Trigger, itf.SRV_CTRL_RESET, guarded(self, self.on_reset))
         self.diag = Diagnostics(self)
         self.create_timer(1.0, guarded(self, self.report))
         self.pub_law.publish(String(data=self.law.name))
@@ -144,6 +145,15 @@ class ForceControllerNode(Node):
         if on and not self.enabled:
             self.law.reset(u_start=0.0)
         self.enabled = on
+
+    def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """The active law from scratch with the current parameters: a new run, no handover."""
+        name = self.law.name
+        self.law = make_law(name, read_schema(self, LAWS[name].schema, name + '.'))
+        self.desired_by_stamp = {k: v for k, v in self.desired_by_stamp.items() if k > self.last_step_ns}
+        response.success, response.message = True, f'{name}: reset'
+        self.get_logger().info(f'{name}: reset after the sample stamped {self.last_step_ns} ns')
+        return response
 
     def on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         self.set_parameters([Parameter('enabled', value=bool(request.data))])

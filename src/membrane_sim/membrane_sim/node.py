@@ -16,10 +16,17 @@ Modes (parameter ``mode``):
   Until the first command it re-publishes sample 0 every ``resend_period_s``
   (late joiners). If no command arrives within ``lockstep_timeout_s`` it logs
   a warning, counts a timeout (diagnostics: ERROR) and advances with 0 V.
+  ``membrane_sim/reset`` (std_srvs/Trigger) puts a fresh plant at rest, drawn
+  from the ``seed`` parameter (settable), and pauses; ``membrane_sim/start``
+  resumes, once ``min_subscribers`` readers are matched again, two samples on
+  (sim time never goes back, and the trajectory_server's pre-published next
+  sample belongs to the old run). A run on a running graph then starts exactly
+  like one on a fresh graph: the experiment runner uses this for its cells.
 * ``realtime``: a 1 kHz wall-clock timer; each tick integrates one sample with
   the latest command and publishes. A command that has not arrived for the
   previous sample counts as a deadline miss (the plant then sees the older
-  command one sample longer).
+  command one sample longer). ``membrane_sim/reset`` replaces the plant at
+  once; time goes on.
 """
 
 from __future__ import annotations
@@ -61,7 +68,9 @@ class MembraneSimNode(Node):
             'mode', 'lockstep', ParameterDescriptor(read_only=True, description='lockstep | realtime')).value
         if self.mode not in MODES:
             raise ValueError(f'membrane_sim: mode = {self.mode!r} is unknown; allowed: {", ".join(MODES)}')
-        self.seed = int(self.declare_parameter('seed', 0, ro).value)
+        self.declare_parameter('seed', 0, ParameterDescriptor(
+            description='noise and per-run unknowns; read at start and at every membrane_sim/reset'))
+        self.seed = int(self.get_parameter('seed').value)
         self.timeout_s = float(self.declare_parameter('lockstep_timeout_s', 2.0, ro).value)
         self.resend_s = float(self.declare_parameter('resend_period_s', 0.1, ro).value)
         self.autostart = bool(self.declare_parameter('autostart', True, ParameterDescriptor(
@@ -90,6 +99,9 @@ class MembraneSimNode(Node):
         self.stale = 0
         self.overruns = 0
         self.started = False
+        self.paused = False
+        self.run_first_k = 0
+        self.resets = 0
         self.last_publish = 0.0
         self.last_sample_ns = -1
         js = JointState(name=[itf.STAGE_JOINT], position=[0.0], velocity=[0.0])
@@ -103,6 +115,7 @@ class MembraneSimNode(Node):
                           if self.mode == 'lockstep' else None)
         self.create_subscription(JointState, itf.COMMAND.name, guarded(self, self.on_command), qos(itf.COMMAND))
         self.create_service(Trigger, SRV_SIM_START, guarded(self, self.on_start))
+        self.create_service(Trigger, itf.SRV_SIM_RESET, guarded(self, self.on_reset))
         self.diag = Diagnostics(self)
         self.rate = RateMeter(self.ts_ns * 1e-9)
         self.create_timer(1.0, guarded(self, self.report))
@@ -155,13 +168,14 @@ class MembraneSimNode(Node):
 
     def watch_lockstep(self) -> None:
         """Start when the controller is there; re-send sample 0 until answered; time out, loudly."""
-        if not self.started:
+        if not self.started or self.paused:
             if self.go and self._ready():
-                self.started = True
-                self.publish_sample(0)
+                self.started, self.paused = True, False
+                self.run_first_k = self.k
+                self.publish_sample(self.k * self.ts_ns)
             return
         waited = time.monotonic() - self.last_publish
-        if self.k == 0 and waited > self.resend_s:
+        if self.k == self.run_first_k and waited > self.resend_s:
             self._send()
         elif self.k > 0 and waited > self.timeout_s:
             self.timeouts += 1
@@ -179,7 +193,7 @@ class MembraneSimNode(Node):
         ns = stamp_ns(msg.header.stamp)
         u = float(msg.position[0]) if msg.position else 0.0
         if self.mode == 'lockstep':
-            if not self.started or ns != self.k * self.ts_ns:
+            if not self.started or self.paused or ns != self.k * self.ts_ns:
                 self.stale += 1          # a duplicate of an answered sample, or before start
                 return
             self._advance(u)
@@ -189,7 +203,26 @@ class MembraneSimNode(Node):
     def on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.go = True
         response.success = True
-        response.message = 'started' if self.started else 'starting when the graph is matched'
+        response.message = 'started' if self.started and not self.paused else 'starting when the graph is matched'
+        return response
+
+    def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """A fresh plant from the seed parameter; lockstep: pause until the next start (see the module doc)."""
+        self.seed = int(self.get_parameter('seed').value)
+        self.plant = Plant(self.params, seed=self.seed)
+        self.prev_x_m = None
+        self.resets += 1
+        if self.mode == 'lockstep':
+            if self.started:
+                self.k += 2           # the answer to sample k, when it comes, is stale; time goes on
+                self.paused = True
+            self.go = False
+            response.message = f'fresh plant (seed {self.seed}); paused until membrane_sim/start, next sample ' \
+                               f't = {self.k * self.ts_ns * 1e-9:.3f} s'
+        else:
+            response.message = f'fresh plant (seed {self.seed})'
+        self.get_logger().info(f'reset: {response.message}')
+        response.success = True
         return response
 
     # -- real time ----------------------------------------------------------------------------------
@@ -229,7 +262,7 @@ class MembraneSimNode(Node):
     def report(self) -> None:
         rate, gaps = self.rate.report()
         level = DiagnosticStatus.OK
-        msg = 'running' if self.started else 'waiting for the controller'
+        msg = 'paused (reset)' if self.paused else ('running' if self.started else 'waiting for the controller')
         if self.timeouts:
             level, msg = DiagnosticStatus.ERROR, f'{self.timeouts} lockstep timeouts'
         elif self.mode == 'realtime' and (gaps or self.misses):
@@ -238,7 +271,7 @@ class MembraneSimNode(Node):
             'mode': self.mode, 'sample': self.k, 'sim_time_s': self.k * self.ts_ns * 1e-9,
             'rate_hz': rate, 'gaps_over_1.5_periods': gaps, 'late_commands': self.misses,
             'lockstep_timeouts': self.timeouts, 'stale_commands': self.stale, 'overruns': self.overruns,
-            'seed': self.seed})
+            'seed': self.seed, 'resets': self.resets})
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,0 +1,231 @@
+"""Run a matrix of cells against ONE running graph: the experiment runner's default.
+
+The graph (membrane_sim, trajectory_server, force_controller) is started once.
+For each cell the session, through the nodes' own parameters and services:
+
+1. sets the controller's ``law`` and every parameter of that law (the
+   parameter files' values with the cell's gains on top, so nothing of an
+   earlier cell's gains stays behind) and calls ``force_controller/reset``;
+2. sets every profile parameter of the trajectory_server the same way;
+3. sets membrane_sim's ``seed`` and calls ``membrane_sim/reset`` (a fresh plant
+   at rest; in lockstep this pauses the simulation);
+4. starts a recorder for the cell's bag (its own process, run metadata from
+   :func:`ear_force_bringup.launch.run_metadata`) and waits until it records;
+5. calls ``trajectory_server/start`` and, in lockstep, ``membrane_sim/start``;
+6. waits for ``finished`` and the command for the profile's last sample;
+7. lockstep: ``membrane_sim/reset`` pauses the simulation at once; stops the recorder.
+
+In lockstep a cell is then the same run as on a fresh graph, and as the
+offline runner's for its seed, bit for bit (``tests/test_experiment.py``
+checks it): the plant, the law and the profile all start from scratch on the
+same sample. In real time the plant is replaced while time runs on, so a cell
+starts from rest but not on a chosen sample.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.task import Future
+from std_srvs.srv import Trigger
+
+from ear_force_common import interfaces as itf
+from ear_force_common.params import load_ros_params
+from ear_force_common.ros import STOP, handle_sigterm
+
+from .graph import RECORDER, Graph, GraphSpec
+from .launch import Monitor, _call, _set_remote, run_metadata
+
+WAIT_S = 60.0
+
+
+class Session:
+    """One running graph and the launcher's monitor node, driven cell by cell."""
+
+    def __init__(self, spec: GraphSpec, mode: str, run_dir: Path, compose: bool = False, executor: str = 'events',
+                 base_overrides: dict[str, dict[str, Any]] | None = None) -> None:
+        self.spec, self.mode, self.run_dir = spec, mode, run_dir
+        self.args = argparse.Namespace(mode=mode, compose=compose, executor=executor)
+        over = {k: dict(v) for k, v in (base_overrides or {}).items()}
+        over.setdefault('trajectory_server', {})['autostart'] = False
+        if mode == 'lockstep':
+            # Readers of every stream: the controller, this monitor, each cell's recorder.
+            for node in ('membrane_sim', 'trajectory_server', 'force_controller'):
+                over.setdefault(node, {}).setdefault('min_subscribers', 3)
+        self.overrides = over
+        self.graph = Graph(spec, mode, run_dir, compose=compose, executor=executor, overrides=over)
+        self.recorder: Graph | None = None
+        self.monitor: Monitor | None = None
+        self.executor: Any = None
+        self.clients: dict[str, Any] = {}
+
+    def files_of(self, node: str) -> dict[str, Any]:
+        """A node's parameters as its parameter files give them (before any cell changes them)."""
+        out: dict[str, Any] = {}
+        for e in self.spec.nodes:
+            if e.node == node:
+                for f in self.spec.param_files(e):
+                    out.update(load_ros_params(f, node))
+        return out
+
+    # -- life cycle ---------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Start the graph and wait until every node is there (lockstep: not stepping yet)."""
+        from rclpy.experimental import EventsExecutor
+
+        rclpy.init()
+        handle_sigterm()
+        self.monitor = Monitor(use_sim_time=(self.mode == 'lockstep'))
+        self.executor = EventsExecutor()
+        self.executor.add_node(self.monitor)
+        for name in (itf.SRV_SIM_RESET, itf.SRV_CTRL_RESET):
+            self.clients[name] = self.monitor.create_client(Trigger, name)
+        self.graph.start()
+        deadline = time.monotonic() + WAIT_S
+        while not (self.monitor.matched() and all(c.service_is_ready() for c in self.clients.values())
+                   and self.monitor.start_client.service_is_ready()):
+            self._spin(0.05)
+            if self.graph.failed():
+                raise RuntimeError(f'node exited during start-up: {self.graph.failed()}')
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'the graph did not come up within {WAIT_S:g} s')
+
+    def stop(self) -> dict[str, int]:
+        """Stop any recorder, then the graph; returns the graph's exit codes."""
+        if self.recorder is not None:
+            self.recorder.stop()
+            self.recorder = None
+        codes = self.graph.stop()
+        if self.monitor is not None:
+            self.executor.remove_node(self.monitor)
+            self.monitor.destroy_node()
+        rclpy.try_shutdown()
+        return codes
+
+    def _spin(self, seconds: float) -> None:
+        if STOP['requested']:
+            raise KeyboardInterrupt
+        self.executor.spin_until_future_complete(Future(), timeout_sec=seconds)
+
+    def _trigger(self, name: str) -> str:
+        client = self.clients[name]
+        future = client.call_async(Trigger.Request())
+        deadline = time.monotonic() + 10.0
+        while not future.done() and time.monotonic() < deadline:
+            self.executor.spin_until_future_complete(future, timeout_sec=0.05)
+        if not future.done():
+            raise RuntimeError(f'{name}: no answer within 10 s')
+        if not future.result().success:
+            raise RuntimeError(f'{name} failed: {future.result().message}')
+        return future.result().message
+
+    def _set(self, node: str, values: dict[str, Any]) -> None:
+        for name, value in values.items():
+            why = _set_remote(self.executor, self.monitor, node, name, value)
+            if why:
+                raise RuntimeError(f'{node}.{name} = {value!r}: {why}')
+
+    # -- one cell -----------------------------------------------------------------------------------
+    def run_cell(self, law: str, gains: dict[str, Any], profile: dict[str, Any], seed: int, bag: Path,
+                 log_dir: Path, timeout_s: float = 600.0) -> dict[str, Any]:
+        """Run one cell into ``bag``; returns a summary (raises RuntimeError on failure)."""
+        from force_controller.laws import law_params_from_ros, law_schema
+        from trajectory_server.profiles import PROFILE_SCHEMA
+
+        mon = self.monitor
+        assert mon is not None
+        ctrl_files = self.files_of('force_controller')
+        schema = law_schema(law)
+        from_files = schema.resolve(law_params_from_ros(ctrl_files, law))
+        law_values = schema.resolve({**from_files, **gains})
+        fixed = [k for k, v in law_values.items() if not schema[k].live and v != from_files[k]]
+        if fixed:
+            raise RuntimeError(f'{law}: {", ".join(fixed)} cannot change on a running graph (not live parameters); '
+                               'run this matrix with --fresh-graph')
+        self._set('force_controller', {'law': law, **{f'{law}.{k}': v for k, v in law_values.items()
+                                                      if schema[k].live}})
+        self._trigger(itf.SRV_CTRL_RESET)
+        traj = {k: v for k, v in self.files_of('trajectory_server').items() if k in PROFILE_SCHEMA}
+        traj.update(profile)
+        traj = {k: v for k, v in PROFILE_SCHEMA.resolve(traj).items()}
+        self._set('trajectory_server', traj)
+        self._set('membrane_sim', {'seed': int(seed)})
+        self._trigger(itf.SRV_SIM_RESET)
+        # The cell's recorder, with the run metadata a bag carries.
+        overrides = {k: dict(v) for k, v in self.overrides.items()}
+        overrides.setdefault('force_controller', {}).update({'law': law, **{f'{law}.{k}': v for k, v in gains.items()}})
+        overrides['membrane_sim'] = {**overrides.get('membrane_sim', {}), 'seed': int(seed)}
+        profile_params = {k: v for k, v in traj.items()}
+        meta = run_metadata(self.spec, self.spec.root, overrides, profile_params, law, self.args)
+        meta['session'] = 'cells on one running graph'
+        log_dir.mkdir(parents=True, exist_ok=True)
+        rec_over = {'recorder': {'bag_path': str(bag), 'run_metadata': json.dumps(meta, sort_keys=True, default=str),
+                                 'use_sim_time': self.mode == 'lockstep'}}
+        empty = GraphSpec(self.spec.profile, [], self.spec.modes, self.spec.root)
+        self.recorder = Graph(empty, self.mode, log_dir, overrides=rec_over, standalone=[RECORDER])
+        mon.recorder = ''
+        for stream in (mon.force, mon.desired, mon.position, mon.command):
+            stream.clear()
+        mon.status, mon.start_ns = '', -1
+        self.recorder.start()
+        deadline = time.monotonic() + WAIT_S
+        while mon.recorder != 'recording':
+            self._spin(0.05)
+            if self.recorder.failed():
+                raise RuntimeError(f'the recorder exited: {self.recorder.failed()} (log {log_dir})')
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'the recorder did not start within {WAIT_S:g} s')
+        _call(self.executor, mon, mon.start_client, 'trajectory_server/start', WAIT_S, lambda: True, self.graph,
+              took_effect=lambda: mon.status == 'running')
+        if self.mode == 'lockstep':
+            _call(self.executor, mon, mon.sim_start_client, 'membrane_sim/start', WAIT_S, lambda: True, self.graph,
+                  took_effect=lambda: bool(mon.force))
+        t0 = time.monotonic()
+        while not (mon.status == 'finished' and mon.start_ns >= 0):
+            self._spin(0.05)
+            if mon.status == 'stopped':
+                raise RuntimeError('the profile was stopped')
+            if self.graph.failed():
+                raise RuntimeError(f'node exited during the run: {self.graph.failed()}')
+            if time.monotonic() - t0 > timeout_s:
+                raise RuntimeError(f'the cell did not finish within {timeout_s:g} s')
+        from trajectory_server.profiles import make_profile
+
+        end_ns = mon.start_ns + int(round(make_profile(traj).duration_s * 1e9))
+        deadline = time.monotonic() + 5.0
+        while max(mon.command, default=-1) < end_ns and time.monotonic() < deadline:
+            self._spin(0.02)
+        if self.mode == 'lockstep':
+            self._trigger(itf.SRV_SIM_RESET)           # pause at once: the bag ends with the profile
+        self._spin(0.3)                                 # let the recorder take the last messages
+        codes = self.recorder.stop()
+        self.recorder = None
+        if codes.get('recorder', 1) != 0:
+            raise RuntimeError(f'the recorder exited with {codes} (log {log_dir})')
+        return {'wall_s': time.monotonic() - t0, 'samples': len(mon.force), 'start_ns': mon.start_ns}
+
+
+def run_cells(spec: GraphSpec, mode: str, cells: Sequence[Any], bag_for: Callable[[Any], Path],
+              log_root: Path, compose: bool, on_done: Callable[[Any, Path | None, str], None]) -> dict[str, int]:
+    """Start one graph, run every cell (``cell.law, .gains, .profile, .seed``), stop; returns exit codes."""
+    session = Session(spec, mode, log_root / 'graph', compose=compose)
+    try:
+        session.start()
+        for cell in cells:
+            bag = bag_for(cell)
+            try:
+                session.run_cell(cell.law, cell.gains, cell.profile, cell.seed, bag, log_root / bag.name)
+                on_done(cell, bag, '')
+            except RuntimeError as exc:
+                on_done(cell, None, str(exc))
+                if session.graph.failed():
+                    break
+    finally:
+        codes = session.stop()
+    return codes
