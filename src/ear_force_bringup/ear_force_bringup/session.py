@@ -82,6 +82,9 @@ class Session:
         rclpy.init()
         handle_sigterm()
         self.monitor = Monitor(use_sim_time=(self.mode == 'lockstep'))
+        from rclpy.logging import LoggingSeverity
+
+        self.monitor.get_logger().set_level(LoggingSeverity.WARN)      # the progress bar says what runs
         self.executor = EventsExecutor()
         self.executor.add_node(self.monitor)
         for name in (itf.SRV_SIM_RESET, itf.SRV_CTRL_RESET):
