@@ -15,7 +15,7 @@ from graph_util import ROOT, clean_stale_fastdds_shm, launch
 from ear_force_common import interfaces as itf
 from ear_force_recorder.bag import BagError, BagWriter
 from force_analysis import analyze
-from force_analysis.bags import read_run
+from force_analysis.bags import BagReadError, read_run
 from force_analysis.metrics import error_stats
 from force_analysis.runner import run_one
 from membrane_sim.plant import PlantParams
@@ -288,3 +288,26 @@ def test_analyze_across_runs_gives_table_ii_significance_and_one_html_report(tmp
     assert page.count('data:image/png;base64,') >= 5 and '<table>' in page
     assert 'src="fig' not in page                        # every figure embedded, none linked
     assert (out / 'table_ii.csv').is_file() and (out / 'significance.csv').is_file()
+
+
+def test_a_bag_with_an_unknown_type_on_a_graph_topic_gives_one_line(tmp_path: Path) -> None:
+    """A type this graph does not publish on its topic: one line naming the file, the topic and both types."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    ts.register(get_types_from_msg('float64 f\n', 'lab_msgs/msg/Force'))
+    bag = tmp_path / 'unknown_type'
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection('/force/wrench', 'lab_msgs/msg/Force', typestore=ts)
+        other = w.add_connection('/lab/extra', 'lab_msgs/msg/Force', typestore=ts)   # not ours: ignored
+        for k in range(5):
+            raw = ts.serialize_cdr(ts.types['lab_msgs/msg/Force'](f=0.1 * k), 'lab_msgs/msg/Force')
+            w.write(conn, k, raw)
+            w.write(other, k, raw)
+    for fast in (True, False):
+        with pytest.raises(BagReadError, match=r'unknown_type: .*/force/wrench has type lab_msgs/msg/Force'):
+            read_run(bag, fast=fast)
+    proc = _analyze_cli(str(bag), '--out', str(tmp_path / 'out'))
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and 'geometry_msgs/msg/WrenchStamped' in lines[0], proc.stderr

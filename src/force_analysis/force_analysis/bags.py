@@ -121,13 +121,15 @@ def _force_z(m: Any, v: float) -> None:
 
 
 SPECS = (
-    fastbag.TopicSpec(F_WRENCH, [fastbag.Column('value', lambda m: m.wrench.force.z, _force_z)]),
-    fastbag.TopicSpec(F_DESIRED, [_vec('value', 'position', 0), _vec('rate', 'velocity', 0)]),
-    fastbag.TopicSpec(F_JOINTS, [_vec('value', 'position', 0), _vec('rate', 'velocity', 0)]),
-    fastbag.TopicSpec(F_COMMAND, [_vec('value', 'position', 0)]),
-    fastbag.TopicSpec(F_STATE, [_vec(c, 'position', i) for i, c in enumerate(itf.STATE_CHANNELS)],
+    fastbag.TopicSpec(F_WRENCH, itf.WRENCH.type, [fastbag.Column('value', lambda m: m.wrench.force.z, _force_z)]),
+    fastbag.TopicSpec(F_DESIRED, itf.DESIRED.type, [_vec('value', 'position', 0), _vec('rate', 'velocity', 0)]),
+    fastbag.TopicSpec(F_JOINTS, itf.JOINT_STATES.type, [_vec('value', 'position', 0), _vec('rate', 'velocity', 0)]),
+    fastbag.TopicSpec(F_COMMAND, itf.COMMAND.type, [_vec('value', 'position', 0)]),
+    fastbag.TopicSpec(F_STATE, itf.CONTROLLER_STATE.type,
+                      [_vec(c, 'position', i) for i, c in enumerate(itf.STATE_CHANNELS)],
                       names_of=lambda m: list(m.name)),
 )
+_TYPES = {s.topic: s.type for s in SPECS} | {F_STATUS: itf.TRAJECTORY_STATUS.type}
 
 
 def find_bags(path: str | Path) -> list[Path]:
@@ -281,6 +283,10 @@ def _read_rosbags(path: Path) -> RunData:
             custom = getattr(reader, 'custom_data', None) or _metadata(path).get('custom_data') or {}
             _apply_custom(run, custom)
             conns = [c for c in reader.connections if c.topic in WANTED]
+            for c in conns:
+                if c.msgtype != _TYPES[c.topic]:
+                    raise ValueError(f'topic {c.topic} has type {c.msgtype}; this graph publishes '
+                                     f'{_TYPES[c.topic]} there')
             run.missing = sorted(set(WANTED) - {c.topic for c in conns})
             for conn in reader.connections:                   # every topic, read or not
                 run.counts[conn.topic] = run.counts.get(conn.topic, 0) + conn.msgcount

@@ -63,6 +63,8 @@ class TopicSpec:
     """What to decode from one topic: the header stamp and some float64 fields."""
 
     topic: str
+    type: str
+    """The message type this graph publishes on the topic ('pkg/msg/Type'); another type is an error."""
     columns: Sequence[Column]
     names_of: Callable[[Any], list[str]] | None = None
     """For a named vector (JointState as this graph uses it): the channel names, read from the first message."""
@@ -173,6 +175,10 @@ def read_columns(path: Path, specs: Sequence[TopicSpec], typestore: Any) -> tupl
             counts[topic] += n
         wanted = {cid: ch for cid, ch in summary.channels.items() if ch.topic in by_topic}
         msgtype = {cid: summary.schemas[ch.schema_id].name for cid, ch in wanted.items()}
+        for cid, ch in wanted.items():
+            if msgtype[cid] != by_topic[ch.topic].type:
+                raise ValueError(f'topic {ch.topic} has type {msgtype[cid]}; this graph publishes '
+                                 f'{by_topic[ch.topic].type} there')
         layouts: dict[int, _Layout | None] = {}
         for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
             present = [cid for cid in ci.message_index_offsets if cid in wanted]
