@@ -537,3 +537,13 @@ def test_config_file_and_safety_defaults() -> None:
     supervisor = load_ros_params('config/safety.yaml', 'safety_supervisor')
     defaults = safety_schema().defaults()
     assert defaults and all(defaults[k] == supervisor[k] for k in defaults)
+
+
+def test_docs_parameter_table_is_current() -> None:
+    """docs/usm_driver.md holds the table `python -m usm_driver.driver` generates from DRIVER_SCHEMA."""
+    from pathlib import Path
+
+    from usm_driver.driver import markdown
+
+    doc = (Path(__file__).resolve().parents[1] / 'docs' / 'usm_driver.md').read_text()
+    assert markdown() in doc

@@ -308,3 +308,20 @@ class Driver:
                     step()
                 except Exception:  # noqa: BLE001 - best effort: the link may be dead
                     pass
+
+
+def markdown() -> str:
+    """The parameter table of docs/usm_driver.md, generated from :data:`DRIVER_SCHEMA`."""
+    lines = ['| parameter | default | unit | allowed | what |', '|---|---|---|---|---|']
+    for s in DRIVER_SCHEMA.specs:
+        default = repr(s.default) if isinstance(s.default, str) else str(s.default).lower() \
+            if isinstance(s.default, bool) else f'{s.default:g}'
+        allowed = ('true, false' if isinstance(s.default, bool) else
+                   'text' if isinstance(s.default, str) and not s.choices else
+                   '+1, -1' if s.name == 'position_sign' else s.range_text())
+        lines.append(f'| `{s.name}` | `{default}` | {s.unit} | {allowed} | {s.description} |')
+    return '\n'.join(lines) + '\n'
+
+
+if __name__ == '__main__':
+    print(markdown(), end='')
