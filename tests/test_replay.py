@@ -137,6 +137,19 @@ def test_not_a_bag_is_one_line_naming_the_file(tmp_path: Path, capsys) -> None:
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1 and 'Traceback' not in proc.stderr
 
 
+def test_a_bag_without_the_streams_or_a_folder_of_bags_is_refused(run_bag, tmp_path: Path, capsys) -> None:
+    empty = tmp_path / 'bags' / 'only_wrench'
+    with BagWriter(empty) as w:
+        w.add_topic('/' + itf.WRENCH.name, itf.WRENCH.type, itf.WRENCH.qos)
+    assert replay.main([str(empty), '--law', 'pi', '--out', str(tmp_path / 'out')]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f'replay: {empty}: no sample with force, encoder and command') and '/stage/command' in err
+    write_run_bag(tmp_path / 'bags' / 'second', run_one('pi', make_profile(PROFILE), PlantParams.from_file()),
+                  PROFILE)
+    assert replay.main([str(tmp_path / 'bags'), '--law', 'pi', '--out', str(tmp_path / 'out')]) == 2
+    assert 'holds 2 bags; replay one bag at a time' in capsys.readouterr().err
+
+
 def test_a_trace_without_the_recorded_rate_falls_back_and_says_so(run_bag) -> None:
     from force_analysis.analyze import analyse_run
     from force_analysis.bags import read_run
