@@ -86,6 +86,17 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         change = node.create_client(ChangeState, '/usm_driver/change_state')
         get_state = node.create_client(GetState, '/usm_driver/get_state')
         estop = node.create_client(Trigger, itf.SRV_SAFETY_ESTOP)
+        # The supervisor serves safety/estop too: one call must reach both servers.
+        supervisor = rclpy.create_node('safety_supervisor_stand_in', context=ctx)
+        executor.add_node(supervisor)
+        supervisor_estops: list[float] = []
+
+        def supervisor_estop(request: Any, response: Any) -> Any:
+            supervisor_estops.append(time.monotonic())
+            response.success, response.message = True, 'e-stop: stand-in'
+            return response
+
+        supervisor.create_service(Trigger, itf.SRV_SAFETY_ESTOP, supervisor_estop)
         spinner.start()
 
         def call(client: Any, request: Any, what: str) -> Any:
@@ -161,8 +172,9 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         tripped_pub.publish(Bool(data=False))
         command_until(0.05, smo)
         response = call(estop, Trigger.Request(), 'e-stop')
-        assert response.success and '#24' in response.message
-        assert fake.counts['#24'] == 1
+        assert response.success
+        _wait(lambda: fake.counts.get('#24') == 1 and len(supervisor_estops) == 1, 5.0,
+              'the e-stop at both servers (driver: #24 at the fake; the supervisor stand-in)')
         assert smo not in command_for(0.05, 0.6)             # after an e-stop: no command passes
         assert fake.smo == 0
         _wait(lambda: any(d.level == b'\x02' and 'tripped' in d.message for d in diags), 5.0,
