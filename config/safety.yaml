@@ -12,10 +12,12 @@ safety_supervisor:
     # Trip (0 V) below this [N]: an untared or failing sensor reads negative, and the controller
     # would then push harder than it measures (sim minimum -0.002 N).
     force_min_n: -0.05
-    # Supervisor watchdogs [s]: trip when a stream has had no finite sample for this long.
-    force_timeout_s: 0.02
-    position_timeout_s: 0.02
-    command_trip_timeout_s: 0.02
+    # Supervisor watchdogs [s]: trip (latched) when a stream has had no finite sample for this
+    # long. The immediate 0 V is the guard's command_timeout_s; 50 ms is 4x the worst sample
+    # latency of the real-time graph in docs/benchmarks.md (12.4 ms).
+    force_timeout_s: 0.05
+    position_timeout_s: 0.05
+    command_trip_timeout_s: 0.05
     # Driver guard [s]: 0 V while the last command is older than this (not latched).
     command_timeout_s: 0.005
     # Driver guard clamp [V]: the C-867 takes +-10 V; the paper's laws commanded -1.6..+3.5 V,

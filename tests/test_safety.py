@@ -139,18 +139,19 @@ def test_negative_force_trips_untared_sensor() -> None:
 def test_stale_force_trips_after_its_timeout_only_once_armed() -> None:
     sup = Supervisor(DEFAULTS)
     assert sup.check(10.0) is None                        # no force sample yet: not armed, no trip
+    timeout = DEFAULTS['force_timeout_s']
     sup.on_force(0.1, 10.0)
-    assert sup.check(10.0 + 0.0199) is None
-    trip = sup.check(10.0 + 0.0201)
+    assert sup.check(10.0 + timeout - 1e-4) is None
+    trip = sup.check(10.0 + timeout + 1e-4)
     assert trip is not None and trip.reason == 'force_stale'
-    assert trip.values['age_s'] == pytest.approx(0.0201) and trip.values['timeout_s'] == 0.02
-    ok, why = sup.reset(10.03)
+    assert trip.values['age_s'] == pytest.approx(timeout + 1e-4) and trip.values['timeout_s'] == timeout
+    ok, why = sup.reset(10.1)
     assert not ok and 'force stream stale' in why         # the stream is still stale
-    sup.on_force(0.1, 10.031)
-    assert sup.reset(10.031)[0]
+    sup.on_force(0.1, 10.101)
+    assert sup.reset(10.101)[0]
     sup.on_force(0.1, 1.0)                                # lockstep times are exact multiples of 1 ms:
-    assert sup.check(1.020) is None                       # 1.020 - 1.000 > 0.020 in floats is not a trip,
-    assert sup.check(1.021).reason == 'force_stale'       # the next sample is
+    assert sup.check(1.0 + timeout) is None               # 1.050 - 1.000 > 0.050 in floats is not a trip,
+    assert sup.check(1.0 + timeout + TS).reason == 'force_stale'   # the next sample is
 
 
 def test_watchdogs_armed_from_the_start_when_configured() -> None:
@@ -158,7 +159,8 @@ def test_watchdogs_armed_from_the_start_when_configured() -> None:
     assert sup.check(5.0) is None                         # the first call starts the clock
     sup.on_force(0.0, 5.001)
     sup.on_position(0.0, 0.0, 5.001)
-    trip = sup.check(5.0 + 0.0201)
+    assert sup.check(5.0 + DEFAULTS['command_trip_timeout_s']) is None
+    trip = sup.check(5.001 + DEFAULTS['command_trip_timeout_s'])
     assert trip is not None and trip.reason == 'command_stale'   # no command ever came
 
 
@@ -192,14 +194,14 @@ def test_nonfinite_values_are_ignored_counted_and_trip_over_the_limit() -> None:
 def test_nonfinite_samples_do_not_feed_the_watchdog() -> None:
     sup = Supervisor({**DEFAULTS, 'nonfinite_limit': 1000})
     sup.on_command(0.0, 0.0)
-    for k in range(1, 30):
+    for k in range(1, 100):
         sup.on_command(math.nan, k * TS)
         sup.on_force(0.1, k * TS)
         sup.on_position(0.0, 0.0, k * TS)
         trip = sup.check(k * TS)
         if trip is not None:
             break
-    assert trip is not None and trip.reason == 'command_stale' and k == 21
+    assert trip is not None and trip.reason == 'command_stale' and k == 51   # the NaN never refreshed it
 
 
 @pytest.mark.parametrize(('x', 'v', 'reason'), [
@@ -228,12 +230,12 @@ def test_nonfinite_encoder_velocity_counts_as_a_nonfinite_position_sample() -> N
 def test_estop_trips_at_once_overrides_a_watchdog_trip_and_resets() -> None:
     sup = Supervisor(DEFAULTS)
     sup.on_force(0.1, 0.0)
-    assert sup.check(0.03).reason == 'force_stale'
-    trip = sup.estop(0.031)
+    assert sup.check(0.06).reason == 'force_stale'
+    trip = sup.estop(0.061)
     assert trip.reason == 'estop' and trip.retracts and sup.tripped is trip
-    assert sup.estop(0.032) is trip                       # a second press keeps the first e-stop
-    sup.on_force(0.1, 0.033)
-    assert sup.reset(0.033) == (True, 'reset: estop cleared')
+    assert sup.estop(0.062) is trip                       # a second press keeps the first e-stop
+    sup.on_force(0.1, 0.063)
+    assert sup.reset(0.063) == (True, 'reset: estop cleared')
     assert sup.counters['trips'] == 2
 
 
@@ -521,7 +523,7 @@ def test_supervisor_watchdog_runs_on_sim_time(monkeypatch) -> None:
         while time.monotonic() < t_end:
             executor.spin_once(timeout_sec=0.01)
         assert sup_node.sup.tripped is None
-        for k in range(1, 40):                             # then /clock advances 1 ms at a time
+        for k in range(1, 70):                             # then /clock advances 1 ms at a time
             advance_to(1_000_000_000 + k * 1_000_000)
             for _ in range(3):
                 executor.spin_once(timeout_sec=0.002)      # the check timer fires on the new sim time
@@ -529,8 +531,8 @@ def test_supervisor_watchdog_runs_on_sim_time(monkeypatch) -> None:
                 break
         trip = sup_node.sup.tripped
         assert trip is not None and trip.reason == 'force_stale'
-        assert k == 21 and trip.time_s == pytest.approx(1.021, abs=1e-12)   # the first sample past 20 ms
-        assert trip.values['age_s'] == pytest.approx(0.021, abs=1e-12)
+        assert k == 51 and trip.time_s == pytest.approx(1.051, abs=1e-12)   # the first sample past 50 ms
+        assert trip.values['age_s'] == pytest.approx(0.051, abs=1e-12)
         sup_node.destroy_node()
         clock_node.destroy_node()
     finally:
@@ -544,3 +546,10 @@ def test_no_topic_or_service_string_is_repeated() -> None:
     for name in ('safety/tripped', 'safety/status', 'safety/reset', 'safety/estop', 'force/wrench',
                  'stage/joint_states', 'stage/command'):
         assert f"'{name}'" not in source, name
+
+
+def test_docs_parameter_table_is_current() -> None:
+    from ear_force_safety.core import parameter_table
+
+    doc = (ROOT / 'docs' / 'safety.md').read_text()
+    assert parameter_table() in doc, 'docs/safety.md is stale: regenerate with python -m ear_force_safety.core'

@@ -40,13 +40,13 @@ SAFETY_SCHEMA = Schema('safety', (
     ParamSpec('force_min_n', -0.05, 'N', _S + 'trip (latched, 0 V) below this: a negative reading means an '
               'untared or failing sensor, and the controller would push harder than it thinks', lo=-10.0, hi=0.0,
               live=False),
-    ParamSpec('force_timeout_s', 0.02, 's', _S + 'supervisor: trip when no finite force sample arrived for this '
+    ParamSpec('force_timeout_s', 0.05, 's', _S + 'supervisor: trip when no finite force sample arrived for this '
               'long (once armed)', lo=0.0, hi=10.0, lo_open=True, live=False),
-    ParamSpec('position_timeout_s', 0.02, 's', _S + 'supervisor: trip when no finite encoder sample arrived for '
+    ParamSpec('position_timeout_s', 0.05, 's', _S + 'supervisor: trip when no finite encoder sample arrived for '
               'this long (once armed)', lo=0.0, hi=10.0, lo_open=True, live=False),
     ParamSpec('command_timeout_s', 0.005, 's', _S + 'driver guard: 0 V while the last finite command is older than '
               'this (not latched: commands resume the output)', lo=0.0, hi=10.0, lo_open=True, live=False),
-    ParamSpec('command_trip_timeout_s', 0.02, 's', _S + 'supervisor: trip (latched) when no finite command arrived '
+    ParamSpec('command_trip_timeout_s', 0.05, 's', _S + 'supervisor: trip (latched) when no finite command arrived '
               'for this long (once armed)', lo=0.0, hi=10.0, lo_open=True, live=False),
     ParamSpec('voltage_limit_v', 5.0, 'V', _S + 'driver guard: clamp the command to +-this (the C-867 analog input '
               'takes +-10 V; the paper commanded -1.6 to +3.5 V)', lo=0.0, hi=10.0, lo_open=True, live=False),
@@ -151,6 +151,8 @@ class Supervisor:
         self._last_s: dict[str, float | None] = dict.fromkeys(STREAMS)      # last finite sample's time
         self._last_finite = dict.fromkeys(STREAMS, True)                     # the latest sample was finite
         self._start_s: float | None = None
+        self.max_gap_s = dict.fromkeys(STREAMS, 0.0)
+        """Per stream, the longest time between two finite samples (to size the timeouts on a given machine)."""
         self.force_n: float | None = None
         self.position_m: float | None = None
         self.velocity_m_per_s: float | None = None
@@ -264,6 +266,9 @@ class Supervisor:
             self._start_s = now_s
 
     def _fresh(self, stream: str, now_s: float) -> None:
+        last = self._last_s[stream]
+        if last is not None and now_s - last > self.max_gap_s[stream]:
+            self.max_gap_s[stream] = now_s - last
         self._last_s[stream] = now_s
         self._last_finite[stream] = True
 
@@ -454,3 +459,19 @@ class CommandGuard:
         if n > self.p['nonfinite_limit']:
             self.trip(f'nonfinite_{stream}', now_s, position_m,
                       {**values, 'count': float(n), 'limit': float(self.p['nonfinite_limit'])})
+
+
+def parameter_table() -> str:
+    """The parameter table of docs/safety.md, generated from the schemas (``python -m ear_force_safety.core``)."""
+    lines = ['| parameter | default | unit | allowed | what |', '|---|---|---|---|---|']
+    for spec in (*SAFETY_SCHEMA.specs, *NODE_SCHEMA.specs):
+        flag = isinstance(spec.default, bool)
+        default = str(spec.default).lower() if flag else f'{spec.default:g}'
+        allowed = 'true, false' if flag else spec.range_text()
+        what = spec.description.removeprefix(_S)
+        lines.append(f'| `{spec.name}` | {default} | {spec.unit} | {allowed} | {what} |')
+    return '\n'.join(lines) + '\n'
+
+
+if __name__ == '__main__':
+    print(parameter_table(), end='')

@@ -133,6 +133,7 @@ class SafetySupervisorNode(Node):
         level = DiagnosticStatus.OK if trip is None else DiagnosticStatus.ERROR
         values: dict[str, Any] = {'tripped': trip is not None, 'reason': trip.reason if trip else ''}
         values.update(self.sup.counters)
+        values.update({f'max_gap_{k}_s': v for k, v in self.sup.max_gap_s.items()})
         self.diag.publish(level, 'ok' if trip is None else f'tripped: {trip.describe()}', values)
 
 
