@@ -199,3 +199,77 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown(context=ctx)
         transport.close()
+
+
+def test_usm_driver_process_against_the_standalone_fake() -> None:
+    """The two commands of a hardware profile against the fake: both as processes, as the launcher would run them.
+
+    ``python -m usm_driver.fake_c867 --tcp 0`` and ``python -m usm_driver.node`` with autostart and
+    a 1 kHz poll over TCP: JointState flows; SIGINT stops the node cleanly (exit 0), and the fake
+    saw its stop (#24, servo off).
+    """
+    import signal
+    import subprocess
+    import sys
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from graph_util import ROOT, ros_env
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+
+    from ear_force_common import interfaces as itf
+    from ear_force_common.ros import qos
+
+    env = ros_env()
+    fake = subprocess.Popen([sys.executable, '-m', 'usm_driver.fake_c867', '--tcp', '0'], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    node = None
+    ctx = Context()
+    try:
+        line = fake.stdout.readline()
+        port = int(line.split('127.0.0.1:')[1].split(',')[0])
+        node = subprocess.Popen(
+            [sys.executable, '-m', 'usm_driver.node', '--ros-args', '--params-file', 'config/usm_driver.yaml',
+             '-p', 'gcs.interface:=tcp', '-p', f'gcs.tcp_port:={port}', '-p', 'gcs.poll_rate_hz:=1000.0',
+             '-p', 'gcs.timeout_ms:=500'], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+            cwd=ROOT)
+        rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
+        listener = rclpy.create_node('usm_driver_listener', context=ctx)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(listener)
+        stamps: list[float] = []
+        listener.create_subscription(JointState, itf.JOINT_STATES.name, lambda m: stamps.append(time.monotonic()),
+                                     qos(itf.JOINT_STATES))
+        reported: list[float] = []
+        listener.create_subscription(
+            DiagnosticArray, itf.DIAGNOSTICS_TOPIC.name,
+            lambda m: reported.extend(float(kv.value) for st in m.status for kv in st.values if kv.key == 'rate_hz'),
+            qos(itf.DIAGNOSTICS_TOPIC))
+        deadline = time.monotonic() + 30.0
+        while len(stamps) < 200:
+            assert time.monotonic() < deadline and node.poll() is None, 'no joint states from the driver process'
+            executor.spin_once(timeout_sec=0.05)
+        n0, t0 = len(stamps), time.monotonic()
+        while time.monotonic() - t0 < 1.0:
+            executor.spin_once(timeout_sec=0.05)
+        rate = (len(stamps) - n0) / (time.monotonic() - t0)
+        while not reported and time.monotonic() - t0 < 5.0:
+            executor.spin_once(timeout_sec=0.05)
+        print(f'\nusm_driver process, gcs over TCP to the standalone fake, poll_rate_hz 1000: {rate:.0f} Hz received, '
+              f'driver reports {reported[-1] if reported else float("nan"):.0f} Hz')
+        assert 50.0 < rate < 1100.0 and reported and 0.0 < reported[-1] < 1100.0
+        node.send_signal(signal.SIGINT)
+        out, _ = node.communicate(timeout=20)
+        assert node.returncode == 0, out
+        assert 'active: accepting commands' in out
+    finally:
+        for proc in (node, fake):
+            if proc is not None and proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        _, err = fake.communicate(timeout=10)
+        if node is not None and node.poll() is None:
+            node.kill()
+        rclpy.try_shutdown(context=ctx)
+    assert "'#24': 1" in err and fake.returncode == 0, err
