@@ -361,20 +361,24 @@ def test_guard_external_trips_hold_zero_escalate_to_retract_and_reset() -> None:
 
 # -- the node over DDS ---------------------------------------------------------------------------------
 
-def _wait(executor, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
+def _wait(executor, cond: Callable[[], bool], timeout_s: float, what: str,
+          tick: Callable[[], None] | None = None) -> None:
+    """Spin until ``cond()``; ``tick()`` runs every turn (keeps a stream flowing meanwhile)."""
     deadline = time.monotonic() + timeout_s
     while not cond():
         if time.monotonic() > deadline:
             raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
-        executor.spin_once(timeout_sec=0.01)
+        if tick is not None:
+            tick()
+        executor.spin_once(timeout_sec=0.005)
 
 
-def _call(executor, client, what: str):
+def _call(executor, client, what: str, tick: Callable[[], None] | None = None):
     from std_srvs.srv import Trigger
 
-    assert client.wait_for_service(timeout_sec=20.0), f'{what} service not available'
+    _wait(executor, client.service_is_ready, 20.0, f'the {what} service', tick)
     future = client.call_async(Trigger.Request())
-    _wait(executor, future.done, 20.0, what)
+    _wait(executor, future.done, 20.0, what, tick)
     return future.result()
 
 
@@ -418,8 +422,12 @@ def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch) -
         _wait(executor, lambda: tripped == [False] and pub.get_subscription_count() > 0, 30.0,
               'the supervisor (safety/tripped false at start, force reader matched)')
 
+        msg = WrenchStamped()
+
+        def pump() -> None:                               # the force stream keeps flowing during service calls
+            pub.publish(msg)
+
         def publish_for(force_n: float, seconds: float, until: Callable[[], bool] = lambda: False) -> None:
-            msg = WrenchStamped()
             msg.wrench.force.z = force_n
             deadline = time.monotonic() + seconds
             while time.monotonic() < deadline and not until():
@@ -432,7 +440,7 @@ def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch) -
         publish_for(0.4, 5.0, until=lambda: tripped[-1])
         assert tripped[-1] is True, 'no trip on 0.4 N'
         latency_s = time.monotonic() - t0
-        _wait(executor, lambda: status[-1].level == DiagnosticStatus.ERROR, 5.0, 'the trip status')
+        _wait(executor, lambda: status[-1].level == DiagnosticStatus.ERROR, 5.0, 'the trip status', pump)
         values = {kv.key: kv.value for kv in status[-1].values}
         assert values['reason'] == 'force_limit' and float(values['force_n']) == 0.4
         assert float(values['limit_n']) == 0.3
@@ -445,24 +453,24 @@ def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch) -
         publish_for(0.4, 5.0, until=lambda: bool(late_seen))
         assert late_seen == [True]
 
-        refused = _call(executor, reset, 'reset')
+        refused = _call(executor, reset, 'reset', pump)
         assert not refused.success and 'still above the limit 0.3 N' in refused.message
         publish_for(0.1, 0.2)
-        accepted = _call(executor, reset, 'reset')
+        accepted = _call(executor, reset, 'reset', pump)
         assert accepted.success and accepted.message == 'reset: force_limit cleared', accepted.message
         publish_for(0.1, 5.0, until=lambda: not tripped[-1] and not late_seen[-1])
         assert tripped[-1] is False and late_seen == [True, False]
 
-        stopped = _call(executor, estop, 'estop')
+        stopped = _call(executor, estop, 'estop', pump)
         assert stopped.success and stopped.message.startswith('e-stop: estop at')
         publish_for(0.1, 5.0, until=lambda: tripped[-1])
         assert tripped[-1] is True
         _wait(executor, lambda: {kv.key: kv.value for kv in status[-1].values}['reason'] == 'estop', 5.0,
-              'the e-stop status')
+              'the e-stop status', pump)
         publish_for(0.1, 0.1)
-        assert _call(executor, reset, 'reset').success
+        assert _call(executor, reset, 'reset', pump).success
 
-        _wait(executor, lambda: not tripped[-1], 5.0, 'the reset state')
+        _wait(executor, lambda: not tripped[-1], 5.0, 'the reset state', pump)
         t_stop = time.monotonic()                          # the force stream stops: stale after 0.3 s
         _wait(executor, lambda: tripped[-1], 5.0, 'the stale-force trip')
         stale_after_s = time.monotonic() - t_stop
