@@ -92,3 +92,16 @@ def test_load_ros_params(tmp_path) -> None:
     junk.write_text('a: [unclosed\n')
     with pytest.raises(ParamError, match='not valid YAML'):
         load_ros_params(junk, 'node')
+
+
+def test_diagnostics_arrays_carry_their_status() -> None:
+    """DiagnosticArray's field is 'status': built with 'statuses=' it was silently empty on /diagnostics."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    from ear_force_common.ros import diagnostic_array, diagnostic_status
+
+    st = diagnostic_status('/membrane_sim', 'simulation', DiagnosticStatus.WARN, 'deadline misses',
+                           {'rate_hz': 999.51234567, 'misses': 3})
+    msg = diagnostic_array(st)
+    assert len(msg.status) == 1 and msg.status[0].message == 'deadline misses'
+    assert [(kv.key, kv.value) for kv in msg.status[0].values] == [('rate_hz', '999.512'), ('misses', '3')]

@@ -105,10 +105,26 @@ def check_parameters(params: Sequence[Any], schemas: dict[str, Schema]) -> SetPa
 
 # -- diagnostics -----------------------------------------------------------------------------------
 
+def diagnostic_status(name: str, hardware_id: str, level: bytes, message: str,
+                      values: dict[str, Any]) -> DiagnosticStatus:
+    """One DiagnosticStatus with the values as text (floats to 6 significant digits)."""
+    return DiagnosticStatus(
+        level=level, name=name, message=message, hardware_id=hardware_id,
+        values=[KeyValue(key=k, value=(f'{v:.6g}' if isinstance(v, float) else str(v))) for k, v in values.items()])
+
+
+def diagnostic_array(*statuses: DiagnosticStatus) -> DiagnosticArray:
+    """A DiagnosticArray holding ``statuses`` (its field is ``status``: rosidl ignores a misspelt keyword)."""
+    msg = DiagnosticArray(status=list(statuses))
+    if len(msg.status) != len(statuses):
+        raise AssertionError('DiagnosticArray lost its statuses')
+    return msg
+
+
 class Diagnostics:
     """Publishes one DiagnosticStatus per second on /diagnostics for a node.
 
-    Call :meth:`set` from the node's 1 Hz timer with the level and key values.
+    Call :meth:`publish` from the node's 1 Hz timer with the level and key values.
     """
 
     def __init__(self, node: Node, hardware_id: str = 'simulation') -> None:
@@ -118,12 +134,8 @@ class Diagnostics:
 
     def publish(self, level: bytes, message: str, values: dict[str, Any]) -> None:
         """Publish one status (level: DiagnosticStatus.OK / WARN / ERROR)."""
-        status = DiagnosticStatus(
-            level=level, name=self.node.get_fully_qualified_name(), message=message,
-            hardware_id=self.hardware_id,
-            values=[KeyValue(key=k, value=(f'{v:.6g}' if isinstance(v, float) else str(v)))
-                    for k, v in values.items()])
-        msg = DiagnosticArray(statuses=[status])
+        msg = diagnostic_array(diagnostic_status(self.node.get_fully_qualified_name(), self.hardware_id, level,
+                                                 message, values))
         msg.header.stamp = self.node.get_clock().now().to_msg()
         self.pub.publish(msg)
 
