@@ -532,7 +532,8 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     transport.start()
-    print(f'fake C-867 ready on {where_text}, wire time {baud or "none"} baud', flush=True)
+    wire = f'{baud} baud' if baud else 'none'
+    print(f'fake C-867 ready on {where_text}, wire time: {wire}', flush=True)
     while not stop.is_set() and transport._thread is not None and transport._thread.is_alive():
         stop.wait(0.2)
     transport.close()

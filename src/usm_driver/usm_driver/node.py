@@ -124,9 +124,9 @@ class UsmDriverNode(LifecycleNode):
         self.create_timer(0.02, guarded(self, self.watch_fault))
         if self.p['autostart']:
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                raise ValueError(f'usm_driver: autostart: configure failed: {self.fault}')
+                raise ValueError(f'usm_driver: autostart: {self.fault}')
             if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
-                raise ValueError(f'usm_driver: autostart: activate failed: {self.fault}')
+                raise ValueError(f'usm_driver: autostart: {self.fault}')
 
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
         return check_parameters(params, {'': DRIVER_SCHEMA, SAFETY_PREFIX: self.safety_schema})
