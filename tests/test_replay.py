@@ -231,21 +231,18 @@ SUBSCRIBER = textwrap.dedent('''
 ''')
 
 
-@pytest.mark.ros
-def test_player_republishes_every_message_byte_identical_with_a_clock(run_bag, tmp_path: Path) -> None:
-    """Play a bag under /replay into raw readers in another process (own DDS domain): all arrive, byte-identical."""
+def _bag_messages(bag: Path) -> dict[str, list[tuple[int, bytes]]]:
     from rosbags.highlevel import AnyReader
 
-    bag, _ = run_bag
-    original: dict[str, list[tuple[int, bytes]]] = {}
+    out: dict[str, list[tuple[int, bytes]]] = {}
     with AnyReader([bag]) as r:
         for conn, t, raw in r.messages():
-            original.setdefault(conn.topic, []).append((t, bytes(raw)))
-    clock_topic = '/' + itf.CLOCK_TOPIC.name.lstrip('/')
-    last_ns = max(t for msgs in original.values() for t, _ in msgs)
-    original.pop(clock_topic)                # the player's own clock replaces the recorded one
-    expected = {name: len(msgs) for name, msgs in original.items()}
-    expected[clock_topic] = last_ns // itf.SAMPLE_TIME_NS + 1        # one per 1 ms of bag time, 0 to the end
+            out.setdefault(conn.topic, []).append((t, bytes(raw)))
+    return out
+
+
+def _play(bag: Path, expected: dict[str, int], *args: str) -> tuple[dict[str, list[bytes]], float]:
+    """Run the player with ``args`` under /replay into SUBSCRIBER (own DDS domain): what arrived, and the wall time."""
     clean_stale_fastdds_shm()
     env = ros_env()
     reader = subprocess.Popen([sys.executable, '-c', SUBSCRIBER, json.dumps(expected)], env=env, cwd=ROOT,
@@ -253,7 +250,7 @@ def test_player_republishes_every_message_byte_identical_with_a_clock(run_bag, t
     try:
         t0 = time.monotonic()
         play = subprocess.run([sys.executable, '-m', 'ear_force_recorder.player', str(bag), '--prefix', '/replay',
-                               '--rate', '2', '--wait-for-subscribers', '1', '--delay', '0.5'],
+                               '--wait-for-subscribers', '1', '--delay', '0.5', *args],
                               env=env, cwd=ROOT, capture_output=True, text=True, timeout=60)
         wall = time.monotonic() - t0
         out, err = reader.communicate(timeout=60)
@@ -262,19 +259,44 @@ def test_player_republishes_every_message_byte_identical_with_a_clock(run_bag, t
             reader.kill()
             reader.communicate()
     assert play.returncode == 0, play.stdout + play.stderr
-    got = {name: [bytes.fromhex(h) for h in msgs] for name, msgs in json.loads(out).items()}
+    return {name: [bytes.fromhex(h) for h in msgs] for name, msgs in json.loads(out).items()}, wall
+
+
+CLOCK = '/' + itf.CLOCK_TOPIC.name.lstrip('/')
+
+
+@pytest.mark.ros
+def test_player_republishes_every_message_byte_identical_with_a_clock(run_bag) -> None:
+    """Play a bag under /replay into raw readers in another process (own DDS domain): all arrive, byte-identical."""
+    bag, _ = run_bag
+    original = _bag_messages(bag)
+    last_ns = max(t for msgs in original.values() for t, _ in msgs)
+    original.pop(CLOCK)                       # the player's own clock replaces the recorded one
+    expected = {name: len(msgs) for name, msgs in original.items()}
+    expected[CLOCK] = last_ns // itf.SAMPLE_TIME_NS + 1        # one per 1 ms of bag time, 0 to the end
+    got, wall = _play(bag, expected, '--rate', '2')
     for topic, msgs in original.items():
         assert got[topic] == [m for _, m in msgs], topic                  # all, byte-identical, in order
     ts = _typestore()
-    stamps = [ts.deserialize_cdr(m, itf.CLOCK_TOPIC.type).clock for m in got[clock_topic]]
+    stamps = [ts.deserialize_cdr(m, itf.CLOCK_TOPIC.type).clock for m in got[CLOCK]]
     clock_ns = [s.sec * 1_000_000_000 + s.nanosec for s in stamps]
     assert clock_ns == list(range(0, last_ns + 1, itf.SAMPLE_TIME_NS))   # advances 1 ms a step to the last stamp
     assert wall > last_ns * 1e-9 / 2                                      # paced: rate 2 takes half the bag's span
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
-def test_a_looping_player_stops_cleanly_on_a_signal(run_bag, sig) -> None:
+def test_player_plays_a_window_of_chosen_topics_without_a_clock(run_bag) -> None:
+    bag, _ = run_bag
+    wrench = '/' + itf.WRENCH.name
+    window = [m for t, m in _bag_messages(bag)[wrench] if 200_000_000 <= t <= 300_000_000]
+    got, _ = _play(bag, {wrench: len(window), CLOCK: 0}, '--rate', '4', '--start', '0.2', '--duration', '0.1',
+                   '--topics', itf.WRENCH.name, '--no-clock')
+    assert len(window) == 101 and got[wrench] == window and got[CLOCK] == []
+
+
+@pytest.mark.ros
+def test_a_looping_player_stops_cleanly_on_a_signal(run_bag) -> None:
+    """SIGTERM (SIGINT has the same handler, ear_force_common.ros.handle_sigterm) ends it at once, status 0."""
     bag, _ = run_bag
     proc = subprocess.Popen([sys.executable, '-m', 'ear_force_recorder.player', str(bag), '--loop', '--rate', '4'],
                             env=ros_env(), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -284,7 +306,7 @@ def test_a_looping_player_stops_cleanly_on_a_signal(run_bag, sig) -> None:
         while 'loop 1 done' not in seen and time.monotonic() < deadline:
             seen += proc.stderr.readline()
         assert 'loop 1 done' in seen, seen
-        proc.send_signal(sig)
+        proc.send_signal(signal.SIGTERM)
         t0 = time.monotonic()
         _, err = proc.communicate(timeout=10)
         assert time.monotonic() - t0 < 3.0
