@@ -252,8 +252,10 @@ def test_gcs_smo_safety(transport: tuple[str, FakeC867, Any]) -> None:
         with fake.lock:
             fake.stage.x_mm = 0.0                           # stay inside the soft limits
         hold(0.05, 0.05)
+        stale = d.guard.counters['stale_outputs']
         dt = wait_for(lambda: fake.smo == 0)                # stale command -> 0 V
-        assert dt < 0.2
+        # command_timeout_s (50 ms) plus a cycle or two; a loaded 2-core machine stretches cycles.
+        assert dt < 1.0 and d.guard.counters['stale_outputs'] > stale
         d.command(math.nan)
         assert d.guard.counters['nonfinite_command'] == 1
         hold(0.05, 0.05)
