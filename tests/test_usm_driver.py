@@ -290,13 +290,15 @@ def test_gcs_mov_mode() -> None:
         d.configure()
         d.activate()
         assert fake.servo is True
-        end = time.monotonic() + 0.2
-        while time.monotonic() < end:
-            d.command(0.05)                                 # ~1 mm/s
+        end = time.monotonic() + 10.0
+        while fake.target_mm < 0.05:                        # ~1 mm/s: 50 um in about 50 ms
+            assert time.monotonic() < end, 'the MOV targets did not advance'
+            d.command(0.05)
             time.sleep(0.003)
-        time.sleep(0.05)                                    # the command goes stale (20 ms)
+        stale = d.guard.counters['stale_outputs']
+        wait_for(lambda: d.guard.counters['stale_outputs'] > stale + 1)   # the command went stale (20 ms)
         moved = fake.target_mm
-        assert 0.05 < moved < 0.5 and fake.counts['MOV'] > 10
+        assert 0.05 <= moved < 0.5 and fake.counts['MOV'] > 3
         time.sleep(0.1)
         assert fake.target_mm == moved                      # 0 V: the target holds
         d.deactivate()
@@ -459,7 +461,7 @@ def test_daq_backend_with_fake_nidaqmx() -> None:
         assert 0.25 in ao.writes
         assert d.last.position_m > 0 and d.last.velocity_m_per_s > 0   # encoder counts -> m, m/s
         resets, writes = wd.resets, len(ao.writes)
-        time.sleep(0.1)
+        time.sleep(0.3)
         assert ao.writes[-1] == 0.0                                     # stale -> 0 V
         assert wd.resets - resets >= len(ao.writes) - writes - 1 > 10   # reset every write
         d.shutdown()
