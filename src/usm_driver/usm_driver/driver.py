@@ -93,12 +93,17 @@ class DriverError(RuntimeError):
 
 @dataclass(frozen=True)
 class Sample:
-    """One cycle: monotonic time [s], position [m], velocity [m/s], the voltage written [V]."""
+    """One cycle: monotonic time [s], position [m], velocity [m/s], the voltage written [V], stamp [ns].
+
+    ``stamp_ns`` is the stamp clock (the node's clock) read right after the position was: the
+    sample time for ``stage/joint_states``.
+    """
 
     t_s: float
     position_m: float
     velocity_m_per_s: float
     output_v: float
+    stamp_ns: int = 0
 
 
 class Driver:
@@ -110,18 +115,20 @@ class Driver:
         poll_rate_hz: loop rate for a backend that is not self-paced (0: free-running).
         on_sample: called from the loop thread with each :class:`Sample`.
         on_fault: called once from the loop thread with the reason when the loop faults.
-        clock: monotonic clock [s].
+        clock: monotonic clock [s] (the guard's command watchdog runs on it: it must not jump).
+        stamp_clock: the clock that stamps samples [ns] (the node passes its ROS clock).
     """
 
     def __init__(self, backend: Any, safety: Mapping[str, Any] | None = None, poll_rate_hz: float = 0.0,
                  on_sample: Callable[[Sample], None] | None = None, on_fault: Callable[[str], None] | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, stamp_clock: Callable[[], int] = time.time_ns) -> None:
         self.backend = backend
         self.safety = SAFETY_SCHEMA.resolve(dict(safety or {}), strict=False)
         self.poll_rate_hz = poll_rate_hz
         self.on_sample = on_sample
         self.on_fault = on_fault
         self.clock = clock
+        self.stamp_clock = stamp_clock
         self.guard = CommandGuard(self.safety)
         self.state = 'unconfigured'
         self.info: dict[str, Any] = {}
@@ -269,7 +276,7 @@ class Driver:
                     if self._stop.is_set():
                         break
                     position = self.backend.read()
-                    t = self.clock()
+                    t, stamp = self.clock(), self.stamp_clock()
                     velocity = 0.0
                     if prev is not None and t > prev.t_s:
                         velocity = (position - prev.position_m) / (t - prev.t_s)
@@ -282,7 +289,7 @@ class Driver:
                     if not math.isfinite(u):
                         u = 0.0
                     self.backend.write(u)
-                sample = Sample(t, position, velocity, u)
+                sample = Sample(t, position, velocity, u, stamp)
                 prev = self.last = sample
                 self.samples += 1
                 self.cycle_max_s = max(self.cycle_max_s, time.perf_counter() - start)

@@ -137,7 +137,7 @@ class UsmDriverNode(LifecycleNode):
         try:
             backend = make_backend(self.p, self.nidaqmx_module)
             self.driver = Driver(backend, self.safety, self.p['gcs.poll_rate_hz'], on_sample=self.on_sample,
-                                 on_fault=self.on_fault)
+                                 on_fault=self.on_fault, stamp_clock=lambda: self.get_clock().now().nanoseconds)
             info = self.driver.configure()
         except (DriverError, ParamError, ValueError, ImportError) as exc:
             self.fault = f'configure failed: {exc}'
@@ -226,10 +226,9 @@ class UsmDriverNode(LifecycleNode):
 
     # -- topics and services ------------------------------------------------------------------
     def on_sample(self, sample: Sample) -> None:
-        """From the I/O thread: publish one encoder sample (stamp = the node clock at the read)."""
+        """From the I/O thread: publish one encoder sample (stamp = the node clock right after the read)."""
         js = self._js
-        ns = self.get_clock().now().nanoseconds
-        js.header.stamp.sec, js.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        js.header.stamp.sec, js.header.stamp.nanosec = divmod(sample.stamp_ns, 1_000_000_000)
         js.position[0], js.velocity[0] = sample.position_m, sample.velocity_m_per_s
         self.pub_joint.publish(js)
 
