@@ -32,7 +32,7 @@ from __future__ import annotations
 import threading
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
@@ -268,24 +268,13 @@ class UsmDriverNode(LifecycleNode):
         return response
 
     # -- diagnostics --------------------------------------------------------------------------
-    def _publish_diag(self, level: bytes, message: str, values: dict[str, Any]) -> None:
-        # ear_force_common.ros.Diagnostics.publish builds DiagnosticArray(statuses=...), a field the
-        # message does not have (it is 'status'), and rosidl drops it silently: its arrays arrive empty.
-        # Until that is fixed there, this node fills the right field on the same publisher.
-        status = DiagnosticStatus(
-            level=level, name=self.get_fully_qualified_name(), message=message, hardware_id=self.diag.hardware_id,
-            values=[KeyValue(key=k, value=(f'{v:.6g}' if isinstance(v, float) else str(v))) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag.pub.publish(msg)
-
     def report(self) -> None:
         driver = self.driver
         values: dict[str, Any] = {'backend': self.p['backend'], 'faults': self.faults,
                                   'lifecycle': self._state_machine.current_state[1]}
         if driver is None:
             level = DiagnosticStatus.ERROR if self.fault else DiagnosticStatus.WARN
-            self._publish_diag(level, f'fault: {self.fault}' if self.fault else 'unconfigured', values)
+            self.diag.publish(level, f'fault: {self.fault}' if self.fault else 'unconfigured', values)
             return
         rate, worst = driver.rate_report()
         g = driver.guard
@@ -303,7 +292,7 @@ class UsmDriverNode(LifecycleNode):
         elif g.tripped or driver.estopped:
             reason = g.tripped.reason if g.tripped else 'estop'
             level, message = DiagnosticStatus.ERROR, f'{driver.state}: tripped ({reason})'
-        self._publish_diag(level, message, values)
+        self.diag.publish(level, message, values)
 
 
 def main(args: list[str] | None = None) -> int:
