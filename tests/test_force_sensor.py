@@ -252,10 +252,22 @@ def test_stamp_mapper_tracks_latency_and_drift() -> None:
     assert (np.diff(stamps) >= 0).all()
     err = np.asarray(errors[200:])
     assert 0 <= err.min() and err.max() < 400_000            # within 0.4 ms of the true sample time
-    # A host clock step of 1 s forwards is followed at once (resync), not at 200 ppm.
-    dev = np.array([10_001_000_000], np.int64)
-    m.map(dev, true_offset + 10**9 + int(dev[0]) + 2_000_000)
-    assert m.resyncs == 1
+    # A 300 ms hiccup (late batch, then on time again) moves nothing: no resync, stamps stay on the grid.
+    k = 10_000
+    late = m.map(np.array([k * 1_000_000], np.int64), true_offset + k * 1_000_000 + int(k * 1e6 * 100e-6) + 300_000_000)
+    assert m.resyncs == 0 and late[0] - (true_offset + k * 1_000_000) < 2_000_000
+    # A host clock step of 1 s forwards: followed after resync_hold_s (1 s), not at 200 ppm (5000 s).
+    for i in range(1, 1200):
+        dev = np.array([(k + i) * 1_000_000], np.int64)
+        s = m.map(dev, true_offset + 10**9 + int(dev[0]) + int(dev[0] * 100e-6) + 200_000)
+    assert m.resyncs == 1 and abs(s[0] - (true_offset + 10**9 + int(dev[0] * 1.0001))) < 1_000_000
+
+
+def test_docs_parameter_table_current() -> None:
+    from force_sensor.pipeline import markdown
+
+    doc = (Path(__file__).resolve().parents[1] / 'docs' / 'force_sensor.md').read_text()
+    assert markdown() in doc, 'regenerate the table: python -m force_sensor.pipeline'
 
 
 def test_schema_and_config_file_agree() -> None:
@@ -277,7 +289,7 @@ def read_for(backend: SerialBackend, seconds: float) -> list[Batch]:
 
 def test_serial_backend_clean_1khz() -> None:
     cal = Calibration.from_file(EXAMPLE)
-    with FakeSerialSensor(cal, force_n=0.2, noise_n=0.0) as fake:
+    with FakeSerialSensor(cal, force_n=0.2, noise_n=0.0, fifo_frames=100_000) as fake:
         be = SerialBackend(fake.path, read_timeout_s=0.002)
         be.open()
         try:
@@ -297,7 +309,7 @@ def test_serial_backend_clean_1khz() -> None:
 
 def test_serial_backend_counts_faults() -> None:
     cal = Calibration.from_file(EXAMPLE)
-    with FakeSerialSensor(cal, force_n=0.1, noise_n=0.001, seed=4) as fake:
+    with FakeSerialSensor(cal, force_n=0.1, noise_n=0.001, seed=4, fifo_frames=100_000) as fake:
         be = SerialBackend(fake.path)
         be.open()
         try:
@@ -324,6 +336,54 @@ def test_serial_backend_counts_faults() -> None:
     raw = np.concatenate([b.raw for b in batches])
     assert (flags & fr.OVERRANGE).sum() == 2 and (raw == cal.adc_max_count).sum() == 2
     assert fake.overflowed == 0
+
+
+class BackloggedPort:
+    """A serial port whose device queued ``backlog`` samples while nobody read; then it streams at 1 kHz."""
+
+    def __init__(self, backlog: int) -> None:
+        self.t0 = time.monotonic()
+        self.k0 = backlog                 # samples 0..backlog-1 were queued before the open
+        self.k = 0                        # next sample to deliver
+        self.timeout = 0.002
+
+    def _available(self) -> int:
+        due = self.k0 + int((time.monotonic() - self.t0) * 1000)
+        return max(due - self.k, 0)
+
+    @property
+    def in_waiting(self) -> int:
+        return min(self._available(), 64) * fr.FRAME_SIZE     # the backlog arrives 64 frames per USB read
+
+    def reset_input_buffer(self) -> None:
+        pass                              # the host buffer is empty; the backlog is in the device
+
+    def read(self, n: int) -> bytes:
+        if not self._available():
+            time.sleep(self.timeout)
+        m = min(self._available(), max(n // fr.FRAME_SIZE, 1), 64)
+        out = b''.join(fr.encode(fr.Frame(k % 65536, k * 1000, 100)) for k in range(self.k, self.k + m))
+        self.k += m
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+def test_serial_backend_discards_the_device_backlog_at_open(monkeypatch: pytest.MonkeyPatch) -> None:
+    import serial
+
+    port = BackloggedPort(backlog=600)
+    monkeypatch.setattr(serial, 'Serial', lambda *a, **k: port)
+    be = SerialBackend('/dev/backlogged')
+    be.open()
+    batch = be.read()
+    while not len(batch):
+        batch = be.read()
+    now_k = 600 + (time.monotonic() - port.t0) * 1000                   # the device's current sample
+    assert be.discarded_at_open >= 600
+    assert now_k - batch.device_ns[-1] / 1e6 < 30, 'the first sample read after open is not live'
+    assert be.counters()['lost_samples'] == 0
 
 
 def test_serial_backend_open_error() -> None:
@@ -433,7 +493,9 @@ def test_daq_backend_bridge_channel_and_no_driver() -> None:
 
 # -- the lifecycle node over DDS ----------------------------------------------------------------------
 
-STALE_S = 0.15
+STALE_S = 1.0
+"""The lifecycle test's stale timeout: 0.05 s (the default) stalls spuriously on this shared 2-core machine
+(load 8-12 at times: gaps of 0.1-0.84 s were seen with fake, node and client in one process)."""
 
 @pytest.mark.ros
 def test_lifecycle_node_on_fake_pty() -> None:
@@ -454,8 +516,9 @@ def test_lifecycle_node_on_fake_pty() -> None:
     domain = 210 + os.getpid() % 20
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
-    fake = FakeSerialSensor(force_n=0.05, noise_n=0.0005, seed=5).start()
+    fake = FakeSerialSensor(force_n=0.05, noise_n=0.0005, seed=5, fifo_frames=2000).start()
     ex = SingleThreadedExecutor(context=ctx)
+    node = None
     try:
         node = ForceSensorNode(context=ctx, parameter_overrides=[
             Parameter('serial.port', value=fake.path), Parameter('autostart', value=False),
@@ -509,17 +572,28 @@ def test_lifecycle_node_on_fake_pty() -> None:
         rate = len(msgs) / (time.monotonic() - t0)
         stamps = np.array([m[0] for m in msgs])
         forces = np.array([m[1] for m in msgs])
-        assert rate > 800, f'{rate:.0f} Hz'
+        # 1 kHz as sampled: the node lost nothing, and (nearly) every 1 ms stamp arrived here. The wall rate
+        # is only a sanity bound: fake, node and client share one process (one GIL) here, and on the shared
+        # 2-core machine (load 8 at times) it was measured from 357 to 1026 Hz, catching up in bursts.
+        span = round((stamps[-1] - stamps[0]) / 1e6) + 1
+        assert node.state == 'active', node.fault
+        link = node.backend.counters()
+        assert link['lost_samples'] == 0 and link['corrupt_frames'] == 0, link
+        assert len(msgs) >= 0.5 * span and rate > 200, f'{rate:.0f} Hz, {len(msgs)} of {span}'
         assert {m[2] for m in msgs} == {itf.TOOL_FRAME}
         assert (np.diff(stamps) > 0).all()
         assert np.median(np.diff(stamps)) == pytest.approx(1e6, rel=0.01)   # device sample spacing, 1 ms
-        assert abs(time.time_ns() - stamps[-1]) < 0.5e9                     # ROS (system) time
+        assert abs(time.time_ns() - stamps[-1]) < 5e9     # ROS (system) time, behind by this client's backlog
         assert forces.mean() == pytest.approx(0.05, abs=0.002)              # newtons
         # Tare at rest: accepted; then in contact: refused.
         res = call(tare, Trigger.Request())
         assert res.success, res.message
-        spin_for(0.2)
-        assert np.mean([m[1] for m in msgs[-100:]]) == pytest.approx(0.0, abs=0.002)
+        t_tare = time.time_ns()
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end and sum(m[0] > t_tare for m in msgs[-200:]) < 100:
+            ex.spin_once(timeout_sec=0.01)
+        after = [m[1] for m in msgs if m[0] > t_tare]
+        assert len(after) >= 100 and np.mean(after) == pytest.approx(0.0, abs=0.002)
         fake.set_force(0.35)
         spin_for(0.4)
         res = call(tare, Trigger.Request())
@@ -532,8 +606,8 @@ def test_lifecycle_node_on_fake_pty() -> None:
         while time.monotonic() - t_stall < 2.0 and node.state != 'unconfigured':
             ex.spin_once(timeout_sec=0.005)
         t_error = time.monotonic() - t_stall
-        # Stated: stale_timeout_s + the 5 ms watchdog; 0.15 s more allowed for this shared machine.
-        assert node.state == 'unconfigured' and STALE_S < t_error < STALE_S + 0.15, f'{t_error:.3f} s'
+        # Stated: stale_timeout_s + the 5 ms watchdog; 0.25 s more allowed for this shared machine.
+        assert node.state == 'unconfigured' and STALE_S < t_error < STALE_S + 0.25, f'{t_error:.3f} s'
         assert state() == State.PRIMARY_STATE_UNCONFIGURED
         spin_for(1.2)
         errors = [d for d in diags if d.level == DiagnosticStatus.ERROR]
@@ -551,20 +625,21 @@ def test_lifecycle_node_on_fake_pty() -> None:
         while time.monotonic() < end and node.state != 'unconfigured':
             ex.spin_once(timeout_sec=0.005)
         assert node.state == 'unconfigured' and 'ADC overrange' in node.fault
-        n_after = len(msgs)
+        p_after = node.published
         spin_for(0.3)
-        assert len(msgs) == n_after and max(m[1] for m in msgs[n_second:]) < 1.0   # the rail sample never went out
+        assert node.published == p_after and max(m[1] for m in msgs[n_second:]) < 1.0   # the rail sample never went out
         # A fault while inactive (configured, not publishing) also ends in the error transition.
         assert call(change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_CONFIGURE))).success
-        fake.stall(0.5)
-        end = time.monotonic() + 2.0
+        fake.stall(STALE_S + 0.5)
+        end = time.monotonic() + STALE_S + 2.0
         while time.monotonic() < end and node.state != 'unconfigured':
             ex.spin_once(timeout_sec=0.005)
         assert node.state == 'unconfigured' and 'stale signal' in node.fault
         assert state() == State.PRIMARY_STATE_UNCONFIGURED
         print(f'lifecycle test: {rate:.0f} Hz published, stall -> unconfigured in {t_error * 1e3:.0f} ms')
-        node.close()
     finally:
+        if node is not None:
+            node.close()
         fake.stop()
         ex.shutdown()
         rclpy.shutdown(context=ctx)
@@ -589,7 +664,7 @@ def test_node_process_autostart_and_exit_on_stall(tmp_path: Path) -> None:
         assert port == str(tmp_path / 'fs')
         node = subprocess.Popen([sys.executable, '-m', 'force_sensor.node', '--ros-args', '--params-file',
                                  str(ROOT / 'config/force_sensor.yaml'), '-p', f'serial.port:={port}',
-                                 '-p', 'stale_timeout_s:=0.2'], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                 '-p', 'stale_timeout_s:=1.0'], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                 text=True, env=env, cwd=ROOT)
         lines: list[str] = []
         active = threading.Event()
@@ -610,7 +685,7 @@ def test_node_process_autostart_and_exit_on_stall(tmp_path: Path) -> None:
         elapsed = time.monotonic() - t0
         text = ''.join(lines)
         assert rc == 1 and 'stale signal' in text, text
-        assert elapsed < 3.0, f'{elapsed:.2f} s'
+        assert 1.0 < elapsed < 4.0, f'{elapsed:.2f} s'
     finally:
         for p in (node, fake):
             if p is not None and p.poll() is None:

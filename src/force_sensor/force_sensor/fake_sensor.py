@@ -4,9 +4,10 @@ It writes exactly what the real device is specified to write (:mod:`force_sensor
 one frame per sample on its own sample clock (absolute deadlines; if the writing thread
 falls behind it sends the missed samples in a burst, as a USB device flushes its queue),
 the force turned into ADC codes through a :class:`~force_sensor.calibration.Calibration`
-(white noise added, rounded, clipped at the rails). When the reader does not keep up and
-the pty buffer fills, frames are dropped and the next frame carries TX_OVERFLOW, like the
-device's transmit buffer overflowing.
+(white noise added, rounded, clipped at the rails). Frames the pty cannot take yet (the
+reader is slow, or not there) wait in a transmit FIFO of ``fifo_frames``; when that is
+full, samples are dropped (their sequence numbers skipped) and the next frame carries
+TX_OVERFLOW, as on a device whose transmit buffer overflows.
 
 Faults, each counted in :attr:`FakeSerialSensor.injected`:
 
@@ -38,6 +39,7 @@ import sys
 import threading
 import time
 import tty
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -47,7 +49,7 @@ import numpy as np
 from ear_force_common.params import find_config
 
 from .calibration import Calibration
-from .frame import FRAME_SIZE, OVERRANGE, TX_OVERFLOW, Frame, encode
+from .frame import OVERRANGE, TX_OVERFLOW, Frame, encode
 
 FAULTS = ('corrupt', 'drop', 'overrange', 'stall', 'garbage', 'freeze')
 DEFAULT_CALIBRATION = 'calibration/fs1500ns_example.yaml'
@@ -62,10 +64,12 @@ class FakeSerialSensor:
         noise_n: white noise rms [N] added before quantisation (a live ADC is never constant).
         rate_hz: samples per second.
         seed: noise and garbage RNG seed.
+        fifo_frames: the device's transmit FIFO: frames waiting while the pty is full (nobody reads).
+            When it is full, further samples are dropped and the next frame carries TX_OVERFLOW.
     """
 
     def __init__(self, calibration: Calibration | None = None, force_n: float | Callable[[float], float] = 0.0,
-                 noise_n: float = 0.0005, rate_hz: float = 1000.0, seed: int = 0) -> None:
+                 noise_n: float = 0.0005, rate_hz: float = 1000.0, seed: int = 0, fifo_frames: int = 256) -> None:
         self.cal = calibration or Calibration.from_file(find_config(DEFAULT_CALIBRATION))
         self.force = force_n
         self.noise_n = noise_n
@@ -75,7 +79,9 @@ class FakeSerialSensor:
         self.slave: int | None = None
         self.path = ''
         self.sent = 0                 # frames written
-        self.overflowed = 0           # frames the pty had no room for
+        self.overflowed = 0           # samples dropped because the FIFO was full
+        self.fifo_frames = fifo_frames
+        self._fifo: deque[bytes] = deque()
         self.injected = dict.fromkeys(FAULTS, 0)
         self._pending = dict.fromkeys(FAULTS, 0)
         self._stall_until = 0.0
@@ -228,33 +234,44 @@ class FakeSerialSensor:
         while not self._stop.is_set():
             now = time.monotonic()
             due = int((now - self.t0) / self.period_s)     # samples whose time has come
-            out = bytearray()
             while k <= due:
-                out += self._frame_bytes(k, now)
+                if len(self._fifo) >= self.fifo_frames:
+                    self.overflowed += 1                   # the device's FIFO is full: this sample is lost
+                    self._overflow_flag = True
+                else:
+                    chunk = self._frame_bytes(k, now)
+                    if chunk:
+                        self._fifo.append(chunk)
                 k += 1
             self.k = k
-            if out:
-                self._write(bytes(out))
+            self._flush()
             next_t = self.t0 + k * self.period_s
             delay = next_t - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
 
-    def _write(self, data: bytes) -> None:
-        try:
-            n = os.write(self.master, data)
-        except BlockingIOError:
-            n = 0
-        except OSError:
-            return                  # the pty is closing
-        whole = n // FRAME_SIZE
-        self.sent += whole
-        if n < len(data):
-            # The pty is full (nobody reads): the rest is dropped, the next frame says so. A partial
-            # frame at the end is a corrupt frame for the reader, as on a real line.
-            self.overflowed += (len(data) - n) // FRAME_SIZE
-            with self._lock:
-                self._overflow_flag = True
+    def _flush(self) -> None:
+        """Write what the pty takes; keep the rest (frames stay whole: a partly written one is finished first)."""
+        while self._fifo:
+            data = b''.join(self._fifo)
+            try:
+                n = os.write(self.master, data)
+            except BlockingIOError:
+                return
+            except OSError:
+                self._fifo.clear()           # the pty is closing
+                return
+            while n > 0 and self._fifo:
+                head = self._fifo[0]
+                if n >= len(head):
+                    n -= len(head)
+                    self._fifo.popleft()
+                    self.sent += 1
+                else:
+                    self._fifo[0] = head[n:]
+                    n = 0
+            if self._fifo:
+                return                       # the pty is full
 
 
 def _parse_at(spec: str) -> tuple[float, str, float]:
@@ -280,6 +297,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--sine-frequency-hz', type=float, default=1.0)
     ap.add_argument('--noise-n', type=float, default=0.0005, help='white noise rms [N]')
     ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--fifo-frames', type=int, default=256, help='transmit FIFO while the reader is slow')
     ap.add_argument('--duration-s', type=float, default=0.0, help='stop after this long (0: run until signalled)')
     ap.add_argument('--at', type=_parse_at, action='append', default=[], metavar='T:FAULT[=N]',
                     help=f'inject a fault T seconds after start; faults: {", ".join(FAULTS)} (stall/freeze: seconds)')
@@ -287,7 +305,7 @@ def main(argv: list[str] | None = None) -> int:
     cal = Calibration.from_file(args.calibration) if args.calibration else None
     a, fhz, f0 = args.sine_amplitude_n, args.sine_frequency_hz, args.force_n
     force: float | Callable[[float], float] = (lambda t: f0 + a * math.sin(2 * math.pi * fhz * t)) if a else f0
-    fake = FakeSerialSensor(cal, force, args.noise_n, args.rate_hz, args.seed)
+    fake = FakeSerialSensor(cal, force, args.noise_n, args.rate_hz, args.seed, args.fifo_frames)
     path = fake.open_pty()
     if args.link:
         if args.link.is_symlink():
@@ -323,7 +341,7 @@ def main(argv: list[str] | None = None) -> int:
     fake.stop()
     if args.link and args.link.is_symlink():
         args.link.unlink()
-    print(f'sent {fake.sent} frames, {fake.overflowed} dropped (pty full), injected {fake.injected}',
+    print(f'sent {fake.sent} frames, {fake.overflowed} dropped (FIFO full), injected {fake.injected}',
           file=sys.stderr, flush=True)
     return 0
 

@@ -150,14 +150,18 @@ class StampMapper:
     true offset plus the transport latency. The offset is the running minimum of that
     bound (the read with the least latency wins), allowed to rise by at most
     ``max_drift_ppm`` of elapsed device time so that it follows a device clock slower
-    than the host's. A bound more than ``resync_s`` above the estimate (the host clock
-    was stepped, or the device restarted) resets it. So stamps are never later than the
-    arrival of the sample, track clock drift, and are kept non-decreasing.
+    than the host's. A bound that stays more than ``resync_s`` above the estimate for
+    ``resync_hold_s`` of device time (the host clock was stepped, or the device
+    restarted) resets it; a transient delay (a USB or scheduling hiccup: the batches
+    after it are on time again) does not. So stamps are never later than the arrival of
+    the sample, track clock drift, and are kept non-decreasing.
     """
 
-    def __init__(self, max_drift_ppm: float = 200.0, resync_s: float = 0.05) -> None:
+    def __init__(self, max_drift_ppm: float = 200.0, resync_s: float = 0.05, resync_hold_s: float = 1.0) -> None:
         self.max_drift = max_drift_ppm * 1e-6
         self.resync_ns = int(resync_s * 1e9)
+        self.hold_ns = int(resync_hold_s * 1e9)
+        self.above_since_ns: int | None = None
         self.offset_ns: int | None = None
         self.last_device_ns = 0
         self.last_stamp_ns = -1
@@ -172,9 +176,15 @@ class StampMapper:
         if self.offset_ns is None:
             self.offset_ns = bound
         else:
-            allowed = self.offset_ns + int(self.max_drift * max(int(device_ns[-1]) - self.last_device_ns, 0))
-            if bound - allowed > self.resync_ns:
+            last = int(device_ns[-1])
+            allowed = self.offset_ns + int(self.max_drift * max(last - self.last_device_ns, 0))
+            if bound - allowed <= self.resync_ns:
+                self.above_since_ns = None
+            elif self.above_since_ns is None:
+                self.above_since_ns = last
+            if self.above_since_ns is not None and last - self.above_since_ns >= self.hold_ns:
                 self.resyncs += 1
+                self.above_since_ns = None
                 self.offset_ns = bound
             else:
                 self.offset_ns = min(allowed, bound)
@@ -386,3 +396,23 @@ class ForcePipeline:
             self.stats.tares += 1
         return TareResult(True, f'tared: offset {mean:+.5f} N (was {old:+.5f} N), std {std:.5f} N over {samples} '
                           'samples', mean)
+
+
+def markdown() -> str:
+    """The parameter table of docs/force_sensor.md, generated from :data:`SCHEMA`."""
+    lines = ['| parameter | default | unit | allowed | live | description |', '|---|---|---|---|---|---|']
+    for spec in SCHEMA.specs:
+        if isinstance(spec.default, bool):
+            default, allowed = str(spec.default).lower(), 'true, false'
+        elif isinstance(spec.default, str) and not spec.choices:
+            default, allowed = spec.default, 'text'
+        else:
+            default, allowed = spec.default, spec.range_text()
+        desc = spec.description.replace('|', '\\|')
+        lines.append(f'| `{spec.name}` | `{default}` | {spec.unit} | {allowed} | '
+                     f'{"yes" if spec.live else "unconfigured only"} | {desc} |')
+    return '\n'.join(lines) + '\n'
+
+
+if __name__ == '__main__':
+    print(markdown(), end='')
