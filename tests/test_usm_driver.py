@@ -551,3 +551,27 @@ def test_docs_parameter_table_is_current() -> None:
 
     doc = (Path(__file__).resolve().parents[1] / 'docs' / 'usm_driver.md').read_text()
     assert markdown() in doc
+
+
+def test_guard_force_limit_from_the_measured_force() -> None:
+    """A fresh force over the limit trips the driver's guard (retract); a force older than force_timeout_s is unused."""
+    fake = FakeC867()
+    with TcpTransport(fake).start() as t:
+        d = Driver(GcsBackend(controller('tcp', t)), {'command_timeout_s': 0.05})
+        d.configure()
+        d.force(0.4)                                        # over force_limit_n (0.3 N), but it will be stale
+        time.sleep(d.safety['force_timeout_s'] + 0.05)
+        d.activate()
+        i = len(fake.log)
+        end = time.monotonic() + 10.0
+        while f'SMO 1 {units.smo_from_volts(0.05)}' not in fake.log[i:]:
+            assert time.monotonic() < end
+            d.command(0.05)
+            time.sleep(0.003)
+        assert d.guard.tripped is None
+        d.force(0.4)
+        wait_for(lambda: d.guard.tripped is not None)
+        assert d.guard.tripped.reason == 'force_limit'
+        retract = f'SMO 1 {units.smo_from_volts(-d.safety["retract_voltage_v"])}'
+        wait_for(lambda: retract in fake.log[i:])
+        d.shutdown()

@@ -34,6 +34,7 @@ def _wait(cond: Callable[[], bool], timeout_s: float, what: str) -> float:
 def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import WrenchStamped
     from graph_util import clean_stale_fastdds_shm, ros_env
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState, GetState
@@ -82,6 +83,7 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
                                  qos(itf.DIAGNOSTICS_TOPIC))
         pub = node.create_publisher(JointState, itf.COMMAND.name, qos(itf.COMMAND))
         tripped_pub = node.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
+        wrench_pub = node.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
         status_pub = node.create_publisher(DiagnosticStatus, itf.SAFETY_STATUS.name, qos(itf.SAFETY_STATUS))
         change = node.create_client(ChangeState, '/usm_driver/change_state')
         get_state = node.create_client(GetState, '/usm_driver/get_state')
@@ -169,6 +171,26 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
                                             values=[KeyValue(key='reason', value='force_limit')]))
         retract = f'SMO 1 {units.smo_from_volts(-driver.safety["retract_voltage_v"])}'
         command_until(0.05, retract)
+        tripped_pub.publish(Bool(data=False))
+        command_until(0.05, smo)
+        # force/wrench over the force limit: the driver's own guard trips and retracts at once.
+        wrench = WrenchStamped()
+        wrench.wrench.force.z = 0.4
+        wrench_pub.publish(wrench)
+        _wait(lambda: driver.driver.guard.tripped is not None, 5.0, 'the force-limit trip from force/wrench')
+        assert driver.driver.guard.tripped.reason == 'force_limit'
+        command_until(0.05, retract)
+        tripped_pub.publish(Bool(data=True))                # the supervisor trips too, then is reset
+        time.sleep(0.1)
+        tripped_pub.publish(Bool(data=False))
+        command_until(0.05, smo)
+        # The supervisor disappears: a trip (0 V); it comes back with false: released.
+        node.destroy_publisher(tripped_pub)
+        _wait(lambda: driver.supervisor_lost == 1 and driver.driver.guard.tripped is not None, 10.0,
+              'a trip when the safety/tripped publisher went away')
+        assert driver.driver.guard.tripped.reason == 'external'
+        assert smo not in command_for(0.05, 0.1)[5:]
+        tripped_pub = node.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
         tripped_pub.publish(Bool(data=False))
         command_until(0.05, smo)
         response = call(estop, Trigger.Request(), 'e-stop')

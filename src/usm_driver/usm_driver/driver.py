@@ -16,7 +16,8 @@ Lifecycle (the node maps its transitions onto these):
 * :meth:`shutdown`: ``#24``, servo off, 0 V, close (also after a fault).
 
 Safety enforced here, whatever the rest of the graph does: the guard's voltage
-clamp, command watchdog, NaN/inf filter, soft limits and retract; a trip from
+clamp, command watchdog, NaN/inf filter, soft limits, the force limit on the
+latest measured force (:meth:`force`, from force/wrench) and retract; a trip from
 ``safety/tripped`` (:meth:`trip`); the e-stop (:meth:`estop`: ``#24`` at once,
 then only the guard's retract, never a command again until the next activate).
 Any exception in the loop (the link died, the controller stopped answering)
@@ -140,6 +141,7 @@ class Driver:
         self.ignored_commands = 0
         self.estops = 0
         self._active = False
+        self._force: tuple[float, float] | None = None
         self._io = threading.RLock()       # one backend I/O at a time (loop, estop, deactivate)
         self._guard_lock = threading.Lock()
         self._stop = threading.Event()
@@ -222,6 +224,13 @@ class Driver:
         with self._guard_lock:
             self.guard.command(float(voltage_v), self.clock())
 
+    def force(self, force_n: float) -> None:
+        """The latest measured force [N] (force/wrench): the guard trips on it at once (force limit, retract).
+
+        A force older than ``safety.force_timeout_s`` is not used (the supervisor trips on a stale stream).
+        """
+        self._force = (float(force_n), self.clock())
+
     def trip(self, reason: str) -> None:
         """Trip the guard (the supervisor's safety/tripped): 0 V, or a retract for a retracting reason."""
         with self._guard_lock:
@@ -282,8 +291,12 @@ class Driver:
                         velocity = (position - prev.position_m) / (t - prev.t_s)
                     u = 0.0
                     if self._active:
+                        force = self._force
+                        force_n = None
+                        if force is not None and t - force[1] <= self.safety['force_timeout_s']:
+                            force_n = force[0]
                         with self._guard_lock:
-                            u = self.guard.output(t, position, velocity)
+                            u = self.guard.output(t, position, velocity, force_n)
                             if self.estopped and self.guard.tripped is None:
                                 u = 0.0          # after an e-stop nothing but the retract until re-activation
                     if not math.isfinite(u):

@@ -23,7 +23,10 @@ the safety parameters under ``safety.``, whose defaults are config/safety.yaml's
 (the supervisor's file), so that both enforce the same limits.
 
 Safety: ``safety/tripped`` true trips the driver's guard (0 V; a retract when
-``safety/status`` names a retracting reason); false releases it. The
+``safety/status`` names a retracting reason); false releases it; a
+``safety/tripped`` publisher that disappears counts as a trip. ``force/wrench``
+feeds the guard's own force limit (a trip and retract on the first sample over
+it, without the supervisor's DDS delay). The
 ``safety/estop`` service is served here too: ``#24`` to the controller at once.
 """
 
@@ -33,6 +36,7 @@ import threading
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
@@ -114,8 +118,11 @@ class UsmDriverNode(LifecycleNode):
         self._js = JointState(name=[itf.STAGE_JOINT], position=[0.0], velocity=[0.0])
         self.pub_joint = self.create_publisher(JointState, itf.JOINT_STATES.name, qos(itf.JOINT_STATES))
         self.create_subscription(JointState, itf.COMMAND.name, guarded(self, self.on_command), qos(itf.COMMAND))
+        self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.on_wrench), qos(itf.WRENCH))
         self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
                                  qos(itf.SAFETY_TRIPPED))
+        self.supervisor_seen = False
+        self.supervisor_lost = 0
         self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, guarded(self, self.on_safety_status),
                                  qos(itf.SAFETY_STATUS))
         self.create_service(Trigger, itf.SRV_SAFETY_ESTOP, guarded(self, self.on_estop))
@@ -212,7 +219,8 @@ class UsmDriverNode(LifecycleNode):
         self._fault_pending.set()
 
     def watch_fault(self) -> None:
-        """Take a faulted driver through ErrorProcessing (deactivate or cleanup returning ERROR)."""
+        """Take a faulted driver through ErrorProcessing; treat a vanished supervisor as a trip."""
+        self.watch_supervisor()
         if not self._fault_pending.is_set():
             return
         self._fault_pending.clear()
@@ -249,6 +257,28 @@ class UsmDriverNode(LifecycleNode):
             self.driver.reset_trip()
             self.get_logger().info('safety/tripped cleared: commands pass again')
 
+    def watch_supervisor(self) -> None:
+        """A safety/tripped publisher that was there and is gone counts as a trip (nobody watches otherwise).
+
+        When it comes back, its latched state decides: false releases the guard.
+        """
+        n = self.count_publishers(itf.SAFETY_TRIPPED.name)
+        if n and not self.supervisor_seen:
+            self.supervisor_seen = True
+        elif not n and self.supervisor_seen:
+            self.supervisor_seen = False
+            self.supervisor_lost += 1
+            self.supervisor_tripped = True
+            if self.driver is not None:
+                self.driver.trip('external')
+            self.get_logger().error('safety/tripped has no publisher any more (the supervisor is gone): '
+                                    'tripped, holding 0 V')
+
+    def on_wrench(self, msg: WrenchStamped) -> None:
+        """The measured force: the guard checks the force limit on every sample with it."""
+        if self.driver is not None:
+            self.driver.force(msg.wrench.force.z)
+
     def on_safety_status(self, msg: DiagnosticStatus) -> None:
         """A retracting trip reason on safety/status (key 'reason') starts the guard's retract."""
         reason = next((kv.value for kv in msg.values if kv.key == 'reason'), None)
@@ -271,6 +301,8 @@ class UsmDriverNode(LifecycleNode):
     def report(self) -> None:
         driver = self.driver
         values: dict[str, Any] = {'backend': self.p['backend'], 'faults': self.faults,
+                                  'supervisor': 'seen' if self.supervisor_seen else 'not seen',
+                                  'supervisor_lost': self.supervisor_lost,
                                   'lifecycle': self._state_machine.current_state[1]}
         if driver is None:
             level = DiagnosticStatus.ERROR if self.fault else DiagnosticStatus.WARN
