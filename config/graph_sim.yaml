@@ -3,6 +3,10 @@
 # Relative paths are relative to the workspace root.
 profile: sim
 nodes:
+  # The safety supervisor runs in every profile (docs/safety.md); it is stopped first, so a
+  # shutdown is never taken for a stalled stream.
+  - {package: ear_force_safety, executable: safety_supervisor, node: safety_supervisor,
+     class: ear_force_safety.node:SafetySupervisorNode, params: [config/safety.yaml], stop_first: true}
   - {package: membrane_sim, executable: membrane_sim, node: membrane_sim,
      class: membrane_sim.node:MembraneSimNode, params: [config/membrane_sim.yaml]}
   - {package: trajectory_server, executable: trajectory_server, node: trajectory_server,
@@ -12,11 +16,13 @@ nodes:
 modes:
   # Deterministic: membrane_sim owns /clock and advances a sample only when its command is in.
   lockstep:
+    safety_supervisor: {use_sim_time: true}
     membrane_sim: {mode: lockstep, autostart: false, use_sim_time: false}
     trajectory_server: {sync: clock, autostart: true, use_sim_time: true}
     force_controller: {sync: stamp, use_sim_time: true}
   # Wall clock at 1 kHz; the launcher starts the profile once every topic flows.
   realtime:
+    safety_supervisor: {use_sim_time: false}
     membrane_sim: {mode: realtime, use_sim_time: false}
     trajectory_server: {sync: timer, autostart: false, use_sim_time: false}
     force_controller: {sync: latest, use_sim_time: false}

@@ -44,7 +44,8 @@ def test_lockstep_run_finishes_cleanly(lockstep_run) -> None:
     run_dir, proc, summary = lockstep_run
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert summary['end'] == 'finished'
-    assert summary['exit_codes'] == {'membrane_sim': 0, 'trajectory_server': 0, 'force_controller': 0}
+    assert summary['exit_codes'] == {'safety_supervisor': 0, 'membrane_sim': 0, 'trajectory_server': 0,
+                                     'force_controller': 0}
     assert 'e_rms' in proc.stdout and 'paper' in proc.stdout
     for name in ('membrane_sim', 'trajectory_server', 'force_controller'):
         assert (run_dir / f'{name}.log').stat().st_size > 0

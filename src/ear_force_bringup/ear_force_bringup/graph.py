@@ -38,6 +38,8 @@ class NodeEntry:
     node: str
     cls: str
     params: tuple[str, ...]
+    stop_first: bool = False
+    """Stopped before the other nodes (the safety supervisor: a shutdown must not look like a stall)."""
 
 
 RECORDER = NodeEntry('ear_force_recorder', 'recorder', 'recorder', 'ear_force_recorder.node:RecorderNode', ())
@@ -62,8 +64,8 @@ class GraphSpec:
         except (OSError, yaml.YAMLError) as exc:
             raise ParamError(f'{path}: cannot read graph profile ({exc})') from None
         try:
-            nodes = [NodeEntry(n['package'], n['executable'], n['node'], n['class'], tuple(n.get('params', ())))
-                     for n in doc['nodes']]
+            nodes = [NodeEntry(n['package'], n['executable'], n['node'], n['class'], tuple(n.get('params', ())),
+                               bool(n.get('stop_first', False))) for n in doc['nodes']]
             modes = {m: dict(v) for m, v in doc['modes'].items()}
         except (KeyError, TypeError) as exc:
             raise ParamError(f'{path}: not a graph profile (missing {exc})') from None
@@ -179,11 +181,13 @@ class Graph:
         return [p.pid for p in self.procs.values()]
 
     def stop(self, timeout_s: float = 10.0) -> dict[str, int]:
-        """Stop the graph's nodes, then the standalone ones (a recorder gets everything).
+        """Stop the stop_first nodes, then the graph's others, then the standalone ones (a recorder gets everything).
 
         Each group gets SIGINT, then SIGTERM, then SIGKILL; returns every exit code.
         """
         last = {e.node for e in self.standalone}
+        first = {e.node for e in self.spec.nodes if e.stop_first}
+        self._stop([p for n, p in self.procs.items() if n in first], timeout_s)
         self._stop([p for n, p in self.procs.items() if n not in last], timeout_s)
         self._stop([p for n, p in self.procs.items() if n in last], timeout_s)
         return {n: p.wait() for n, p in self.procs.items()}

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import rclpy
 import yaml
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -73,6 +74,9 @@ class Monitor(Node):
         self.create_subscription(String, itf.TRAJECTORY_STATUS.name, self.on_status, qos(itf.TRAJECTORY_STATUS))
         self.recorder = ''
         self.create_subscription(String, 'recorder/status', self.on_recorder, qos(itf.LATCHED))
+        self.safety = ''
+        """The latest safety trip ('' while none): reason and values from safety/status."""
+        self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, self.on_safety, qos(itf.SAFETY_STATUS))
         self.period: list[float] = []
         self.lateness: list[float] = []
         if not use_sim_time:     # timing is only meaningful on the wall clock
@@ -106,6 +110,11 @@ class Monitor(Node):
     def on_command(self, msg: JointState) -> None:
         self.command[stamp_ns(msg.header.stamp)] = msg.position[0]
 
+    def on_safety(self, msg: DiagnosticStatus) -> None:
+        if msg.level == DiagnosticStatus.ERROR:
+            self.safety = msg.message or 'tripped'
+            self.get_logger().error(f'safety trip: {self.safety}')
+
     def on_recorder(self, msg: String) -> None:
         self.recorder = msg.data.split(':', 1)[0]
 
@@ -130,7 +139,7 @@ class Monitor(Node):
     def matched(self) -> bool:
         """Every reader of the launcher has found its publisher (so nothing from the start is missed)."""
         return all(s.get_publisher_count() > 0 for s in self.subscriptions
-                   if s.topic_name not in ('/recorder/status', '/force_controller/state'))
+                   if s.topic_name not in ('/recorder/status', '/force_controller/state', '/safety/status'))
 
     def flowing(self) -> bool:
         return all((self.force, self.desired, self.position, self.command))
@@ -283,6 +292,8 @@ def run(args: argparse.Namespace) -> int:
                     why = _set_remote(executor, monitor, item.node, item.name, item.value)
                     print(f'[launch] t = {item.at_s:g} s: {item.node}.{item.name} = {item.value!r}'
                           f'{" rejected: " + why if why else ""}', flush=True)
+            if monitor.safety:
+                raise RuntimeError(f'safety trip: {monitor.safety}')
             if monitor.status in ('finished', 'stopped'):
                 status = 0 if monitor.status == 'finished' else 1
                 reason = monitor.status

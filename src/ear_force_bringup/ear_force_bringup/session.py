@@ -33,7 +33,7 @@ from typing import Any
 
 import rclpy
 from rclpy.task import Future
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import load_ros_params
@@ -87,8 +87,9 @@ class Session:
         self.monitor.get_logger().set_level(LoggingSeverity.WARN)      # the progress bar says what runs
         self.executor = EventsExecutor()
         self.executor.add_node(self.monitor)
-        for name in (itf.SRV_SIM_RESET, itf.SRV_CTRL_RESET):
+        for name in (itf.SRV_SIM_RESET, itf.SRV_CTRL_RESET, itf.SRV_SAFETY_RESET):
             self.clients[name] = self.monitor.create_client(Trigger, name)
+        self.clients[itf.SRV_ENABLE] = self.monitor.create_client(SetBool, itf.SRV_ENABLE)
         self.graph.start()
         deadline = time.monotonic() + WAIT_S
         while not (self.monitor.matched() and all(c.service_is_ready() for c in self.clients.values())
@@ -118,7 +119,7 @@ class Session:
 
     def _trigger(self, name: str) -> str:
         client = self.clients[name]
-        future = client.call_async(Trigger.Request())
+        future = client.call_async(SetBool.Request(data=True) if name == itf.SRV_ENABLE else Trigger.Request())
         deadline = time.monotonic() + 10.0
         while not future.done() and time.monotonic() < deadline:
             self.executor.spin_until_future_complete(future, timeout_sec=0.05)
@@ -143,6 +144,10 @@ class Session:
 
         mon = self.monitor
         assert mon is not None
+        if mon.safety:                                 # an earlier cell tripped: start this one clean
+            self._trigger(itf.SRV_SAFETY_RESET)
+            self._trigger(itf.SRV_ENABLE)
+            mon.safety = ''
         ctrl_files = self.files_of('force_controller')
         schema = law_schema(law)
         from_files = schema.resolve(law_params_from_ros(ctrl_files, law))
@@ -194,6 +199,9 @@ class Session:
             self._spin(0.05)
             if mon.status == 'stopped':
                 raise RuntimeError('the profile was stopped')
+            if mon.safety:
+                self._stop_cell()
+                raise RuntimeError(f'safety trip: {mon.safety}')
             if self.graph.failed():
                 raise RuntimeError(f'node exited during the run: {self.graph.failed()}')
             if time.monotonic() - t0 > timeout_s:
@@ -204,14 +212,22 @@ class Session:
         deadline = time.monotonic() + 5.0
         while max(mon.command, default=-1) < end_ns and time.monotonic() < deadline:
             self._spin(0.02)
-        if self.mode == 'lockstep':
-            self._trigger(itf.SRV_SIM_RESET)           # pause at once: the bag ends with the profile
-        self._spin(0.3)                                 # let the recorder take the last messages
-        codes = self.recorder.stop()
-        self.recorder = None
+        codes = self._stop_cell()
         if codes.get('recorder', 1) != 0:
             raise RuntimeError(f'the recorder exited with {codes} (log {log_dir})')
+        if mon.safety:
+            raise RuntimeError(f'safety trip: {mon.safety}')
         return {'wall_s': time.monotonic() - t0, 'samples': len(mon.force), 'start_ns': mon.start_ns}
+
+
+    def _stop_cell(self) -> dict[str, int]:
+        """Lockstep: pause at once (the bag ends with the profile); then stop the cell's recorder."""
+        if self.mode == 'lockstep':
+            self._trigger(itf.SRV_SIM_RESET)
+        self._spin(0.3)                                 # let the recorder take the last messages
+        codes = self.recorder.stop() if self.recorder is not None else {}
+        self.recorder = None
+        return codes
 
 
 def run_cells(spec: GraphSpec, mode: str, cells: Sequence[Any], bag_for: Callable[[Any], Path],

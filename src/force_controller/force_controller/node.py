@@ -28,7 +28,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Bool, String
 from std_srvs.srv import SetBool, Trigger
 
 from ear_force_common import interfaces as itf
@@ -102,6 +102,8 @@ class ForceControllerNode(Node):
         self.create_subscription(JointState, itf.DESIRED.name, guarded(self, self.on_desired), qos(itf.DESIRED))
         self.create_service(SetBool, itf.SRV_ENABLE, guarded(self, self.on_enable))
         self.create_service(Trigger, itf.SRV_CTRL_RESET, guarded(self, self.on_reset))
+        self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
+                                 qos(itf.SAFETY_TRIPPED))
         self.diag = Diagnostics(self)
         self.create_timer(1.0, guarded(self, self.report))
         self.pub_law.publish(String(data=self.law.name))
@@ -145,6 +147,12 @@ class ForceControllerNode(Node):
         if on and not self.enabled:
             self.law.reset(u_start=0.0)
         self.enabled = on
+
+    def on_tripped(self, msg: Bool) -> None:
+        """A safety trip disables the controller (0 V); it stays disabled until enabled again."""
+        if msg.data and self.enabled:
+            self.set_parameters([Parameter('enabled', value=False)])
+            self.get_logger().error('safety/tripped: disabled (0 V); enable again after safety/reset')
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         """The active law from scratch with the current parameters: a new run, no handover."""

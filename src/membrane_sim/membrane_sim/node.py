@@ -27,6 +27,14 @@ Modes (parameter ``mode``):
   previous sample counts as a deadline miss (the plant then sees the older
   command one sample longer). ``membrane_sim/reset`` replaces the plant at
   once; time goes on.
+
+Safety, as a driver enforces it: every command passes through
+:class:`ear_force_safety.core.CommandGuard` (parameters from
+``config/safety.yaml``, the safety_supervisor's file) before it reaches the
+plant: voltage clamp, a stale command gives 0 V, position and velocity
+limits, the force limit on the measured force, and while ``safety/tripped``
+is true 0 V or a retract. Times are sim time in lockstep (so a run stays
+deterministic) and the monotonic clock in real time.
 """
 
 from __future__ import annotations
@@ -41,11 +49,13 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
-from ear_force_common.params import find_config
+from ear_force_common.params import find_config, load_ros_params
 from ear_force_common.ros import Diagnostics, RateMeter, guarded, qos, run_nodes, stamp_ns
+from ear_force_safety.core import RETRACT_REASONS, SAFETY_SCHEMA, CommandGuard
 
 from .plant import CONFIG_FILE, Plant, PlantParams
 
@@ -114,6 +124,12 @@ class MembraneSimNode(Node):
         self.pub_clock = (self.create_publisher(Clock, itf.CLOCK_TOPIC.name, qos(itf.CLOCK_TOPIC))
                           if self.mode == 'lockstep' else None)
         self.create_subscription(JointState, itf.COMMAND.name, guarded(self, self.on_command), qos(itf.COMMAND))
+        safety = load_ros_params(find_config('safety.yaml'), 'safety_supervisor')
+        self.guard = CommandGuard({k: v for k, v in safety.items() if k in SAFETY_SCHEMA})
+        self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
+                                 qos(itf.SAFETY_TRIPPED))
+        self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, guarded(self, self.on_safety_status),
+                                 qos(itf.SAFETY_STATUS))
         self.create_service(Trigger, SRV_SIM_START, guarded(self, self.on_start))
         self.create_service(Trigger, itf.SRV_SIM_RESET, guarded(self, self.on_reset))
         self.diag = Diagnostics(self)
@@ -182,7 +198,31 @@ class MembraneSimNode(Node):
             self.get_logger().warning(
                 f'lockstep: no command for t = {self.k * self.ts_ns * 1e-9:.3f} s within {self.timeout_s} s; '
                 f'advancing with 0 V (timeout {self.timeouts})')
-            self._advance(0.0)
+            self._advance(self._guarded())     # no fresh command: the guard gives 0 V (or a retract)
+
+    def _guard_time(self) -> float:
+        """The guard's clock: the current sample's time in lockstep, monotonic in real time."""
+        return self.k * self.ts_ns * 1e-9 if self.mode == 'lockstep' else time.monotonic()
+
+    def _guarded(self) -> float:
+        """The voltage the guard lets through now, from the last published sample's measurements."""
+        _, js, w = self._sample
+        return self.guard.output(self._guard_time(), js.position[0], js.velocity[0], w.wrench.force.z)
+
+    def on_tripped(self, msg: Bool) -> None:
+        """safety/tripped: true holds 0 V (or retracts, see on_safety_status); false clears the guard."""
+        if msg.data and self.guard.tripped is None:
+            self.guard.trip('external', self._guard_time(), self._sample[1].position[0])
+            self.get_logger().warning('safety/tripped: holding 0 V')
+        elif not msg.data and self.guard.tripped is not None:
+            self.guard.reset()
+            self.get_logger().info('safety reset: commands pass again')
+
+    def on_safety_status(self, msg: DiagnosticStatus) -> None:
+        """A retracting trip reason on safety/status starts the guard's retract."""
+        reason = next((kv.value for kv in msg.values if kv.key == 'reason'), None)
+        if msg.level == DiagnosticStatus.ERROR and reason in RETRACT_REASONS:
+            self.guard.trip(reason, self._guard_time(), self._sample[1].position[0])
 
     def _advance(self, u: float) -> None:
         self.plant.step(u)
@@ -196,8 +236,10 @@ class MembraneSimNode(Node):
             if not self.started or self.paused or ns != self.k * self.ts_ns:
                 self.stale += 1          # a duplicate of an answered sample, or before start
                 return
-            self._advance(u)
+            self.guard.command(u, self._guard_time())
+            self._advance(self._guarded())
         else:
+            self.guard.command(u, time.monotonic())
             self.u_latest, self.u_stamp_ns = u, ns
 
     def on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -212,6 +254,7 @@ class MembraneSimNode(Node):
         self.plant = Plant(self.params, seed=self.seed)
         self.prev_x_m = None
         self.resets += 1
+        self.guard.command(0.0, self._guard_time())     # nothing of the old run's command survives
         if self.mode == 'lockstep':
             if self.started:
                 self.k += 2           # the answer to sample k, when it comes, is stale; time goes on
@@ -253,7 +296,7 @@ class MembraneSimNode(Node):
         if self.started:
             if self.u_stamp_ns != self.last_sample_ns:
                 self.misses += 1         # the answer to the previous sample is not here yet
-            self.plant.step(self.u_latest)
+            self.plant.step(self._guarded())
         self.started = True
         self.last_sample_ns = now_ns
         self.publish_sample(now_ns)
@@ -263,7 +306,9 @@ class MembraneSimNode(Node):
         rate, gaps = self.rate.report()
         level = DiagnosticStatus.OK
         msg = 'paused (reset)' if self.paused else ('running' if self.started else 'waiting for the controller')
-        if self.timeouts:
+        if self.guard.tripped is not None:
+            level, msg = DiagnosticStatus.ERROR, f'safety trip: {self.guard.tripped.describe()}'
+        elif self.timeouts:
             level, msg = DiagnosticStatus.ERROR, f'{self.timeouts} lockstep timeouts'
         elif self.mode == 'realtime' and (gaps or self.misses):
             level, msg = DiagnosticStatus.WARN, 'deadline misses'
@@ -271,7 +316,8 @@ class MembraneSimNode(Node):
             'mode': self.mode, 'sample': self.k, 'sim_time_s': self.k * self.ts_ns * 1e-9,
             'rate_hz': rate, 'gaps_over_1.5_periods': gaps, 'late_commands': self.misses,
             'lockstep_timeouts': self.timeouts, 'stale_commands': self.stale, 'overruns': self.overruns,
-            'seed': self.seed, 'resets': self.resets})
+            'seed': self.seed, 'resets': self.resets,
+            **{f'guard_{k}': v for k, v in self.guard.counters.items()}})
 
 
 def main(args: list[str] | None = None) -> int:
