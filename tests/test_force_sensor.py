@@ -431,15 +431,23 @@ class FakeTask:
     def close(self) -> None:
         self.closed = True
 
+    @property
+    def in_stream(self) -> FakeTask:
+        return self                           # in_stream.avail_samp_per_chan
+
+    @property
+    def avail_samp_per_chan(self) -> int:
+        return min(self.chunk, len(self.values) - self.pos)   # acquired so far (chunk at a time)
+
     def read(self, number_of_samples_per_channel: int, timeout: float) -> list[float]:
         import nidaqmx
-        from nidaqmx.constants import READ_ALL_AVAILABLE
 
         if self.error is not None:
             raise nidaqmx.errors.DaqReadError('fake error', self.error, 0)
-        n = self.chunk if number_of_samples_per_channel == READ_ALL_AVAILABLE else number_of_samples_per_channel
+        n = number_of_samples_per_channel
+        assert n >= 1, 'the backend asks for a definite number of samples'
         got = self.values[self.pos:self.pos + n]
-        if number_of_samples_per_channel != READ_ALL_AVAILABLE and len(got) < n:
+        if len(got) < n:
             raise nidaqmx.errors.DaqReadError('timeout', TIMEOUT_ERROR, len(got))
         self.pos += len(got)
         return got

@@ -111,13 +111,14 @@ class DaqBackend:
     def read(self) -> Batch:
         """The samples acquired so far (waits up to read_timeout_s for the next one)."""
         import nidaqmx
-        from nidaqmx.constants import READ_ALL_AVAILABLE
 
         if self.task is None:
             raise BackendError(f'{self.name} is not open')
         try:
             values = list(self.task.read(number_of_samples_per_channel=1, timeout=self.read_timeout_s))
-            values += list(self.task.read(number_of_samples_per_channel=READ_ALL_AVAILABLE, timeout=0.0))
+            more = int(self.task.in_stream.avail_samp_per_chan)     # explicit: READ_ALL_AVAILABLE's meaning
+            if more > 0:                                            # depends on the driver version
+                values += list(self.task.read(number_of_samples_per_channel=more, timeout=0.0))
         except nidaqmx.errors.DaqError as exc:
             if exc.error_code == TIMEOUT_ERROR:
                 self.timeouts += 1
