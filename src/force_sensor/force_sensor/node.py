@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import threading
 import time
+import traceback
 from pathlib import Path
 from typing import Any
 
@@ -145,6 +146,14 @@ class ForceSensorNode(LifecycleNode):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Load calibration, open the backend, start reading; wait for the first valid sample."""
         try:
+            return self._configure()
+        except Exception as exc:  # noqa: BLE001 - rclpy would turn it into a silent ERROR transition
+            self.get_logger().error(f'configure failed unexpectedly: {exc!r}\n{traceback.format_exc()}')
+            self._close_backend()
+            return self._fail(f'configure: {exc!r}')
+
+    def _configure(self) -> TransitionCallbackReturn:
+        try:
             p = read_schema(self, SCHEMA)
             cal = Calibration.from_file(resolve_calibration(p['calibration_file']))
             if p['backend'] == 'daq' and p['daq.channel_type'] == 'bridge' and cal.amplifier_gain != 1.0:
@@ -195,7 +204,10 @@ class ForceSensorNode(LifecycleNode):
         return self.pipeline.tare(p['tare.samples'], p['tare.max_std_n'], p['tare.max_contact_n'])
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Start publishing."""
+        """Start publishing (refused while a fault is latched: the watchdog is about to handle it)."""
+        fault = self.reader_fault or (self.pipeline.fault if self.pipeline is not None else None)
+        if fault is not None:
+            return self._fail(f'activate refused: {fault}')
         super().on_activate(state)
         self.active = True
         self.state = 'active'

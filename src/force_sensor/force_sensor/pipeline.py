@@ -219,7 +219,7 @@ class PipelineStats:
     """Counts since configure."""
 
     samples: int = 0
-    published: int = 0
+    passed: int = 0            # samples that passed the checks (published if the node is active)
     overrange: int = 0
     tares: int = 0
     tares_refused: int = 0
@@ -302,7 +302,7 @@ class ForcePipeline:
             offset = self.offset_n
         out = self.filter(force[:good]) - offset
         stamps = self.mapper.map(np.asarray(batch.device_ns[:good], dtype=np.int64), batch.host_ns)
-        self.stats.published += good
+        self.stats.passed += good
         if good:
             self.stats.last_force_n = float(out[-1])
         return Output(stamps, out, reason)
