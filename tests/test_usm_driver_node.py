@@ -69,7 +69,7 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
     try:
         overrides = [Parameter('backend', value='gcs'), Parameter('autostart', value=False),
                      Parameter('gcs.interface', value='tcp'), Parameter('gcs.tcp_port', value=transport.port),
-                     Parameter('gcs.timeout_ms', value=500), Parameter('gcs.poll_rate_hz', value=200.0),
+                     Parameter('gcs.timeout_ms', value=2000), Parameter('gcs.poll_rate_hz', value=200.0),
                      Parameter('safety.command_timeout_s', value=0.05)]
         driver = UsmDriverNode(context=ctx, parameter_overrides=overrides)
         node = rclpy.create_node('usm_driver_test', context=ctx)
@@ -209,7 +209,7 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         _wait(lambda: any(d.level == b'\x02' and d.message.startswith('fault:') for d in diags), 5.0,
               'the fault in the diagnostics')
         print(f'\nusm_driver node: stale command -> SMO 0 after {dt * 1e3:.0f} ms; controller lost -> unconfigured '
-              f'after {fault_s * 1e3:.0f} ms (gcs.timeout_ms 500); gcs rates reported {max(gcs_rates):.0f} Hz')
+              f'after {fault_s * 1e3:.0f} ms (link closed: EOF); gcs rates reported {max(gcs_rates):.0f} Hz')
         assert time.monotonic() - t0 < 5.0
         assert not transition('activate')                    # no controller, no activation
     finally:
@@ -255,7 +255,7 @@ def test_usm_driver_process_against_the_standalone_fake() -> None:
         node = subprocess.Popen(
             [sys.executable, '-m', 'usm_driver.node', '--ros-args', '--params-file', 'config/usm_driver.yaml',
              '-p', 'gcs.interface:=tcp', '-p', f'gcs.tcp_port:={port}', '-p', 'gcs.poll_rate_hz:=1000.0',
-             '-p', 'gcs.timeout_ms:=500'], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+             '-p', 'gcs.timeout_ms:=2000'], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
             cwd=ROOT)
         rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
         listener = rclpy.create_node('usm_driver_listener', context=ctx)

@@ -114,6 +114,8 @@ class UsmDriverNode(LifecycleNode):
         self.fault: str | None = None
         self.faults = 0
         self.supervisor_tripped = False
+        self.supervisor_seen = False
+        self.supervisor_lost = 0
         self._fault_pending = threading.Event()
         self._js = JointState(name=[itf.STAGE_JOINT], position=[0.0], velocity=[0.0])
         self.pub_joint = self.create_publisher(JointState, itf.JOINT_STATES.name, qos(itf.JOINT_STATES))
@@ -121,8 +123,6 @@ class UsmDriverNode(LifecycleNode):
         self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.on_wrench), qos(itf.WRENCH))
         self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
                                  qos(itf.SAFETY_TRIPPED))
-        self.supervisor_seen = False
-        self.supervisor_lost = 0
         self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, guarded(self, self.on_safety_status),
                                  qos(itf.SAFETY_STATUS))
         self.create_service(Trigger, itf.SRV_SAFETY_ESTOP, guarded(self, self.on_estop))
