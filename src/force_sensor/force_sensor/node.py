@@ -118,6 +118,7 @@ class ForceSensorNode(LifecycleNode):
         self.published = 0
         self.max_gap_ns = 0                          # longest wait between two batches since the last report
         self.window = (time.monotonic(), 0, 0, 0)   # (t, samples, losses, published) at the last report
+        self.reader_cpu = (time.monotonic(), 0.0)    # (t, the reader thread's CPU time) at the last report
         msg = WrenchStamped()
         msg.header.frame_id = itf.TOOL_FRAME
         self.msg = msg
@@ -332,6 +333,17 @@ class ForceSensorNode(LifecycleNode):
         response.success, response.message = res.accepted, res.message
         return response
 
+    def _reader_cpu_percent(self) -> float:
+        """CPU use of the reader thread since the last report [% of one core] (NaN if not running)."""
+        thread, now = self.thread, time.monotonic()
+        try:
+            cpu = time.clock_gettime(time.pthread_getcpuclockid(thread.ident)) if thread is not None else None
+        except (OSError, TypeError):
+            cpu = None
+        t0, c0 = self.reader_cpu
+        self.reader_cpu = (now, cpu or 0.0)
+        return float('nan') if cpu is None or cpu < c0 else 100.0 * (cpu - c0) / max(now - t0, 1e-9)
+
     def report(self) -> None:
         """Diagnostics: level, state, rate, link counters, checks, tare, stamps."""
         now = time.monotonic()
@@ -353,7 +365,7 @@ class ForceSensorNode(LifecycleNode):
                 'overrange_samples': pl.stats.overrange, 'last_force_n': pl.stats.last_force_n,
                 'last_raw': pl.stats.last_raw, 'tare_offset_n': pl.offset_n, 'tares': pl.stats.tares,
                 'tares_refused': pl.stats.tares_refused, 'filter': self.params.get('filter.type'),
-                'max_batch_gap_ms': self.max_gap_ns * 1e-6,
+                'max_batch_gap_ms': self.max_gap_ns * 1e-6, 'reader_cpu_percent': self._reader_cpu_percent(),
                 'stamp_latency_ms': pl.mapper.latency_ns * 1e-6, 'clock_resyncs': pl.mapper.resyncs})
             self.max_gap_ns = 0
             if self.state in ('inactive', 'active') and d_losses:
