@@ -575,3 +575,25 @@ def test_guard_force_limit_from_the_measured_force() -> None:
         retract = f'SMO 1 {units.smo_from_volts(-d.safety["retract_voltage_v"])}'
         wait_for(lambda: retract in fake.log[i:])
         d.shutdown()
+
+
+def test_make_backend_from_parameters() -> None:
+    """The node's parameters choose and configure the backend (daq: with GCS supervision unless switched off)."""
+    from ear_force_common.params import ParamError
+    from usm_driver.driver import DRIVER_SCHEMA
+    from usm_driver.node import make_backend
+
+    p = DRIVER_SCHEMA.resolve({'backend': 'daq', 'daq.device': 'Dev2', 'daq.ao_channel': 'Dev2/ao1',
+                               'daq.counter': 'Dev2/ctr1', 'daq.watchdog_s': 0.02, 'position_sign': -1})
+    nd = FakeNidaqmx()
+    b = make_backend(p, nd)
+    assert isinstance(b, DaqBackend) and b.nidaqmx is nd and b.sign == -1
+    assert (b.device, b.ao_channel, b.counter, b.watchdog_s, b.rate_hz) == \
+        ('Dev2', 'Dev2/ao1', 'Dev2/ctr1', 0.02, 1000.0)
+    assert isinstance(b.ctl, GcsController) and b.ctl.interface == 'serial' and b.ctl.port == '/dev/ttyUSB0'
+    assert make_backend({**p, 'daq.gcs_supervision': False}, nd).ctl is None
+    g = make_backend(DRIVER_SCHEMA.resolve({'gcs.interface': 'tcp', 'gcs.tcp_port': 50001, 'gcs.mode': 'mov'}))
+    assert isinstance(g, GcsBackend) and g.mode == 'mov' and g.zero_mm is None
+    assert (g.ctl.interface, g.ctl.port, g.ctl.errcheck, g.ctl.wait) == ('tcp', '50001', True, True)
+    with pytest.raises(ParamError, match='position_sign = 0'):
+        make_backend({**p, 'position_sign': 0}, nd)
