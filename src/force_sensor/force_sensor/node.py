@@ -33,7 +33,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -50,24 +50,6 @@ from .serial_backend import BackendError, SerialBackend
 
 WATCHDOG_PERIOD_S = 0.005
 """How often the executor checks for a stale signal and latched faults (adds to stale_timeout_s)."""
-
-
-class SensorDiagnostics(Diagnostics):
-    """:class:`ear_force_common.ros.Diagnostics` with the array filled in.
-
-    ``ros.Diagnostics.publish`` builds ``DiagnosticArray(statuses=[...])``; the field is
-    ``status``, and rosidl ignores the unknown keyword, so it publishes empty arrays
-    (reported to the lead; drop this class once ros.py is fixed).
-    """
-
-    def publish(self, level: bytes, message: str, values: dict[str, Any]) -> None:
-        """Publish one status (level: DiagnosticStatus.OK / WARN / ERROR)."""
-        status = DiagnosticStatus(
-            level=level, name=self.node.get_fully_qualified_name(), message=message, hardware_id=self.hardware_id,
-            values=[KeyValue(key=k, value=(f'{v:.6g}' if isinstance(v, float) else str(v))) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.node.get_clock().now().to_msg()
-        self.pub.publish(msg)
 
 
 class SensorError(ValueError):
@@ -97,7 +79,7 @@ class ForceSensorNode(LifecycleNode):
         declare_schema(self, SCHEMA, read_only=False)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.pub = self.create_lifecycle_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
-        self.diag = SensorDiagnostics(self, hardware_id='force_sensor')
+        self.diag = Diagnostics(self, hardware_id='force_sensor')
         self.create_service(Trigger, itf.SRV_TARE, guarded(self, self.on_tare))
         self.create_timer(WATCHDOG_PERIOD_S, guarded(self, self.watchdog))
         self.create_timer(1.0, guarded(self, self.report))
