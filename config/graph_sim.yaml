@@ -22,7 +22,15 @@ modes:
     force_controller: {sync: stamp, use_sim_time: true}
   # Wall clock at 1 kHz; the launcher starts the profile once every topic flows.
   realtime:
-    safety_supervisor: {use_sim_time: false}
-    membrane_sim: {mode: realtime, use_sim_time: false}
+    # Stale-stream trips after 0.5 s, not the 50 ms of config/safety.yaml: on a shared machine the
+    # simulated streams stall for 50-70 ms under load (measured on this 2-core box with other jobs
+    # running), and in simulation a stall is a scheduling artefact, not a hazard. The hardware
+    # profile keeps 50 ms.
+    safety_supervisor: {use_sim_time: false, force_timeout_s: 0.5, position_timeout_s: 0.5,
+                        command_trip_timeout_s: 0.5}
+    # Likewise the sim's own guard holds the last command for up to 0.1 s (5 ms on hardware): with 0 V
+    # after 5 ms a stalled controller's law winds up and overshoots (MBITSMFC hit 0.30 N after a 53 ms
+    # stall in a loaded real-time run).
+    membrane_sim: {mode: realtime, use_sim_time: false, safety.command_timeout_s: 0.1}
     trajectory_server: {sync: timer, autostart: false, use_sim_time: false}
     force_controller: {sync: latest, use_sim_time: false}

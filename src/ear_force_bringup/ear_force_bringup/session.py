@@ -5,12 +5,13 @@ For each cell the session, through the nodes' own parameters and services:
 
 1. sets the controller's ``law`` and every parameter of that law (the
    parameter files' values with the cell's gains on top, so nothing of an
-   earlier cell's gains stays behind) and calls ``force_controller/reset``;
-2. sets every profile parameter of the trajectory_server the same way;
-3. sets membrane_sim's ``seed`` and calls ``membrane_sim/reset`` (a fresh plant
-   at rest; in lockstep this pauses the simulation);
-4. starts a recorder for the cell's bag (its own process, run metadata from
+   earlier cell's gains stays behind);
+2. sets every profile parameter of the trajectory_server the same way, and
+   membrane_sim's ``seed``;
+3. starts a recorder for the cell's bag (its own process, run metadata from
    :func:`ear_force_bringup.launch.run_metadata`) and waits until it records;
+4. calls ``membrane_sim/reset`` (a fresh plant at rest; in lockstep this
+   pauses the simulation) and ``force_controller/reset`` (the law from scratch);
 5. calls ``trajectory_server/start`` and, in lockstep, ``membrane_sim/start``;
 6. waits for ``finished`` and the command for the profile's last sample;
 7. lockstep: ``membrane_sim/reset`` pauses the simulation at once; stops the recorder.
@@ -158,13 +159,11 @@ class Session:
                                'run this matrix with --fresh-graph')
         self._set('force_controller', {'law': law, **{f'{law}.{k}': v for k, v in law_values.items()
                                                       if schema[k].live}})
-        self._trigger(itf.SRV_CTRL_RESET)
         traj = {k: v for k, v in self.files_of('trajectory_server').items() if k in PROFILE_SCHEMA}
         traj.update(profile)
         traj = {k: v for k, v in PROFILE_SCHEMA.resolve(traj).items()}
         self._set('trajectory_server', traj)
         self._set('membrane_sim', {'seed': int(seed)})
-        self._trigger(itf.SRV_SIM_RESET)
         # The cell's recorder, with the run metadata a bag carries.
         overrides = {k: dict(v) for k, v in self.overrides.items()}
         overrides.setdefault('force_controller', {}).update({'law': law, **{f'{law}.{k}': v for k, v in gains.items()}})
@@ -189,6 +188,10 @@ class Session:
                 raise RuntimeError(f'the recorder exited: {self.recorder.failed()} (log {log_dir})')
             if time.monotonic() > deadline:
                 raise RuntimeError(f'the recorder did not start within {WAIT_S:g} s')
+        # Plant and law from scratch right before the start: in real time nothing waits, and a law left
+        # running on an idle plant while the recorder starts drifts (AITSMFC backed off 0.46 mm in 2 s).
+        self._trigger(itf.SRV_SIM_RESET)
+        self._trigger(itf.SRV_CTRL_RESET)
         _call(self.executor, mon, mon.start_client, 'trajectory_server/start', WAIT_S, lambda: True, self.graph,
               took_effect=lambda: mon.status == 'running')
         if self.mode == 'lockstep':

@@ -92,7 +92,8 @@ def stats_window(profile_params: Mapping[str, Any]) -> tuple[float, float, str]:
     d = profile.describe()
     if d.get('kind') == 'scurve':
         return float(d['end_s']), profile.duration_s, f'steady state, {d["end_s"]:g}-{profile.duration_s:g} s'
-    return -1.0, profile.duration_s, f'whole run, 0-{profile.duration_s:g} s'
+    # From just before t = 0: a bag recorded in real time also holds samples from before the start.
+    return -itf.SAMPLE_TIME_NS * 0.5e-9, profile.duration_s, f'whole run, 0-{profile.duration_s:g} s'
 
 
 def paper_case(profile_params: Mapping[str, Any]) -> str | None:

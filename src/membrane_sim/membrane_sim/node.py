@@ -29,11 +29,11 @@ Modes (parameter ``mode``):
   once; time goes on.
 
 Safety, as a driver enforces it: every command passes through
-:class:`ear_force_safety.core.CommandGuard` (parameters from
-``config/safety.yaml``, the safety_supervisor's file) before it reaches the
-plant: voltage clamp, a stale command gives 0 V, position and velocity
-limits, the force limit on the measured force, and while ``safety/tripped``
-is true 0 V or a retract. Times are sim time in lockstep (so a run stays
+:class:`ear_force_safety.core.CommandGuard` (parameters ``safety.*``, the
+defaults of ``config/safety.yaml``) before it reaches the plant: voltage
+clamp, a stale command gives 0 V, position and velocity limits, the force
+limit on the measured force, and while ``safety/tripped`` is true 0 V or a
+retract. Times are sim time in lockstep (so a run stays
 deterministic) and the monotonic clock in real time.
 """
 
@@ -53,8 +53,8 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
-from ear_force_common.params import find_config, load_ros_params
-from ear_force_common.ros import Diagnostics, RateMeter, guarded, qos, run_nodes, stamp_ns
+from ear_force_common.params import find_config
+from ear_force_common.ros import Diagnostics, RateMeter, declare_schema, guarded, qos, read_schema, run_nodes, stamp_ns
 from ear_force_safety.core import RETRACT_REASONS, SAFETY_SCHEMA, CommandGuard
 
 from .plant import CONFIG_FILE, Plant, PlantParams
@@ -124,8 +124,9 @@ class MembraneSimNode(Node):
         self.pub_clock = (self.create_publisher(Clock, itf.CLOCK_TOPIC.name, qos(itf.CLOCK_TOPIC))
                           if self.mode == 'lockstep' else None)
         self.create_subscription(JointState, itf.COMMAND.name, guarded(self, self.on_command), qos(itf.COMMAND))
-        safety = load_ros_params(find_config('safety.yaml'), 'safety_supervisor')
-        self.guard = CommandGuard({k: v for k, v in safety.items() if k in SAFETY_SCHEMA})
+        # The guard's parameters: SAFETY_SCHEMA (= config/safety.yaml) under 'safety.', read once.
+        declare_schema(self, SAFETY_SCHEMA, prefix='safety.')
+        self.guard = CommandGuard(read_schema(self, SAFETY_SCHEMA, 'safety.'))
         self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
                                  qos(itf.SAFETY_TRIPPED))
         self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, guarded(self, self.on_safety_status),
