@@ -8,7 +8,16 @@
   <license>Apache-2.0</license>
 
   <exec_depend>ear_force_common</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-serial</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
 
+  <!-- From pip, no rosdep key: nidaqmx (NI); pinned in requirements.txt. -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -8,7 +8,17 @@
   <license>Apache-2.0</license>
 
   <exec_depend>ear_force_common</exec_depend>
+  <exec_depend>ear_force_safety</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>python3-serial</exec_depend>
 
+  <!-- From pip, no rosdep key: PIPython (PI), nidaqmx (NI); pinned in requirements.txt. -->
   <test_depend>python3-pytest</test_depend>
 
   <export>
