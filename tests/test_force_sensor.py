@@ -330,7 +330,7 @@ def test_serial_backend_counts_faults() -> None:
     assert fake.injected['corrupt'] == 5 and fake.injected['drop'] == 7
     assert c['corrupt_frames'] == 5
     stall_lost = c['lost_samples'] - 5 - 7
-    assert 90 <= stall_lost <= 110                                          # 0.1 s stall at 1 kHz
+    assert 99 <= stall_lost <= 101                                          # 0.1 s stall at 1 kHz
     assert c['garbage_bytes'] >= 33 + 5 * 16 - 5
     flags = np.concatenate([b.flags for b in batches])
     raw = np.concatenate([b.raw for b in batches])

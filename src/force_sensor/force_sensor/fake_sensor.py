@@ -84,7 +84,7 @@ class FakeSerialSensor:
         self._fifo: deque[bytes] = deque()
         self.injected = dict.fromkeys(FAULTS, 0)
         self._pending = dict.fromkeys(FAULTS, 0)
-        self._stall_until = 0.0
+        self._stall_from = self._stall_until = 0.0
         self._freeze_until = 0.0
         self._frozen_code: int | None = None
         self._overflow_flag = False
@@ -142,6 +142,7 @@ class FakeSerialSensor:
         with self._lock:
             now = time.monotonic()
             if fault == 'stall':
+                self._stall_from = now
                 self._stall_until = now + (math.inf if amount is None or amount <= 0 else amount)
                 self.injected['stall'] += 1
             elif fault == 'freeze':
@@ -169,7 +170,7 @@ class FakeSerialSensor:
     @property
     def stalled(self) -> bool:
         """True while a stall is under way."""
-        return time.monotonic() < self._stall_until
+        return self._stall_from <= time.monotonic() < self._stall_until
 
     def resume(self) -> None:
         """End a stall now."""
@@ -189,11 +190,16 @@ class FakeSerialSensor:
         f = self.force
         return float(f(t)) if callable(f) else float(f)
 
-    def _frame_bytes(self, k: int, now: float) -> bytes:
-        """The bytes for sample k (empty if a fault swallows it)."""
+    def _frame_bytes(self, k: int) -> bytes:
+        """The bytes for sample k (empty if a fault swallows it).
+
+        A stall or freeze covers the samples *scheduled* in its window (t0 + k / rate), not
+        those the thread happens to produce then: a starved thread must not stretch a fault.
+        """
         t = k * self.period_s
+        t_k = self.t0 + t
         with self._lock:
-            if now < self._stall_until:
+            if self._stall_from <= t_k < self._stall_until:
                 return b''
             if self._pending['drop'] > 0:
                 self._pending['drop'] -= 1
@@ -208,7 +214,7 @@ class FakeSerialSensor:
                 self.injected['overrange'] += 1
                 code = self.cal.adc_max_count
                 status |= OVERRANGE
-            elif now < self._freeze_until and self._frozen_code is not None:
+            elif t_k < self._freeze_until and self._frozen_code is not None:
                 code = self._frozen_code
             else:
                 f = self._force_at(t) + self.noise_n * float(self.rng.standard_normal())
@@ -239,7 +245,7 @@ class FakeSerialSensor:
                     self.overflowed += 1                   # the device's FIFO is full: this sample is lost
                     self._overflow_flag = True
                 else:
-                    chunk = self._frame_bytes(k, now)
+                    chunk = self._frame_bytes(k)
                     if chunk:
                         self._fifo.append(chunk)
                 k += 1
