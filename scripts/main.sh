@@ -18,5 +18,8 @@ echo
 echo "== 2/2 offline reproduction of Table II (python -m force_analysis.reproduce)"
 python -m force_analysis.reproduce "$@"
 echo
-echo "Reports: out/experiments/<date>_paper/analysis.md (the graph runs; their bags are in bags/),"
-echo "         out/reproduction/table.md (the paper's matrix offline, 5 seeds), with their figures."
+REPORT=$(ls -td out/experiments/*_paper 2>/dev/null | head -n 1)
+echo "Reports:"
+echo "  $PWD/$REPORT/report.html  <- open this: the graph runs (Table II layout, Fig. 9 tests, every figure)"
+echo "  $PWD/$REPORT/analysis.md  (the same as Markdown; the bags are in bags/)"
+echo "  $PWD/out/reproduction/table.md  (the paper's matrix offline, 5 seeds, with its figures)"
