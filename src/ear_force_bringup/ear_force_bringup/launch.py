@@ -36,7 +36,7 @@ from rclpy.qos import QoSProfile
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError, load_ros_params
@@ -84,6 +84,8 @@ class Monitor(Node):
                                      _deep(itf.CONTROLLER_STATE))
         self.start_client = self.create_client(Trigger, itf.SRV_TRAJ_START)
         self.sim_start_client = self.create_client(Trigger, itf.SRV_SIM_START)
+        self.ctrl_reset_client = self.create_client(Trigger, itf.SRV_CTRL_RESET)
+        self.enable_client = self.create_client(SetBool, itf.SRV_ENABLE)
         self.first_wall: float | None = None
         self.latest_ns = -1
         self.start_ns = 0
@@ -277,6 +279,13 @@ def run(args: argparse.Namespace) -> int:
             raise KeyboardInterrupt
         print(f'[launch] every topic flows ({time.monotonic() - t_wall0:.1f} s)', flush=True)
         if args.mode == 'realtime':
+            # The law from scratch and enabled right at the start: whatever it did to an idle plant while
+            # the graph came up (a law with 0 N desired and no contact drifts) is gone. The hardware
+            # profile starts the controller disabled, so nothing moves before this point.
+            _call(executor, monitor, monitor.ctrl_reset_client, 'force_controller/reset', args.startup_timeout_s,
+                  ready, graph, took_effect=lambda: False)
+            _call(executor, monitor, monitor.enable_client, 'force_controller/enable', args.startup_timeout_s,
+                  ready, graph, took_effect=lambda: False, request=SetBool.Request(data=True))
             _call(executor, monitor, monitor.start_client, 'trajectory_server/start', args.startup_timeout_s,
                   ready, graph, took_effect=lambda: monitor.status == 'running')
         first_ns = None
@@ -365,8 +374,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _call(executor: Any, monitor: Monitor, client: Any, what: str, timeout_s: float, ready: Any,
-          graph: Graph, took_effect: Any) -> None:
-    """Wait for ``ready()`` and the service, call it (std_srvs/Trigger), and insist on success.
+          graph: Graph, took_effect: Any, request: Any = None) -> None:
+    """Wait for ``ready()`` and the service, call it (std_srvs/Trigger, or ``request``), and insist on success.
 
     A DDS service can drop its response when the client's reply reader is not matched yet
     ("failed to send response (timeout)", seen once in 50 runs), so the call also counts as
@@ -382,7 +391,7 @@ def _call(executor: Any, monitor: Monitor, client: Any, what: str, timeout_s: fl
             raise RuntimeError(f'node exited during start-up: {graph.failed()}')
         if time.monotonic() > deadline:
             raise RuntimeError(f'{what}: the graph was not matched within {timeout_s:g} s')
-    future = client.call_async(Trigger.Request())
+    future = client.call_async(request if request is not None else Trigger.Request())
     deadline = time.monotonic() + 10.0
     while not future.done() and not took_effect() and time.monotonic() < deadline:
         executor.spin_until_future_complete(future, timeout_sec=0.05)
@@ -422,9 +431,25 @@ def run_metadata(spec: GraphSpec, root: Path, overrides: dict[str, dict[str, Any
 
     ctrl = files_of('force_controller')
     law_params = law_schema(law).resolve(law_params_from_ros(ctrl, law))
+    nodes = {e.node for e in spec.nodes}
     sim = files_of('membrane_sim')
-    plant_over = {k: v for k, v in sim.items() if k.split('.', 1)[0] in PLANT_GROUPS}
-    plant = PlantParams.from_file(overrides=plant_over).as_flat()
+    if 'membrane_sim' in nodes:
+        plant_over = {k: v for k, v in sim.items() if k.split('.', 1)[0] in PLANT_GROUPS}
+        plant: dict[str, Any] | None = PlantParams.from_file(overrides=plant_over).as_flat()
+        hardware: Any = 'simulation (membrane_sim)'
+    else:
+        # The hardware's identity as configured: the drivers' parameters (backend, device, axis,
+        # calibration file) and the calibration itself. The drivers log *IDN? and the unit's serial.
+        plant = None
+        hardware = {n: files_of(n) for n in ('usm_driver', 'force_sensor') if n in nodes}
+        cal = hardware.get('force_sensor', {}).get('calibration_file')
+        if cal:
+            try:
+                from ear_force_common.params import find_config
+
+                hardware['force_sensor_calibration'] = yaml.safe_load(find_config(cal).read_text())
+            except (OSError, ParamError, yaml.YAMLError) as exc:
+                hardware['force_sensor_calibration'] = f'unreadable: {exc}'
     try:
         commit = subprocess.run(['git', '-C', str(root), 'rev-parse', 'HEAD'], capture_output=True, text=True,
                                 timeout=5).stdout.strip() or 'unknown'
@@ -435,7 +460,7 @@ def run_metadata(spec: GraphSpec, root: Path, overrides: dict[str, dict[str, Any
     return {'law': law, 'law_params': law_params, 'profile': profile_params, 'plant': plant,
             'seed': sim.get('seed', 0), 'mode': args.mode, 'compose': args.compose, 'executor': args.executor,
             'graph': spec.profile, 'git_commit': commit, 'git_dirty': dirty,
-            'start_time': time.strftime('%Y-%m-%dT%H:%M:%S%z'), 'hardware': 'simulation (membrane_sim)'}
+            'start_time': time.strftime('%Y-%m-%dT%H:%M:%S%z'), 'hardware': hardware}
 
 
 def _law_from_files(spec: GraphSpec) -> str:

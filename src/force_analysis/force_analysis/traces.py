@@ -5,7 +5,7 @@ Used by the launcher (from what it received live) and by :mod:`force_analysis.an
 
 Streams are ``{stamp_ns: value}`` maps (dicts, or :class:`force_analysis.bags.Series`).
 A trace has one row per force sample
-that was answered by a command (and has an encoder sample with the same stamp).
+that was answered by a command (in lockstep also with an encoder sample of the same stamp).
 In lockstep every stream shares the stamps; in real time the desired force is
 the latest one published at or before the force sample, which is what the
 controller used. Time is measured from the profile's start stamp.
@@ -37,6 +37,13 @@ def _at(stamps: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.ndarray:
     return values[np.searchsorted(stamps, at)]
 
 
+def _latest(stamps: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The latest value at or before each of ``at`` (NaN before the first)."""
+    idx = np.searchsorted(stamps, at, side='right') - 1
+    return np.where(idx >= 0, values[np.clip(idx, 0, max(stamps.size - 1, 0))], np.nan) if stamps.size else \
+        np.full(at.size, np.nan)
+
+
 def align(force: Mapping[int, float], desired: Mapping[int, float], position: Mapping[int, float],
           command: Mapping[int, float], start_ns: int = 0, lockstep: bool = True,
           extra: Mapping[str, Mapping[int, float]] | None = None) -> dict[str, np.ndarray]:
@@ -50,7 +57,15 @@ def align(force: Mapping[int, float], desired: Mapping[int, float], position: Ma
     ps, pv = _arrays(position)
     cs, cv = _arrays(command)
     ds, dv = _arrays(desired)
-    stamps = np.intersect1d(np.intersect1d(fs, ps, assume_unique=True), cs, assume_unique=True)
+    if lockstep:
+        stamps = np.intersect1d(np.intersect1d(fs, ps, assume_unique=True), cs, assume_unique=True)
+    else:
+        # Real time: every answered force sample. On hardware the encoder is sampled on its own clock
+        # (usm_driver), so the position is the latest one at or before the force sample, as the
+        # controller had it; the simulation stamps both alike and gives the same rows as lockstep.
+        stamps = np.intersect1d(fs, cs, assume_unique=True)
+        if ps.size:
+            stamps = stamps[stamps >= ps[0]]
     if lockstep:
         # the sample index times t_s, as itf.sample_time_s computes it (k * t_s, the offline runner's time)
         k = (stamps - start_ns + itf.SAMPLE_TIME_NS // 2) // itf.SAMPLE_TIME_NS
@@ -71,7 +86,7 @@ def align(force: Mapping[int, float], desired: Mapping[int, float], position: Ma
         't_s': t,
         'desired_force_n': desired_like(dv),
         'measured_force_n': _at(fs, fv, stamps),
-        'position_m': _at(ps, pv, stamps),
+        'position_m': _at(ps, pv, stamps) if lockstep else _latest(ps, pv, stamps),
         'command_v': _at(cs, cv, stamps),
     }
     for name, stream in (extra or {}).items():

@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -86,6 +87,10 @@ DRIVER_SCHEMA = Schema('usm_driver', (
               'travel, #24 on stop); false only on a bench without the serial link', live=False),
 ))
 """usm_driver's own parameters (the safety parameters are SAFETY_SCHEMA's, declared under 'safety.')."""
+
+
+VELOCITY_WINDOW_S = 0.005
+"""The encoder velocity is a difference over at least this long [s] (see Driver._loop)."""
 
 
 class DriverError(RuntimeError):
@@ -270,7 +275,10 @@ class Driver:
     def _loop(self) -> None:
         period = 0.0 if self.backend.self_paced or self.poll_rate_hz <= 0 else 1.0 / self.poll_rate_hz
         deadline = time.monotonic()
-        prev: Sample | None = None
+        # Velocity over at least VELOCITY_WINDOW_S, each position timed at the middle of its read: a
+        # difference of two polls 0.3 ms apart, timed after the reply, read 12 mm/s for a stage moving
+        # at 2 mm/s against the fake rig and tripped the velocity limit.
+        history: deque[tuple[float, float]] = deque()
         try:
             while not self._stop.is_set():
                 if period:
@@ -284,11 +292,15 @@ class Driver:
                 with self._io:
                     if self._stop.is_set():
                         break
+                    t_before = self.clock()
                     position = self.backend.read()
                     t, stamp = self.clock(), self.stamp_clock()
-                    velocity = 0.0
-                    if prev is not None and t > prev.t_s:
-                        velocity = (position - prev.position_m) / (t - prev.t_s)
+                    t_read = 0.5 * (t_before + t)
+                    history.append((t_read, position))
+                    while len(history) > 2 and t_read - history[1][0] >= VELOCITY_WINDOW_S:
+                        history.popleft()
+                    t_old, x_old = history[0]
+                    velocity = (position - x_old) / (t_read - t_old) if t_read > t_old else 0.0
                     u = 0.0
                     if self._active:
                         force = self._force
@@ -303,7 +315,7 @@ class Driver:
                         u = 0.0
                     self.backend.write(u)
                 sample = Sample(t, position, velocity, u, stamp)
-                prev = self.last = sample
+                self.last = sample
                 self.samples += 1
                 self.cycle_max_s = max(self.cycle_max_s, time.perf_counter() - start)
                 if self.on_sample is not None:

@@ -78,6 +78,8 @@ class StageModel:
 
     gain_mm_s2_per_v: float = 4940.0
     damping_per_s: float = 248.4
+    stiffness_per_s2: float = 0.0
+    """k of eq. (48) (202 1/s^2 identified); 0 by default: a bare stage. The fake rig uses 202."""
     tmn_mm: float = -9.5
     tmx_mm: float = 9.5
     velocity_mm_s: float = 10.0
@@ -104,7 +106,8 @@ class StageModel:
                 v = (target_mm - self.x_mm) / self.closed_loop_tau_s
                 self.v_mm_s = max(-self.velocity_mm_s, min(self.velocity_mm_s, v))
             else:
-                self.v_mm_s += h * (self.gain_mm_s2_per_v * u - self.damping_per_s * self.v_mm_s)
+                self.v_mm_s += h * (self.gain_mm_s2_per_v * u - self.damping_per_s * self.v_mm_s
+                                    - self.stiffness_per_s2 * self.x_mm)
             self.x_mm += h * self.v_mm_s
             if self.x_mm < self.tmn_mm or self.x_mm > self.tmx_mm:
                 self.x_mm = min(max(self.x_mm, self.tmn_mm), self.tmx_mm)
