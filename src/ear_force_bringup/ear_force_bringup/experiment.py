@@ -103,6 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--only', action='append', metavar='LAW/CASE', help='run only these cells')
     ap.add_argument('--fresh-graph', action='store_true', help='a new graph per cell instead of one running graph')
     ap.add_argument('--graph', default='config/graph_sim.yaml', help='graph profile (one running graph)')
+    ap.add_argument('--set', action='append', metavar='NODE.PARAM=VALUE',
+                    help='a node parameter for the whole session, e.g. usm_driver.gcs.device=/dev/ttyUSB1')
     args = ap.parse_args(argv)
     try:
         name, mode, cells = load_matrix(args.matrix)
@@ -151,9 +153,15 @@ def _run_live(args: argparse.Namespace, mode: str, cells: list[Cell], stamp: str
             bar.update()
             bar.set_postfix_str(f'{cell.key} done, {time.monotonic() - t0:.0f} s')
 
+        from .launch import _parse_set
+
+        base: dict[str, dict[str, object]] = {}
+        for item in args.set or []:
+            node, key, value = _parse_set(item)
+            base.setdefault(node, {})[key] = value
         codes = run_cells(spec, mode, cells,
                           lambda c: Path(args.bag_dir) / f'{stamp}_{c.law}_{c.case}_s{c.seed}_{mode}',
-                          logs, args.compose, done)
+                          logs, args.compose, done, base)
     bad = {n: c for n, c in codes.items() if c != 0}
     if bad:
         failed.append(f'graph node exit codes {bad} (logs {logs / "graph"})')

@@ -282,10 +282,10 @@ def run(args: argparse.Namespace) -> int:
             # The law from scratch and enabled right at the start: whatever it did to an idle plant while
             # the graph came up (a law with 0 N desired and no contact drifts) is gone. The hardware
             # profile starts the controller disabled, so nothing moves before this point.
-            _call(executor, monitor, monitor.ctrl_reset_client, 'force_controller/reset', args.startup_timeout_s,
-                  ready, graph, took_effect=lambda: False)
             _call(executor, monitor, monitor.enable_client, 'force_controller/enable', args.startup_timeout_s,
                   ready, graph, took_effect=lambda: False, request=SetBool.Request(data=True))
+            _call(executor, monitor, monitor.ctrl_reset_client, 'force_controller/reset', args.startup_timeout_s,
+                  ready, graph, took_effect=lambda: False)     # after enable: fresh, not a handover from 0 V
             _call(executor, monitor, monitor.start_client, 'trajectory_server/start', args.startup_timeout_s,
                   ready, graph, took_effect=lambda: monitor.status == 'running')
         first_ns = None

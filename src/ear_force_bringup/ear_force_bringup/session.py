@@ -88,7 +88,10 @@ class Session:
         self.monitor.get_logger().set_level(LoggingSeverity.WARN)      # the progress bar says what runs
         self.executor = EventsExecutor()
         self.executor.add_node(self.monitor)
-        for name in (itf.SRV_SIM_RESET, itf.SRV_CTRL_RESET, itf.SRV_SAFETY_RESET):
+        self.sim = any(e.node == 'membrane_sim' for e in self.spec.nodes)
+        if self.mode == 'lockstep' and not self.sim:
+            raise RuntimeError(f'graph {self.spec.profile}: lockstep needs membrane_sim')
+        for name in ((itf.SRV_SIM_RESET,) if self.sim else ()) + (itf.SRV_CTRL_RESET, itf.SRV_SAFETY_RESET):
             self.clients[name] = self.monitor.create_client(Trigger, name)
         self.clients[itf.SRV_ENABLE] = self.monitor.create_client(SetBool, itf.SRV_ENABLE)
         self.graph.start()
@@ -163,7 +166,8 @@ class Session:
         traj.update(profile)
         traj = {k: v for k, v in PROFILE_SCHEMA.resolve(traj).items()}
         self._set('trajectory_server', traj)
-        self._set('membrane_sim', {'seed': int(seed)})
+        if self.sim:
+            self._set('membrane_sim', {'seed': int(seed)})
         # The cell's recorder, with the run metadata a bag carries.
         overrides = {k: dict(v) for k, v in self.overrides.items()}
         overrides.setdefault('force_controller', {}).update({'law': law, **{f'{law}.{k}': v for k, v in gains.items()}})
@@ -190,8 +194,10 @@ class Session:
                 raise RuntimeError(f'the recorder did not start within {WAIT_S:g} s')
         # Plant and law from scratch right before the start: in real time nothing waits, and a law left
         # running on an idle plant while the recorder starts drifts (AITSMFC backed off 0.46 mm in 2 s).
-        self._trigger(itf.SRV_SIM_RESET)
-        self._trigger(itf.SRV_CTRL_RESET)
+        if self.sim:                                   # hardware: the stage stays where it is
+            self._trigger(itf.SRV_SIM_RESET)
+        self._trigger(itf.SRV_ENABLE)                  # the hardware profile starts the controller disabled
+        self._trigger(itf.SRV_CTRL_RESET)              # after enable: a fresh law, not a handover from 0 V
         _call(self.executor, mon, mon.start_client, 'trajectory_server/start', WAIT_S, lambda: True, self.graph,
               took_effect=lambda: mon.status == 'running')
         if self.mode == 'lockstep':
@@ -234,9 +240,10 @@ class Session:
 
 
 def run_cells(spec: GraphSpec, mode: str, cells: Sequence[Any], bag_for: Callable[[Any], Path],
-              log_root: Path, compose: bool, on_done: Callable[[Any, Path | None, str], None]) -> dict[str, int]:
+              log_root: Path, compose: bool, on_done: Callable[[Any, Path | None, str], None],
+              base_overrides: dict[str, dict[str, Any]] | None = None) -> dict[str, int]:
     """Start one graph, run every cell (``cell.law, .gains, .profile, .seed``), stop; returns exit codes."""
-    session = Session(spec, mode, log_root / 'graph', compose=compose)
+    session = Session(spec, mode, log_root / 'graph', compose=compose, base_overrides=base_overrides)
     try:
         session.start()
         for cell in cells:

@@ -50,9 +50,10 @@ def analyse_run(run: RunData) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
                            'missing_topics': run.missing, 'git_commit': meta.get('git_commit', '?')}
     profile = meta.get('profile') or {}
     try:
-        row['profile'] = (paper_case(profile) if profile else None) or profile.get('profile', '?')
+        row['paper_case'] = paper_case(profile) if profile else None
     except ValueError:
-        row['profile'] = profile.get('profile', '?')
+        row['paper_case'] = None
+    row['profile'] = row['paper_case'] or str(profile.get('profile', '?'))
     lost = {t: run.received[t] - run.counts.get(t, 0) for t in run.received if t in run.counts}
     row['lost_messages'] = sum(max(v, 0) for v in lost.values())
     if lockstep and len(run.force) > 1:
@@ -73,7 +74,7 @@ def analyse_run(run: RunData) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         row.update({k: v for k, v in st.as_dict().items()})
     except ValueError as exc:
         row['stats_error'] = str(exc)
-    case = paper_case(profile) if profile else None
+    case = row['paper_case']
     if case and row['law'] in PAPER[case]:
         row.update({f'paper_{k}': v for k, v in PAPER[case][row['law']].items()})
     per = run.state.get('period_s')

@@ -52,8 +52,8 @@ def paper_cells(results: Sequence[Result]) -> dict[tuple[str, str], Cell]:
     """(law, case) -> Cell over the runs of the paper's cases; runs without statistics are left out."""
     groups: dict[tuple[str, str], list[Result]] = {}
     for run, row, trace in results:
-        if row.get('profile') in CASE_BY_KEY and row.get('law') in LAW_NAMES and 'e_rms' in row:
-            groups.setdefault((row['law'], row['profile']), []).append((run, row, trace))
+        if row.get('paper_case') in CASE_BY_KEY and row.get('law') in LAW_NAMES and 'e_rms' in row:
+            groups.setdefault((row['law'], row['paper_case']), []).append((run, row, trace))
     cells = {}
     for (law, case), members in groups.items():
         stats, pooled, seeds, windows = [], [], [], set()

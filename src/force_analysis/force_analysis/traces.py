@@ -111,6 +111,10 @@ def stats_window(profile_params: Mapping[str, Any]) -> tuple[float, float, str]:
     return -itf.SAMPLE_TIME_NS * 0.5e-9, profile.duration_s, f'whole run, 0-{profile.duration_s:g} s'
 
 
+PAPER_AMPLITUDE_N = 0.2
+"""The amplitude of every profile of the paper [N]."""
+
+
 def paper_case(profile_params: Mapping[str, Any]) -> str | None:
     """The paper's case key for a profile (scurve, sine_0.2hz ...), if the paper ran it."""
     from trajectory_server.profiles import make_profile
@@ -118,8 +122,10 @@ def paper_case(profile_params: Mapping[str, Any]) -> str | None:
     from .paper import PAPER
 
     d = make_profile(profile_params).describe()
+    if abs(float(d.get('amplitude_n', 0.0)) - PAPER_AMPLITUDE_N) > 1e-12:
+        return None                               # the paper ran every case at 0.2 N
     if d.get('kind') == 'scurve':
-        return 'scurve'
+        return 'scurve' if (d.get('start_s'), d.get('end_s')) == (0.6, 1.6) else None
     if d.get('kind') == 'sine':
         key = f'sine_{d["frequency_hz"]:g}hz'
         return key if key in PAPER else None
