@@ -131,7 +131,12 @@ class _Layout:
         sec, nsec = struct.unpack_from('<iI', raw, 4)
         if (sec, nsec) != (msg.header.stamp.sec, msg.header.stamp.nanosec):
             raise ValueError(f'{msgtype}: the header stamp is not at the start')
-        self.offsets = {c.name: field_offset(raw, msgtype, typestore, c) for c in spec.columns}
+        self.offsets: dict[str, int | None] = {}
+        for c in spec.columns:
+            try:
+                self.offsets[c.name] = field_offset(raw, msgtype, typestore, c)
+            except IndexError:
+                self.offsets[c.name] = None     # not in this message (an empty velocity array): NaN
         self.names = spec.names_of(msg) if spec.names_of else []
 
 
@@ -227,7 +232,9 @@ def _decode(buf: np.ndarray, data: bytes, offsets: np.ndarray, layout: _Layout |
         dest.stamps.append(_gather(buf, start + 4, 4).view('<i4')[:, 0].astype(np.int64) * 1_000_000_000
                            + _gather(buf, start + 8, 4).view('<u4')[:, 0])
         for c in spec.columns:
-            dest.columns[c.name].append(_gather(buf, start + layout.offsets[c.name], 8).view('<f8')[:, 0].copy())
+            at = layout.offsets[c.name]
+            dest.columns[c.name].append(np.full(offsets.size, np.nan) if at is None else
+                                        _gather(buf, start + at, 8).view('<f8')[:, 0].copy())
     else:                                      # layout varies (or unknown): decode each message
         stamps, cols = [], {c.name: [] for c in spec.columns}
         for off, n in zip(offsets.tolist(), lengths.tolist(), strict=True):
