@@ -34,15 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-
-def _cpu_model() -> str:
-    try:
-        for line in Path('/proc/cpuinfo').read_text().splitlines():
-            if line.startswith('model name'):
-                return line.split(':', 1)[1].strip()
-    except OSError:
-        pass
-    return 'unknown CPU'
+from force_analysis.benchmark import cpu_model
 
 
 def _column(wrench: bool) -> object:
@@ -228,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument('--seconds', type=float, default=20.0)
     r.add_argument('--rates', default='1000,2000,3000,4000,6000,8000')
     args = ap.parse_args(argv)
-    print(f'Machine: {_cpu_model()}, {os.cpu_count()} cores, Python {sys.version.split()[0]}; '
+    print(f'Machine: {cpu_model()}, {os.cpu_count()} cores, Python {sys.version.split()[0]}; '
           f'{time.strftime("%Y-%m-%d")}.\n')
     if args.what == 'analysis':
         print('| what | wall time | note |\n|---|---|---|', flush=True)

@@ -29,7 +29,8 @@ from trajectory_server.profiles import SCurve
 from .runner import run_batch, run_one
 
 
-def _cpu() -> str:
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo), for benchmark headers."""
     try:
         for line in Path('/proc/cpuinfo').read_text().splitlines():
             if line.startswith('model name'):
@@ -65,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--seconds', type=float, default=5.0, help='simulated seconds per run (S-curve)')
     ap.add_argument('--out', default=None, help='also write the Markdown here')
     args = ap.parse_args(argv)
-    lines = [f'Machine: {_cpu()}, {os.cpu_count()} cores, Python {platform.python_version()}, '
+    lines = [f'Machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, '
              f'numpy {np.__version__}; {time.strftime("%Y-%m-%d")}. Runs: S-curve, {args.seconds:g} s '
              'simulated, 1 kHz control, 10 kHz plant.', '',
              '| what | result |', '|---|---|']
