@@ -76,3 +76,29 @@ def test_a_matrix_with_a_fresh_graph_per_cell(tmp_path: Path) -> None:
     assert bag.name.endswith('_mf_itsmfc_short_s2_lockstep')
     (row,) = json.loads((next((tmp_path / 'out').iterdir()) / 'analysis.json').read_text())
     assert row['missing_samples'] == 0 and row['e_rms'] < 0.01
+
+
+@pytest.mark.ros
+def test_a_session_records_split_bags_that_analyse_like_whole_ones(tmp_path: Path) -> None:
+    """--set recorder.split_duration_s: one bag of several MCAP files; analyze reads it whole (offline-equal)."""
+    from force_analysis.metrics import error_stats
+    from force_analysis.runner import run_one
+    from membrane_sim.plant import PlantParams
+    from trajectory_server.profiles import make_profile
+
+    f = tmp_path / 'split.yaml'
+    profile = {'profile': 'sine', 'sine.duration_s': 1.5}
+    f.write_text('name: split\nmode: lockstep\nlaws: [mb_itsmfc]\nprofiles: {short: ' + json.dumps(profile) + '}\n'
+                 'seeds: [3]\n')
+    proc = subprocess.run([sys.executable, '-m', 'ear_force_bringup.experiment', str(f), '--bag-dir',
+                           str(tmp_path / 'bags'), '--out', str(tmp_path / 'out'), '--set',
+                           'recorder.split_duration_s=0.5'], cwd=ROOT, env=ros_env(), capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    (bag,) = (tmp_path / 'bags').iterdir()
+    assert len(list(bag.glob('*.mcap'))) >= 3
+    (row,) = json.loads((next((tmp_path / 'out').iterdir()) / 'analysis.json').read_text())
+    assert row['missing_samples'] == 0 and row['lost_messages'] == 0
+    run = run_one('mb_itsmfc', make_profile(profile), PlantParams.from_file(), seed=3)
+    st = error_stats(run.t_s, run.error_n, (-0.0005, 1.5))
+    assert abs(row['e_rms'] - st.e_rms) < 1e-9 and abs(row['e_max'] - st.e_max) < 1e-9

@@ -241,7 +241,10 @@ def run(args: argparse.Namespace) -> int:
     if args.record:
         bag_path = (Path(args.bag_dir) if args.bag_dir else root / 'bags') / run_name
         meta = run_metadata(spec, root, overrides, profile_params, law, args)
-        overrides['recorder'] = {'bag_path': str(bag_path), 'compression': args.compression,
+        overrides['recorder'] = {**overrides.get('recorder', {}),
+                                 'bag_path': str(bag_path), 'compression': args.compression,
+                                 'split_size_mb': float(args.split_size_mb),
+                                 'split_duration_s': float(args.split_duration_s),
                                  'run_metadata': json.dumps(meta, sort_keys=True, default=str),
                                  'use_sim_time': args.mode == 'lockstep'}
         standalone.append(RECORDER)
@@ -537,6 +540,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--name', help='run name: the bag and the run folder (default <date>_<law>_<profile>_<mode>)')
     ap.add_argument('--bag-dir', help='where bags go (default bags/); the bag is named like the run folder')
     ap.add_argument('--compression', choices=('none', 'zstd'), default='none', help='MCAP chunk compression')
+    ap.add_argument('--split-size-mb', type=float, default=0.0, help='with --record: a new bag file every N MB')
+    ap.add_argument('--split-duration-s', type=float, default=0.0, help='with --record: a new bag file every N s')
     ap.add_argument('--startup-timeout-s', type=float, default=60.0)
     ap.add_argument('--timeout-s', type=float, default=600.0, help='wall-time limit of the experiment')
     return ap

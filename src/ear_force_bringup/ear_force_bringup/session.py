@@ -176,7 +176,8 @@ class Session:
         meta = run_metadata(self.spec, self.spec.root, overrides, profile_params, law, self.args)
         meta['session'] = 'cells on one running graph'
         log_dir.mkdir(parents=True, exist_ok=True)
-        rec_over = {'recorder': {'bag_path': str(bag), 'run_metadata': json.dumps(meta, sort_keys=True, default=str),
+        rec_over = {'recorder': {**self.overrides.get('recorder', {}),      # --set recorder.split_duration_s=60 ...
+                                 'bag_path': str(bag), 'run_metadata': json.dumps(meta, sort_keys=True, default=str),
                                  'use_sim_time': self.mode == 'lockstep'}}
         empty = GraphSpec(self.spec.profile, [], self.spec.modes, self.spec.root)
         self.recorder = Graph(empty, self.mode, log_dir, overrides=rec_over, standalone=[RECORDER])
