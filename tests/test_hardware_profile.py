@@ -70,3 +70,83 @@ def test_the_hardware_profile_runs_an_s_curve_against_the_fakes(tmp_path: Path, 
     rig_proc.terminate()
     _, err = rig_proc.communicate(timeout=10)
     assert "'#24': 1" in err, err                                   # the driver stopped the controller at shutdown
+
+
+def _run_with_fault(tmp_path: Path, rig, signum: int) -> tuple[subprocess.CompletedProcess, dict, str]:
+    """The hardware profile on a 3 s S-curve; ``signum`` goes to the rig 1.5 s after the graph is up."""
+    import json
+    import signal  # noqa: F401 - the caller passes signal.SIGUSR1/2
+    import time
+
+    port, link, rig_proc = rig
+    clean_stale_fastdds_shm()
+    run_dir = tmp_path / 'run'
+    cmd = [sys.executable, '-m', 'ear_force_bringup.launch', '--root', str(ROOT), '--run-dir', str(run_dir),
+           '--graph', 'config/graph_hardware.yaml', '--mode', 'realtime', '--law', 'mb_itsmfc', '--record',
+           '--bag-dir', str(tmp_path / 'bags'), '--set', 'usm_driver.gcs.interface=tcp',
+           '--set', f'usm_driver.gcs.tcp_port={port}', '--set', 'usm_driver.gcs.timeout_ms=1000',
+           '--set', 'usm_driver.gcs.errcheck=false', '--set', f'force_sensor.serial.port={link}',
+           '--set', 'trajectory_server.scurve.amplitude_n=0.05', '--set', 'trajectory_server.scurve.duration_s=3.0',
+           *SHARED_MACHINE]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ros_env(), cwd=ROOT)
+    lines = []
+    for line in proc.stdout:
+        lines.append(line)
+        if 'every topic flows' in line:
+            break
+    time.sleep(1.5)
+    rig_proc.send_signal(signum)
+    out, err = proc.communicate(timeout=120)
+    rig_proc.terminate()
+    _, rig_err = rig_proc.communicate(timeout=10)
+    summary = json.loads((run_dir / 'summary.json').read_text())
+    return subprocess.CompletedProcess(cmd, proc.returncode, ''.join(lines) + out, err), summary, rig_err
+
+
+def _trips(bag: str) -> list[tuple[int, dict[str, str]]]:
+    """(receive time [ns], values) of every ERROR on safety/status in a bag."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    out = []
+    with AnyReader([Path(bag)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic == '/safety/status']
+        for conn, t_ns, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            if msg.level == 2:
+                out.append((t_ns, {kv.key: kv.value for kv in msg.values}))
+    return out
+
+
+def test_a_stalled_force_stream_ends_in_the_safe_state(tmp_path: Path, rig) -> None:
+    """The sensor stops mid-profile: force_stale trips within its timeout, the stage is left at 0 V, clean stop."""
+    import signal
+
+    proc, summary, rig_err = _run_with_fault(tmp_path, rig, signal.SIGUSR1)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert 'stale' in summary['end'], summary['end']            # the supervisor's trip or force_sensor's own error
+    assert 'last SMO: 0' in rig_err, rig_err                    # the driver's guard put the stage at 0 V
+    assert summary['exit_codes']['usm_driver'] == 0 and summary['exit_codes']['safety_supervisor'] == 0
+    run = read_run(summary['bag'])
+    trips = _trips(summary['bag'])
+    assert trips and trips[0][1]['reason'] == 'force_stale', trips
+    last_force_ns = int(run.force.stamps[-1])
+    assert 0 < (trips[0][0] - last_force_ns) * 1e-9 < 0.5 + 0.25     # force_timeout_s (0.5 here) + slack
+
+
+def test_a_controller_power_loss_ends_in_the_safe_state(tmp_path: Path, rig) -> None:
+    """The C-867 loses power mid-profile: usm_driver faults at once, position_stale trips, the controller is off."""
+    import signal
+
+    proc, summary, rig_err = _run_with_fault(tmp_path, rig, signal.SIGUSR2)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert 'position_stale' in summary['end'], summary['end']
+    assert all(code == 0 for code in summary['exit_codes'].values()), summary['exit_codes']
+    log = (tmp_path / 'run' / 'usm_driver.log').read_text()
+    assert 'fault' in log, log[-2000:]
+    run = read_run(summary['bag'])
+    trips = _trips(summary['bag'])
+    assert trips and trips[0][1]['reason'] == 'position_stale', trips
+    state = run.state
+    after = run.state_stamps > trips[0][0]
+    assert after.any() and np.all(state['enabled'][after] == 0.0)   # the controller disabled itself (0 V)

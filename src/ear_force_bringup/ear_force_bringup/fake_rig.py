@@ -13,7 +13,15 @@ the hardware graph profile closes a force loop through both drivers exactly as
 on the bench, only against fakes. The fake stage follows eq. (48) with the
 plant file's gain, damping and stiffness (no friction, delay or disturbance). The first stdout line is
 ``fake rig ready: tcp 127.0.0.1:<port>, sensor <path>``; it runs until SIGINT or
-SIGTERM and then prints what each fake received and sent on stderr.
+SIGTERM and then prints what each fake received and sent on stderr, and the
+controller's last SMO value (``last SMO: 0`` means the stage was left at 0 V).
+
+Faults for the fault-injection tests: SIGUSR1 stalls the sensor (no more
+frames, as a hung microcontroller), SIGUSR2 is a C-867 losing power (the
+drive stops and the TCP server closes). Each prints ``fault: ...`` with its
+monotonic time on stdout. A cut cable instead (the link gone, the drive still
+on) would leave the stage driven by the last SMO value: the hazard of
+``gcs.mode: smo`` that docs/usm_driver.md and docs/hardware.md describe.
 
 A test and demonstration tool: the membrane has no damping and the stage no
 friction, so its numbers say nothing about the real device.
@@ -26,6 +34,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable
 
 
@@ -68,19 +77,32 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    faults: list[str] = []
+    signal.signal(signal.SIGUSR1, lambda *_: faults.append('sensor stalled'))
+    signal.signal(signal.SIGUSR2, lambda *_: faults.append('controller lost power'))
     tcp.start()
     sensor.start()
     print(f'fake rig ready: tcp {tcp.host}:{tcp.port}, sensor {args.link or path}', flush=True)
     try:
         while not stop.is_set():
-            stop.wait(0.2)
+            stop.wait(0.02)
+            while faults:                      # acted on here, not in the signal handler
+                fault = faults.pop(0)
+                if fault == 'sensor stalled':
+                    sensor.stall()
+                else:
+                    with fake.lock:                       # power lost: the drive stops with the link
+                        fake.stage.advance(fake.smo, fake.servo, fake.target_mm)
+                        fake.smo, fake.servo = 0, False
+                    tcp.close()
+                print(f'fault: {fault} at {time.monotonic():.6f}', flush=True)
     finally:
         sensor.stop()
         tcp.close()
         if args.link and os.path.islink(args.link):
             os.unlink(args.link)
-    print(f'fake rig stopped; C-867 commands: {fake.counts}; sensor frames sent: {sensor.sent}', file=sys.stderr,
-          flush=True)
+    print(f'fake rig stopped; C-867 commands: {fake.counts}; last SMO: {fake.smo}; sensor frames sent: '
+          f'{sensor.sent}', file=sys.stderr, flush=True)
     return 0
 
 
