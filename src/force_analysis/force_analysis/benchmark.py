@@ -26,7 +26,7 @@ from force_controller.laws import LAW_LABELS, LAW_NAMES
 from membrane_sim.plant import PlantParams
 from trajectory_server.profiles import SCurve
 
-from .runner import run_batch, run_one
+from .runner import WORKERS, run_batch, run_one
 
 
 def cpu_model() -> str:
@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     cores = os.cpu_count() or 1
     for n in (256, 1024):
         t0 = time.perf_counter()
-        with ProcessPoolExecutor(max_workers=cores) as pool:
+        with ProcessPoolExecutor(max_workers=cores, mp_context=WORKERS) as pool:
             list(pool.map(_batch, [n] * cores, [args.seconds] * cores, [i * n for i in range(cores)]))
         wall = time.perf_counter() - t0
         lines.append(f'| {cores} processes x batch of {n} AITSMFC runs | '

@@ -32,7 +32,7 @@ from membrane_sim.plant import PlantParams
 from .cases import CASE_BY_KEY, CASES
 from .metrics import ErrorStats, compare_abs_errors, compare_runs, error_stats
 from .paper import CLAIM_MAX_FRACTION, CLAIM_RMS_FRACTION, PAPER
-from .runner import RunResult, run_batch, run_one
+from .runner import WORKERS, RunResult, run_batch, run_one
 
 STATS = ('e_rms', 'e_max', 'e_std')
 
@@ -215,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     jobs = [(law, case.key) for case in CASES for law in LAW_NAMES]
     cells: dict[tuple[str, str], Cell] = {}
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool, \
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs), mp_context=WORKERS) as pool, \
             tqdm(total=len(jobs), desc='law x profile', unit='cell', file=sys.stderr) as bar:
         futures = {pool.submit(run_cell, law, key, seeds, args.plant): (law, key) for law, key in jobs}
         from concurrent.futures import as_completed

@@ -14,6 +14,7 @@ Per sample k (t = k t_s):
 
 from __future__ import annotations
 
+import multiprocessing
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -23,6 +24,10 @@ import numpy as np
 from force_controller.core import ForceLaw, Measurement
 from force_controller.laws import make_law
 from membrane_sim.plant import Plant, PlantParams
+
+WORKERS = multiprocessing.get_context('spawn')
+"""How sweeps start their worker processes: fresh interpreters. A fork of a process that has run rclpy
+(an in-process node test earlier in the same pytest session) died at exit once: BrokenProcessPool."""
 
 
 class ProfileLike(Protocol):

@@ -30,7 +30,7 @@ from force_controller.laws import LAW_LABELS, LAW_NAMES
 from membrane_sim.plant import PlantParams
 from trajectory_server.profiles import RaisedCosineSine, SCurve
 
-from .runner import run_one
+from .runner import WORKERS, run_one
 
 UNSTABLE_N = 0.1
 
@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = variations(base)
     results: dict[int, dict[str, tuple[float, float]]] = {}
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool, \
+    with ProcessPoolExecutor(max_workers=args.jobs, mp_context=WORKERS) as pool, \
             tqdm(total=len(rows), desc='plant variations', unit='row', file=sys.stderr) as bar:
         for index, res in pool.map(_run_row, range(len(rows)), [args.seeds] * len(rows),
                                    [args.plant] * len(rows)):
