@@ -16,7 +16,12 @@ nodes:
 modes:
   # Deterministic: membrane_sim owns /clock and advances a sample only when its command is in.
   lockstep:
-    safety_supervisor: {use_sim_time: true}
+    # Stale-stream trips after 0.5 s of sim time, not 50 ms: the supervisor is not in the lockstep loop,
+    # and sim time runs at 1.5-2x real time, so a supervisor whose command queue lags the /clock by
+    # 30 ms of wall time saw a 'stale' command stream (tripped once in the 16-run matrix). A stream that
+    # really stops also stops sim time here; membrane_sim's own guard still acts on every sample.
+    safety_supervisor: {use_sim_time: true, force_timeout_s: 0.5, position_timeout_s: 0.5,
+                        command_trip_timeout_s: 0.5}
     membrane_sim: {mode: lockstep, autostart: false, use_sim_time: false}
     trajectory_server: {sync: clock, autostart: true, use_sim_time: true}
     force_controller: {sync: stamp, use_sim_time: true}
