@@ -82,6 +82,19 @@ class GraphSpec:
         return files
 
 
+def lockstep_readers(spec: GraphSpec, recorder: bool) -> dict[str, int]:
+    """Each lockstep writer's ``min_subscribers``: every reader its first sample must reach.
+
+    membrane_sim's force/encoder and the controller's command are read by the controller (or
+    membrane_sim), the launcher's monitor, a recorder and the safety supervisor; the desired force by
+    the controller, the monitor and a recorder. A writer that starts with fewer matched loses sample 0
+    for the others (the monitor then saw every run one sample late).
+    """
+    supervisor = int(any(e.node == 'safety_supervisor' for e in spec.nodes))
+    base = 2 + int(recorder)
+    return {'membrane_sim': base + supervisor, 'trajectory_server': base, 'force_controller': base + supervisor}
+
+
 def _executable(entry: NodeEntry) -> list[str]:
     """The command ``ros2 run <package> <executable>`` would run, or ``python -m <package>.node``."""
     try:

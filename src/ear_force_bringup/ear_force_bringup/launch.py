@@ -43,7 +43,7 @@ from ear_force_common.params import ParamError, load_ros_params
 from ear_force_common.ros import STOP, handle_sigterm, qos, stamp_ns
 from force_analysis.traces import align, paper_case, stats_window
 
-from .graph import MODES, RECORDER, Graph, GraphSpec
+from .graph import MODES, RECORDER, Graph, GraphSpec, lockstep_readers
 
 PERIOD_I = itf.STATE_CHANNELS.index('period_s')
 LATENESS_I = itf.STATE_CHANNELS.index('lateness_s')
@@ -219,9 +219,9 @@ def run(args: argparse.Namespace) -> int:
         overrides.setdefault('membrane_sim', {})['seed'] = args.seed
     schedule = [_parse_at(a) for a in args.at or []]
     if args.mode == 'lockstep':
-        # Every writer waits for its node's reader, the launcher's and the recorder's before the first sample.
-        for node in ('membrane_sim', 'trajectory_server', 'force_controller'):
-            overrides.setdefault(node, {}).setdefault('min_subscribers', 3 if args.record else 2)
+        # Every writer waits for all its readers (node, launcher, recorder, supervisor) before the first sample.
+        for node, n in lockstep_readers(spec, bool(args.record)).items():
+            overrides.setdefault(node, {}).setdefault('min_subscribers', n)
     # The profile the trajectory_server will run: its parameter file plus our overrides.
     traj_files = [e for e in spec.nodes if e.node == 'trajectory_server']
     profile_params: dict[str, Any] = {}

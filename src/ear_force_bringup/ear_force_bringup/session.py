@@ -40,7 +40,7 @@ from ear_force_common import interfaces as itf
 from ear_force_common.params import load_ros_params
 from ear_force_common.ros import STOP, handle_sigterm
 
-from .graph import RECORDER, Graph, GraphSpec
+from .graph import RECORDER, Graph, GraphSpec, lockstep_readers
 from .launch import Monitor, _call, _set_remote, run_metadata
 
 WAIT_S = 60.0
@@ -56,9 +56,9 @@ class Session:
         over = {k: dict(v) for k, v in (base_overrides or {}).items()}
         over.setdefault('trajectory_server', {})['autostart'] = False
         if mode == 'lockstep':
-            # Readers of every stream: the controller, this monitor, each cell's recorder.
-            for node in ('membrane_sim', 'trajectory_server', 'force_controller'):
-                over.setdefault(node, {}).setdefault('min_subscribers', 3)
+            # Readers of every stream: the node, this monitor, each cell's recorder, the supervisor.
+            for node, n in lockstep_readers(spec, recorder=True).items():
+                over.setdefault(node, {}).setdefault('min_subscribers', n)
         self.overrides = over
         self.graph = Graph(spec, mode, run_dir, compose=compose, executor=executor, overrides=over)
         self.recorder: Graph | None = None
