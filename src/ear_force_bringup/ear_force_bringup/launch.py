@@ -141,7 +141,8 @@ class Monitor(Node):
     def matched(self) -> bool:
         """Every reader of the launcher has found its publisher (so nothing from the start is missed)."""
         return all(s.get_publisher_count() > 0 for s in self.subscriptions
-                   if s.topic_name not in ('/recorder/status', '/force_controller/state', '/safety/status'))
+                   if s.topic_name not in ('/recorder/status', itf.CONTROLLER_STATE.recorded,
+                                          itf.SAFETY_STATUS.recorded))
 
     def flowing(self) -> bool:
         return all((self.force, self.desired, self.position, self.command))

@@ -164,7 +164,7 @@ class Session:
                                                       if schema[k].live}})
         traj = {k: v for k, v in self.files_of('trajectory_server').items() if k in PROFILE_SCHEMA}
         traj.update(profile)
-        traj = {k: v for k, v in PROFILE_SCHEMA.resolve(traj).items()}
+        traj = PROFILE_SCHEMA.resolve(traj)
         self._set('trajectory_server', traj)
         if self.sim:
             self._set('membrane_sim', {'seed': int(seed)})
@@ -172,8 +172,7 @@ class Session:
         overrides = {k: dict(v) for k, v in self.overrides.items()}
         overrides.setdefault('force_controller', {}).update({'law': law, **{f'{law}.{k}': v for k, v in gains.items()}})
         overrides['membrane_sim'] = {**overrides.get('membrane_sim', {}), 'seed': int(seed)}
-        profile_params = {k: v for k, v in traj.items()}
-        meta = run_metadata(self.spec, self.spec.root, overrides, profile_params, law, self.args)
+        meta = run_metadata(self.spec, self.spec.root, overrides, dict(traj), law, self.args)
         meta['session'] = 'cells on one running graph'
         log_dir.mkdir(parents=True, exist_ok=True)
         rec_over = {'recorder': {**self.overrides.get('recorder', {}),      # --set recorder.split_duration_s=60 ...

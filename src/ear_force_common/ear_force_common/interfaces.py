@@ -51,6 +51,11 @@ class Topic:
     publisher: str
     description: str
 
+    @property
+    def recorded(self) -> str:
+        """The absolute name a bag of the graph (no namespace) holds it under: '/force/wrench'."""
+        return '/' + self.name.lstrip('/')
+
 
 JOINT_STATES = Topic(
     'stage/joint_states', 'sensor_msgs/msg/JointState', STREAM, 1000.0, 'usm_driver | membrane_sim',

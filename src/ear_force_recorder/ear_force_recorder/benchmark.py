@@ -101,12 +101,12 @@ def write_synthetic_bag(path: Path, seconds: float, law: str = 'aitsmfc', seed: 
     status_type = 'std_msgs/msg/String'
     with BagWriter(path, run_metadata=meta) as bag:
         for topic in templates:
-            bag.add_topic('/' + topic.name.lstrip('/'), templates[topic][1], topic.qos)
+            bag.add_topic(topic.recorded, templates[topic][1], topic.qos)
         bag.add_topic('/clock', 'rosgraph_msgs/msg/Clock', itf.CLOCK)
         bag.add_topic('/trajectory_server/status', status_type, itf.LATCHED)
         bag.write('/trajectory_server/status', 0, bytes(ts.serialize_cdr(
             T['std_msgs/msg/String'](data='running: sine @ 0'), status_type)))
-        names = {t: '/' + t.name.lstrip('/') for t in templates}
+        names = {t: t.recorded for t in templates}
         values = {itf.WRENCH: fe, itf.DESIRED: fd, itf.JOINT_STATES: 1e-5 * fd, itf.COMMAND: 0.5 * fd,
                   itf.CONTROLLER_STATE: fd - fe}
         for k in range(n):

@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
             print('loadgen: no subscriber matched', file=sys.stderr)
             return 2
     time.sleep(0.5)
-    sent = {'/' + t.name.lstrip('/'): 0 for t, _, _ in pubs}
+    sent = {t.recorded: 0 for t, _, _ in pubs}
     msgs = {}
     for t, _, cls in pubs:
         m = cls()
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
             stamp = m.clock if cls is Clock else m.header.stamp
             stamp.sec, stamp.nanosec = sec, nsec
             p.publish(m)
-            sent['/' + t.name.lstrip('/')] += 1
+            sent[t.recorded] += 1
         k += 1
     elapsed = time.monotonic() - start
     time.sleep(1.0)

@@ -34,7 +34,8 @@ from .bag import DEFAULT_FLUSH_PERIOD_S, BagError, BagWriter
 STATUS = itf.Topic('recorder/status', 'std_msgs/msg/String', itf.LATCHED, None, 'recorder',
                    'waiting | recording | closed: <bag path>, latched')
 _BY_NAME = {t.name.lstrip('/'): t for t in itf.TOPICS}
-OPTIONAL = ('/clock', '/diagnostics', '/' + itf.SAFETY_TRIPPED.name, '/' + itf.SAFETY_STATUS.name)
+OPTIONAL = (itf.CLOCK_TOPIC.recorded, itf.DIAGNOSTICS_TOPIC.recorded, itf.SAFETY_TRIPPED.recorded,
+            itf.SAFETY_STATUS.recorded)
 """Topics that need not have a publisher before 'recording' is announced (no /clock in real time; the
 safety topics are latched, so they are recorded even when their publisher joins later)."""
 
@@ -81,7 +82,7 @@ class RecorderNode(Node):
         self.subs = []
         for name in names:
             topic = _BY_NAME[name.lstrip('/')]
-            recorded = '/' + topic.name.lstrip('/')
+            recorded = topic.recorded
             self.bag.add_topic(recorded, topic.type, topic.qos)
             self.subs.append(self.create_subscription(
                 message_class(topic.type), topic.name, guarded(self, self._writer_for(recorded)),

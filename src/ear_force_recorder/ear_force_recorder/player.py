@@ -64,8 +64,8 @@ from ear_force_common.ros import guarded, handle_sigterm, qos, spin, to_stamp
 
 from .node import message_class
 
-CLOCK = '/' + itf.CLOCK_TOPIC.name.lstrip('/')
-_KNOWN = {'/' + t.name.lstrip('/'): t for t in itf.TOPICS}
+CLOCK = itf.CLOCK_TOPIC.recorded
+_KNOWN = {t.recorded: t for t in itf.TOPICS}
 PLAY_DEPTH = 1000
 """Writer history of a played stream: 1 s at 1 kHz (the live graph keeps 100 ms)."""
 BATCH_BUDGET_S = 0.05

@@ -37,7 +37,7 @@ from ear_force_common import interfaces as itf
 
 from .bag import METADATA_KEY, BagError, BagWriter, merge_metadata, write_metadata
 
-_QOS = {'/' + t.name.lstrip('/'): t.qos for t in itf.TOPICS}
+_QOS = {t.recorded: t.qos for t in itf.TOPICS}
 _PART_INDEX = re.compile(r'(.+)_(\d+)\.mcap$')
 
 

@@ -30,7 +30,14 @@ from std_srvs.srv import Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.ros import Diagnostics, declare_schema, guarded, qos, read_schema, run_nodes
 
-from .core import NODE_SCHEMA, SAFETY_SCHEMA, Supervisor, Trip, resolve
+from .core import NODE_SCHEMA, RETRACT_REASONS, SAFETY_SCHEMA, Supervisor, Trip, resolve
+
+
+def retract_reason(msg: DiagnosticStatus) -> str | None:
+    """The trip reason of a safety/status message (as :func:`status_message` writes it) if it asks a driver
+    to retract (:data:`RETRACT_REASONS`, level ERROR); None otherwise."""
+    reason = next((kv.value for kv in msg.values if kv.key == 'reason'), None)
+    return reason if msg.level == DiagnosticStatus.ERROR and reason in RETRACT_REASONS else None
 
 
 def status_message(trip: Trip | None, message: str, hardware_id: str = 'safety_supervisor') -> DiagnosticStatus:

@@ -58,7 +58,7 @@ def analyse_run(run: RunData) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     row['lost_messages'] = sum(max(v, 0) for v in lost.values())
     if lockstep and len(run.force) > 1:
         # In lockstep every sample exists: a gap in the force stamps is a sample the bag never got.
-        k = (run.force.stamps + itf.SAMPLE_TIME_NS // 2) // itf.SAMPLE_TIME_NS
+        k = itf.sample_index(run.force.stamps)
         row['missing_samples'] = int(k[-1] - k[0] + 1 - np.unique(k).size)
     try:
         lo, hi, text = stats_window(profile) if profile else (-1.0, np.inf, 'whole run (no profile metadata)')
@@ -199,7 +199,6 @@ def main(argv: list[str] | None = None) -> int:
                      f'{r["samples"]} | {_fmt(r["e_rms"])} | {_fmt(r.get("paper_e_rms"))} | {_fmt(r["e_max"])} | '
                      f'{_fmt(r.get("paper_e_max"))} | {_fmt(r["e_std"])} | {r["e_sem"] * 1e3:.4f} | '
                      f'{_lost(r)} |')
-    n_run_lines = len(lines)
     lines += _paper_layout(results, out, not args.no_plots)
     lines += ['', '## Figures per run', '', *[f'![{p.stem}]({p.name})' for p in figures]]
     (out / 'analysis.md').write_text('\n'.join(lines) + '\n')
@@ -210,7 +209,6 @@ def main(argv: list[str] | None = None) -> int:
         w.writeheader()
         w.writerows(rows)
     print('\n'.join(lines[4:6 + len(rows)]))
-    del n_run_lines
     if not args.no_html:
         from .report import write_html
 

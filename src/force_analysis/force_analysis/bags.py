@@ -96,13 +96,9 @@ class RunData:
         return 0
 
 
-def _topic(t: itf.Topic) -> str:
-    return '/' + t.name.lstrip('/')
-
-
-F_WRENCH, F_DESIRED, F_JOINTS, F_COMMAND = (_topic(t) for t in (itf.WRENCH, itf.DESIRED, itf.JOINT_STATES,
-                                                                itf.COMMAND))
-F_STATE, F_STATUS = _topic(itf.CONTROLLER_STATE), _topic(itf.TRAJECTORY_STATUS)
+F_WRENCH, F_DESIRED, F_JOINTS, F_COMMAND = (t.recorded for t in (itf.WRENCH, itf.DESIRED, itf.JOINT_STATES,
+                                                                   itf.COMMAND))
+F_STATE, F_STATUS = itf.CONTROLLER_STATE.recorded, itf.TRAJECTORY_STATUS.recorded
 WANTED = (F_WRENCH, F_DESIRED, F_JOINTS, F_COMMAND, F_STATE, F_STATUS)
 
 
@@ -233,7 +229,7 @@ def _read_fast(path: Path) -> RunData:
             run.counts[topic] = run.counts.get(topic, 0) + n
         for topic, d in data.items():
             merged[topic].append(d)
-    run.status = _read_status(files)
+    run.status = _read_status(files, typestore)
     run.missing = sorted(set(WANTED) - set(run.counts))
 
     def cat(topic: str, col: str) -> tuple[np.ndarray, np.ndarray]:
@@ -253,12 +249,10 @@ def _read_fast(path: Path) -> RunData:
     return run
 
 
-def _read_status(files: list[Path]) -> list[str]:
+def _read_status(files: list[Path], typestore: Any) -> list[str]:
     """The trajectory_server's status strings (a handful of messages) with the mcap library."""
     from mcap.reader import make_reader
-    from rosbags.typesys import Stores, get_typestore
 
-    typestore = get_typestore(Stores.ROS2_JAZZY)
     out: list[str] = []
     for f in files:
         with f.open('rb') as fh:

@@ -81,11 +81,11 @@ def write_html(path: Path, title: str, markdown_text: str, figures: Sequence[Pat
     import markdown
 
     body = markdown.markdown(markdown_text, extensions=['tables'])
-    for fig in figures:                                   # figures the Markdown already links to
+    unlinked = [f for f in figures if f'src="{f.name}"' not in body]
+    for fig in figures:                                   # figures the Markdown links to: embedded in place
         body = body.replace(f'src="{fig.name}"', f'src="{_data_uri(fig)}"')
-    linked = [f for f in figures if f'src="{f.name}"' not in markdown.markdown(markdown_text, extensions=['tables'])]
     gallery = ''.join(f'<figure><img src="{_data_uri(f)}" alt="{html.escape(f.stem)}">'
-                      f'<figcaption>{html.escape(f.stem)}</figcaption></figure>' for f in linked)
+                      f'<figcaption>{html.escape(f.stem)}</figcaption></figure>' for f in unlinked)
     page = f'''<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>
 <style>

@@ -68,8 +68,7 @@ def align(force: Mapping[int, float], desired: Mapping[int, float], position: Ma
             stamps = stamps[stamps >= ps[0]]
     if lockstep:
         # the sample index times t_s, as itf.sample_time_s computes it (k * t_s, the offline runner's time)
-        k = (stamps - start_ns + itf.SAMPLE_TIME_NS // 2) // itf.SAMPLE_TIME_NS
-        t = k * (itf.SAMPLE_TIME_NS / 1e9)
+        t = itf.sample_time_s(itf.sample_index(stamps - start_ns))     # as the offline runner's time (k * t_s)
         d_idx = np.clip(np.searchsorted(ds, stamps), 0, max(ds.size - 1, 0))
         hit = ds[d_idx] == stamps if ds.size else np.zeros(stamps.size, dtype=bool)
     else:

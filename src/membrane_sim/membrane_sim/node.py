@@ -55,7 +55,8 @@ from std_srvs.srv import Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.params import find_config
 from ear_force_common.ros import Diagnostics, RateMeter, declare_schema, guarded, qos, read_schema, run_nodes, stamp_ns
-from ear_force_safety.core import RETRACT_REASONS, SAFETY_SCHEMA, CommandGuard
+from ear_force_safety.core import SAFETY_SCHEMA, CommandGuard
+from ear_force_safety.node import retract_reason
 
 from .plant import CONFIG_FILE, Plant, PlantParams
 
@@ -221,8 +222,8 @@ class MembraneSimNode(Node):
 
     def on_safety_status(self, msg: DiagnosticStatus) -> None:
         """A retracting trip reason on safety/status starts the guard's retract."""
-        reason = next((kv.value for kv in msg.values if kv.key == 'reason'), None)
-        if msg.level == DiagnosticStatus.ERROR and reason in RETRACT_REASONS:
+        reason = retract_reason(msg)
+        if reason is not None:
             self.guard.trip(reason, self._guard_time(), self._sample[1].position[0])
 
     def _advance(self, u: float) -> None:

@@ -46,7 +46,8 @@ from std_srvs.srv import Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError, Schema, find_config, load_ros_params
 from ear_force_common.ros import Diagnostics, check_parameters, declare_schema, guarded, qos, read_schema, run_nodes
-from ear_force_safety.core import RETRACT_REASONS, SAFETY_SCHEMA
+from ear_force_safety.core import SAFETY_SCHEMA
+from ear_force_safety.node import retract_reason
 
 from .driver import DRIVER_SCHEMA, Driver, DriverError, Sample
 from .gcs import GcsBackend, GcsController
@@ -281,8 +282,8 @@ class UsmDriverNode(LifecycleNode):
 
     def on_safety_status(self, msg: DiagnosticStatus) -> None:
         """A retracting trip reason on safety/status (key 'reason') starts the guard's retract."""
-        reason = next((kv.value for kv in msg.values if kv.key == 'reason'), None)
-        if self.driver is not None and reason in RETRACT_REASONS and msg.level == DiagnosticStatus.ERROR:
+        reason = retract_reason(msg)
+        if self.driver is not None and reason is not None:
             self.driver.trip(reason)
 
     def on_estop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
