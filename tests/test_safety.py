@@ -383,7 +383,7 @@ def _call(executor, client, what: str, tick: Callable[[], None] | None = None):
 
 
 @pytest.mark.ros
-def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch) -> None:
+def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch, tmp_path: Path) -> None:
     """The safety_supervisor executable over DDS: force over the limit, late subscriber, reset, e-stop, stale."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
@@ -391,14 +391,19 @@ def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch) -
     from graph_util import clean_stale_fastdds_shm, ros_env
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
     from std_msgs.msg import Bool
     from std_srvs.srv import Trigger
 
     from ear_force_common import interfaces as itf
     from ear_force_common.ros import qos
+    from ear_force_safety.token import TOKEN_ENV, read_token
 
     clean_stale_fastdds_shm()
     env = ros_env()
+    env[TOKEN_ENV] = str(tmp_path / 'token' / 'operator_token')
+    monkeypatch.setenv(TOKEN_ENV, env[TOKEN_ENV])
     for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
         monkeypatch.setenv(key, env[key])
     proc = subprocess.Popen(
@@ -417,7 +422,16 @@ def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch) -
                                  qos(itf.SAFETY_TRIPPED))
         node.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, status.append, qos(itf.SAFETY_STATUS))
         pub = node.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
-        reset = node.create_client(Trigger, itf.SRV_SAFETY_RESET)
+        plain_reset = node.create_client(Trigger, itf.SRV_SAFETY_RESET)
+        params = AsyncParameterClient(node, itf.SUPERVISOR_NODE)
+
+        def reset(token: str | None = None):
+            """Present the operator token (default: the file's current one) as reset_token."""
+            _wait(executor, params.services_are_ready, 20.0, 'the supervisor parameter services', pump)
+            future = params.set_parameters_atomically(
+                [Parameter('reset_token', value=read_token() if token is None else token)])
+            _wait(executor, future.done, 20.0, 'reset_token', pump)
+            return future.result().result
         estop = node.create_client(Trigger, itf.SRV_SAFETY_ESTOP)
         _wait(executor, lambda: tripped == [False] and pub.get_subscription_count() > 0, 30.0,
               'the supervisor (safety/tripped false at start, force reader matched)')
@@ -453,11 +467,18 @@ def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch) -
         publish_for(0.4, 5.0, until=lambda: bool(late_seen))
         assert late_seen == [True]
 
-        refused = _call(executor, reset, 'reset', pump)
-        assert not refused.success and 'still above the limit 0.3 N' in refused.message
+        plain = _call(executor, plain_reset, 'plain reset', pump)          # anyone could call it: refused
+        assert not plain.success and 'needs the operator token' in plain.message, plain.message
+        wrong = reset('0' * 32)
+        assert not wrong.successful and 'wrong or used operator token' in wrong.reason, wrong.reason
+        refused = reset()
+        assert not refused.successful and 'still above the limit 0.3 N' in refused.reason, refused.reason
         publish_for(0.1, 0.2)
-        accepted = _call(executor, reset, 'reset', pump)
-        assert accepted.success and accepted.message == 'reset: force_limit cleared', accepted.message
+        used = read_token()
+        accepted = reset(used)
+        assert accepted.successful, accepted.reason          # rclpy drops the reason of a successful set:
+        _wait(executor, lambda: status[-1].message == 'reset: force_limit cleared', 5.0, 'the reset status', pump)
+        assert read_token() != used, 'the token was not rotated after use'
         publish_for(0.1, 5.0, until=lambda: not tripped[-1] and not late_seen[-1])
         assert tripped[-1] is False and late_seen == [True, False]
 
@@ -468,7 +489,7 @@ def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch) -
         _wait(executor, lambda: {kv.key: kv.value for kv in status[-1].values}['reason'] == 'estop', 5.0,
               'the e-stop status', pump)
         publish_for(0.1, 0.1)
-        assert _call(executor, reset, 'reset', pump).success
+        assert reset().successful
 
         _wait(executor, lambda: not tripped[-1], 5.0, 'the reset state', pump)
         t_stop = time.monotonic()                          # the force stream stops: stale after 0.3 s

@@ -97,8 +97,19 @@ SAFETY_STATUS = Topic(
     'safety/status', 'diagnostic_msgs/msg/DiagnosticStatus', LATCHED, None, 'safety_supervisor',
     'the trip state with its reason and the values that caused it (level ERROR while tripped); latched')
 
+CONTROLLER_ENABLED = Topic(
+    'force_controller/enabled', 'std_msgs/msg/Bool', LATCHED, None, 'force_controller',
+    'whether the controller drives the stage (false: it commands 0 V); published at start and on every change; '
+    'the drivers re-arm a tripped guard only while this is false; latched')
+
 TOPICS: tuple[Topic, ...] = (JOINT_STATES, WRENCH, DESIRED, COMMAND, CONTROLLER_STATE, CONTROLLER_LAW,
-                             TRAJECTORY_STATUS, DIAGNOSTICS_TOPIC, CLOCK_TOPIC, SAFETY_TRIPPED, SAFETY_STATUS)
+                             CONTROLLER_ENABLED, TRAJECTORY_STATUS, DIAGNOSTICS_TOPIC, CLOCK_TOPIC, SAFETY_TRIPPED,
+                             SAFETY_STATUS)
+
+COMMANDER_NODE = 'force_controller'
+"""The one node allowed to publish stage/command (the actuator side trips on any other publisher)."""
+SUPERVISOR_NODE = 'safety_supervisor'
+"""The one node allowed to publish safety/tripped and safety/status."""
 
 STAGE_JOINT = 'stage'
 TOOL_FRAME = 'tool'

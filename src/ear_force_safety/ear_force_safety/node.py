@@ -6,8 +6,11 @@ time with ``use_sim_time`` in lockstep, where the timer fires as /clock
 advances; the wall clock in real time, where the supervisor's own times come
 from the monotonic clock). A trip is logged as an error and published latched
 on ``safety/tripped`` (Bool, false at start) and ``safety/status``
-(DiagnosticStatus: reason and values). Services: ``safety/reset`` (refused
-while the cause persists) and ``safety/estop`` (std_srvs/Trigger).
+(DiagnosticStatus: reason and values). ``safety/estop`` (std_srvs/Trigger)
+trips at once, for anyone. A reset needs the operator token
+(:mod:`ear_force_safety.operator`): the parameter ``reset_token`` set to it
+clears the trip unless its cause persists; the ``safety/reset`` Trigger is
+refused with a line saying so.
 
 Parameters: every key of :data:`ear_force_safety.core.SAFETY_SCHEMA` and
 ``check_period_s``, read-only (config/safety.yaml). What is enforced where:
@@ -22,7 +25,9 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
@@ -31,6 +36,7 @@ from ear_force_common import interfaces as itf
 from ear_force_common.ros import Diagnostics, declare_schema, guarded, qos, read_schema, run_nodes
 
 from .core import NODE_SCHEMA, RETRACT_REASONS, SAFETY_SCHEMA, Supervisor, Trip, resolve
+from .operator import CONSOLE, TokenParameter
 
 
 def retract_reason(msg: DiagnosticStatus) -> str | None:
@@ -62,6 +68,8 @@ class SafetySupervisorNode(Node):
         self.check_period_s = read_schema(self, NODE_SCHEMA)['check_period_s']
         self.sim_time = bool(self.get_parameter('use_sim_time').value)
         self.sup = Supervisor(self.params)
+        self.token = TokenParameter(self, {'reset_token': 'clear a latched trip (refused while its cause persists)'})
+        self.add_on_set_parameters_callback(self.on_set_parameters)
 
         self.pub_tripped = self.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
         self.pub_status = self.create_publisher(DiagnosticStatus, itf.SAFETY_STATUS.name, qos(itf.SAFETY_STATUS))
@@ -69,6 +77,10 @@ class SafetySupervisorNode(Node):
         self.create_subscription(JointState, itf.JOINT_STATES.name, guarded(self, self.on_joint),
                                  qos(itf.JOINT_STATES))
         self.create_subscription(JointState, itf.COMMAND.name, guarded(self, self.on_command), qos(itf.COMMAND))
+        self.controller_enabled: bool | None = None
+        """The controller's latched force_controller/enabled (None: not heard yet); a reset needs it false."""
+        self.create_subscription(Bool, itf.CONTROLLER_ENABLED.name, guarded(self, self.on_controller_enabled),
+                                 qos(itf.CONTROLLER_ENABLED))
         self.create_service(Trigger, itf.SRV_SAFETY_RESET, guarded(self, self.on_reset))
         self.create_service(Trigger, itf.SRV_SAFETY_ESTOP, guarded(self, self.on_estop))
         self.create_timer(self.check_period_s, guarded(self, self.on_check))
@@ -100,6 +112,9 @@ class SafetySupervisorNode(Node):
     def on_command(self, msg: JointState) -> None:
         self.on_trip(self.sup.on_command(msg.position[0] if msg.position else math.nan, self.now_s()))
 
+    def on_controller_enabled(self, msg: Bool) -> None:
+        self.controller_enabled = bool(msg.data)
+
     def on_check(self) -> None:
         self.on_trip(self.sup.check(self.now_s()))
 
@@ -118,14 +133,34 @@ class SafetySupervisorNode(Node):
         self.pub_status.publish(status_message(self.sup.tripped, message))
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        was = self.sup.tripped
-        response.success, response.message = self.sup.reset(self.now_s())
-        if was is not None and response.success:
-            self.get_logger().warning(response.message)
-            self.publish_state(response.message)
-        elif not response.success:
-            self.get_logger().warning(response.message)
+        """The plain Trigger: refused (anyone on the domain could call it); the operator resets with the token."""
+        self.sup.counters['resets_refused'] += 1
+        response.success = False
+        response.message = (f'{itf.SRV_SAFETY_RESET} needs the operator token: `{CONSOLE} reset` as the lab user '
+                            '(or set the parameter reset_token to the token)')
+        self.get_logger().warning(f'{response.message} (a tokenless reset was refused)')
         return response
+
+    def on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """``reset_token``: the token (checked by the pre-set callback) resets, unless a cause persists."""
+        verdict = TokenParameter.verdict(params, 'reset_token')
+        if verdict is None:
+            return SetParametersResult(successful=True)
+        if not verdict:
+            self.sup.counters['resets_refused'] += 1
+            return TokenParameter.refused('reset_token', 'reset')
+        was = self.sup.tripped
+        if was is not None and self.controller_enabled:
+            self.sup.counters['resets_refused'] += 1
+            why = (f'reset refused ({was.reason} latched): the controller is enabled; disable it first '
+                   f'(`{CONSOLE} disable`)')
+            self.get_logger().warning(why)
+            return SetParametersResult(successful=False, reason=why)
+        ok, why = self.sup.reset(self.now_s())
+        self.get_logger().warning(why)
+        if was is not None and ok:
+            self.publish_state(why)
+        return SetParametersResult(successful=ok, reason=why)
 
     def on_estop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         already = self.sup.tripped is not None and self.sup.tripped.reason == 'estop'
