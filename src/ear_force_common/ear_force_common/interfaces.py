@@ -123,13 +123,13 @@ whether the output is enabled, and per-step timing: wall time since the previous
 law's compute time, and wall time from the sample stamp to the command (real time only)."""
 
 # Services (std_srvs) and their names, relative to the node.
-SRV_ENABLE = 'force_controller/enable'        # std_srvs/SetBool: False -> 0 V
+SRV_ENABLE = 'force_controller/enable'        # std_srvs/SetBool: False -> 0 V; True refused (operator token)
 SRV_TRAJ_START = 'trajectory_server/start'    # std_srvs/Trigger
 SRV_TRAJ_STOP = 'trajectory_server/stop'      # std_srvs/Trigger
 SRV_SIM_START = 'membrane_sim/start'          # std_srvs/Trigger: lockstep start (autostart: false)
 SRV_SIM_RESET = 'membrane_sim/reset'          # std_srvs/Trigger: fresh plant (seed parameter); lockstep: pause
 SRV_CTRL_RESET = 'force_controller/reset'     # std_srvs/Trigger: the active law from scratch, current parameters
-SRV_SAFETY_RESET = 'safety/reset'             # std_srvs/Trigger: clear a latched trip (refused while its cause lasts)
+SRV_SAFETY_RESET = 'safety/reset'             # std_srvs/Trigger: refused; a reset needs the operator token
 SRV_SAFETY_ESTOP = 'safety/estop'             # std_srvs/Trigger: trip at once (drivers: GCS #24, 0 V)
 SRV_TARE = 'force_sensor/tare'                # std_srvs/Trigger: zero the force at rest
 
@@ -156,8 +156,9 @@ def markdown() -> str:
         lines.append(f'| `{t.name}` | `{t.type}` | {q} | {rate} | {t.publisher} | {t.description} |')
     lines += ['', '`force_controller/state` channels, in order: ' + ', '.join(f'`{c}`' for c in STATE_CHANNELS)
               + '.', '', '| service | type | what |', '|---|---|---|',
-              f'| `{SRV_ENABLE}` | `std_srvs/srv/SetBool` | false: the controller commands 0 V; true: the law '
-              'restarts from 0 V |',
+              f'| `{SRV_ENABLE}` | `std_srvs/srv/SetBool` | false (anyone): the controller commands 0 V; true: '
+              'refused, enabling needs the operator token (`enable_token` with `enabled: true`, '
+              '`python -m ear_force_safety.operator enable`), then the law restarts from 0 V |',
               f'| `{SRV_TRAJ_START}` | `std_srvs/srv/Trigger` | start the profile set by the parameters |',
               f'| `{SRV_TRAJ_STOP}` | `std_srvs/srv/Trigger` | stop it (desired force 0 N) |',
               f'| `{SRV_SIM_START}` | `std_srvs/srv/Trigger` | lockstep with `autostart: false`: start stepping '
@@ -167,8 +168,9 @@ def markdown() -> str:
               "trajectory_server's pre-published next sample is never used) |",
               f'| `{SRV_CTRL_RESET}` | `std_srvs/srv/Trigger` | the active law from scratch with the current '
               'parameters (no bumpless handover: a new run) |',
-              f'| `{SRV_SAFETY_RESET}` | `std_srvs/srv/Trigger` | clear a latched safety trip (refused while its '
-              'cause persists) |',
+              f'| `{SRV_SAFETY_RESET}` | `std_srvs/srv/Trigger` | refused: clearing a latched trip needs the operator '
+              'token (parameter `reset_token`, `python -m ear_force_safety.operator reset`; refused while its cause '
+              'persists or the controller is enabled) |',
               f'| `{SRV_SAFETY_ESTOP}` | `std_srvs/srv/Trigger` | trip at once: 0 V everywhere, the C-867 stops '
               '(`#24`) |',
               f'| `{SRV_TARE}` | `std_srvs/srv/Trigger` | force_sensor: zero the force from samples at rest '
