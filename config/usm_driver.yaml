@@ -28,6 +28,9 @@ usm_driver:
       timeout_ms: 100
       # pipython's ERR? after every command: keeps GCS errors visible at once, halves the rate.
       errcheck: true
+      # With errcheck false: ERR? at least this often in the sample loop [s] (0: every poll), so a
+      # controller error still faults the loop and stops the stage.
+      errcheck_period_s: 0.1
       # Wait for answers blocking in the OS (true) instead of pipython's spinning read loop: at
       # 115200 baud on a loaded 2-core PC 164 Hz instead of 42 Hz (docs/usm_driver.md).
       wait_read: true

@@ -22,9 +22,18 @@ from pipython.pidevice.interfaces.pisocket import PISocket
 
 from usm_driver import units
 from usm_driver.daq import DaqBackend
-from usm_driver.driver import Driver
+from usm_driver.driver import Driver, DriverError
 from usm_driver.fake_c867 import FakeC867, PtyTransport, TcpTransport
-from usm_driver.gcs import ControllerError, GcsBackend, GcsController, close_device
+from usm_driver.gcs import (
+    E_STOP,
+    ControllerError,
+    ControllerReportsError,
+    GcsBackend,
+    GcsController,
+    WaitingSerial,
+    WaitingSocket,
+    close_device,
+)
 
 TIMEOUT_MS = 1000
 """pipython answer timeout in these tests (2 shared cores under load: cycles of 0.4 s were seen)."""
@@ -597,3 +606,198 @@ def test_make_backend_from_parameters() -> None:
     assert (g.ctl.interface, g.ctl.port, g.ctl.errcheck, g.ctl.wait) == ('tcp', '50001', True, True)
     with pytest.raises(ParamError, match='position_sign = 0'):
         make_backend({**p, 'position_sign': 0}, nd)
+
+
+# -- controller errors are never swallowed (issue 13) ----------------------------------------------
+
+E_POS_OUT_OF_LIMITS = 7
+"""The error the tests latch: 'Position out of limits' in pipython's table."""
+
+
+@pytest.mark.parametrize('wait', [True, False])
+def test_pipython_swallows_an_error_latched_at_connect(transport: tuple[str, FakeC867, Any], wait: bool) -> None:
+    """Why gcs.py reads ERR? on the raw gateway: pipython's own connect reads the error and drops it.
+
+    GCSDevice sends CSV? with its error check; the ERR? after it raises the latched error and
+    isgcs30() catches it. Afterwards ERR? answers 0. If this ever fails, pipython changed.
+    """
+    kind, fake, t = transport
+    fake.inject_error(E_POS_OUT_OF_LIMITS)
+    gw = (PISerial(t.path, 115200) if kind == 'pty' else PISocket('127.0.0.1', t.port)) if not wait else \
+        (WaitingSerial(t.path, 115200) if kind == 'pty' else WaitingSocket('127.0.0.1', t.port))
+    dev = GCSDevice(gateway=gw)
+    try:
+        assert fake.log[:2] == ['CSV?', 'ERR?'] and fake.error == 0     # read and cleared by pipython ...
+        assert dev.qERR() == 0                                           # ... and not raised: lost
+    finally:
+        release(dev)
+
+
+@pytest.mark.parametrize('wait', [True, False])
+def test_error_latched_at_connect_refuses_configure(transport: tuple[str, FakeC867, Any], wait: bool) -> None:
+    """A controller holding an error when the driver connects: configure is refused, naming the code and PI's text."""
+    kind, fake, t = transport
+    fake.inject_error(E_POS_OUT_OF_LIMITS)
+    d = Driver(GcsBackend(controller(kind, t, wait=wait)), {})
+    with pytest.raises(DriverError) as err:
+        d.configure()
+    message = str(err.value)
+    assert 'error 7 (Position out of limits)' in message and 'latched' in message and '\n' not in message
+    assert fake.log == ['ERR?']                 # refused before pipython's GCSDevice sent anything
+    assert d.state == 'unconfigured' and fake.smo == 0 and not fake.servo
+    # ERR? cleared it on the controller (as the real one does): the next configure goes through.
+    info = d.configure()
+    assert info['error_at_connect'] == 0 and d.state == 'inactive'
+    d.shutdown()
+
+
+def test_error_latched_at_connect_controller_level() -> None:
+    """GcsController.connect raises ControllerReportsError with the code; an unknown code still names it."""
+    fake = FakeC867(error=1234)
+    with TcpTransport(fake).start() as t:
+        with pytest.raises(ControllerReportsError) as err:
+            controller('tcp', t).connect()
+        assert err.value.code == 1234 and 'error 1234 (' in str(err.value)
+        assert fake.error == 0
+        fake.inject_error(9999)                 # a code pipython has no text for
+        with pytest.raises(ControllerReportsError, match=r'error 9999 \(pipython has no text for it\)'):
+            controller('tcp', t).connect()
+        # Error 10 (stopped by command: what every stop leaves) is accepted and reported ...
+        fake.inject_error(E_STOP)
+        ctl = controller('tcp', t)
+        assert ctl.connect().error_at_connect == 10
+        ctl.close()
+        # ... unless connect_ok_codes says otherwise.
+        fake.inject_error(E_STOP)
+        with pytest.raises(ControllerReportsError, match=r'error 10 \(Controller was stopped by command\)'):
+            controller('tcp', t, connect_ok_codes=()).connect()
+
+
+class ErrorDuringIdentify(FakeC867):
+    """A fake that latches error 308 while it answers VEL? (the last query of identification)."""
+
+    def _qvel_and_fail(self, args: list[str]) -> str:
+        answer = FakeC867._qvel(self, args)
+        self.error = 308
+        return answer
+
+    COMMANDS = {**FakeC867.COMMANDS, 'VEL?': _qvel_and_fail}
+
+
+@pytest.mark.parametrize('errcheck', [True, False])
+def test_error_set_during_identification_refuses(errcheck: bool) -> None:
+    """An error the controller sets while the driver identifies it is read by the ERR? after identification."""
+    fake = ErrorDuringIdentify()
+    with TcpTransport(fake).start() as t:
+        with pytest.raises(ControllerError, match='308') as err:
+            controller('tcp', t, errcheck=errcheck).connect()
+        if not errcheck:             # with errcheck pipython raises it from VEL? itself
+            assert isinstance(err.value, ControllerReportsError) and 'after identification' in str(err.value)
+        assert fake.error == 0
+
+
+class ManualClock:
+    """A clock that moves only when told (the gcs backend's ERR? period runs on it)."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+@pytest.mark.parametrize('kind', ['pty', 'tcp'])
+def test_periodic_errcheck_faults_the_loop(kind: str) -> None:
+    """errcheck false: an error the controller latches is read by the periodic ERR? and faults the loop.
+
+    The backend's ERR? period runs on a manual clock: while it stands still no ERR? is sent
+    and the injected error stays unseen; once the period has passed, the next poll sends ERR?,
+    the loop faults with the code, and the driver stops the stage (#24, servo off, SMO 0).
+    """
+    fake = FakeC867(baud=115200 if kind == 'pty' else 0)
+    clock = ManualClock()
+    faults: list[str] = []
+    with (PtyTransport(fake) if kind == 'pty' else TcpTransport(fake)).start() as t:
+        backend = GcsBackend(controller(kind, t, errcheck=False), errcheck_period_s=0.1, clock=clock)
+        d = Driver(backend, {'command_timeout_s': 5.0}, on_fault=faults.append)
+        d.configure()
+        d.activate()
+        wait_for(lambda: backend.errchecks == 1, 10.0)      # the first poll checked at once
+        d.command(0.05)
+        wait_for(lambda: fake.smo == units.smo_from_volts(0.05), 10.0)   # the stage is driven
+        errs, polls = fake.counts['ERR?'], fake.counts['POS?']
+        i = fake.inject_error(E_POS_OUT_OF_LIMITS)
+        wait_for(lambda: fake.counts['POS?'] > polls + 20, 10.0)
+        assert fake.counts['ERR?'] == errs and d.state == 'active' and fake.error == 7   # within the period
+        j = len(fake.log)
+        clock.t += 0.1                                       # the period has passed
+        wait_for(lambda: d.state == 'fault', 10.0)
+        wait_for(lambda: fake.log[-1] == 'SMO 1 0', 10.0)
+        after = fake.log[j:]
+        assert after[:after.index('ERR?')].count('POS? 1') <= 1   # seen at the first poll after the period
+        assert after.index('ERR?') < after.index('#24')
+        assert fake.log[i:].count('ERR?') == 1 and fake.error in (0, 10)
+        assert len(faults) == 1 and 'error 7 (Position out of limits)' in faults[0]
+        assert fake.smo == 0 and not fake.servo and not d.active
+        d.shutdown()
+
+
+def test_periodic_errcheck_own_stop_passes_a_foreign_stop_faults() -> None:
+    """errcheck false: error 10 after the driver's own #24 (e-stop) is expected; a stop by someone else faults."""
+    fake = FakeC867()
+    clock = ManualClock()
+    faults: list[str] = []
+    with TcpTransport(fake).start() as t:
+        backend = GcsBackend(controller('tcp', t, errcheck=False), errcheck_period_s=0.1, clock=clock)
+        d = Driver(backend, {}, on_fault=faults.append)
+        d.configure()
+        d.activate()
+        wait_for(lambda: backend.errchecks == 1, 10.0)
+        d.estop()                                            # #24: error 10 latched by our own stop
+        wait_for(lambda: fake.counts.get('#24') == 1 and fake.error == 10, 10.0)
+        k = len(fake.log)
+        clock.t += 0.1
+
+        def polled_after_errcheck() -> bool:
+            """ERR? was answered and the loop went on to POS? (it does only once the check passed)."""
+            after = fake.log[k:]
+            return 'ERR?' in after and 'POS? 1' in after[after.index('ERR?'):]
+
+        wait_for(polled_after_errcheck, 10.0)
+        assert backend.errchecks == 2 and fake.error == 0 and d.state == 'active' and not faults
+        fake.inject_error(10)                                # STP from another host: not ours
+        clock.t += 0.1
+        wait_for(lambda: d.state == 'fault', 10.0)
+        assert 'error 10 (Controller was stopped by command)' in faults[0]
+        d.shutdown()
+
+
+def test_errcheck_true_path_unchanged() -> None:
+    """errcheck true: no periodic ERR? is added (pipython checks after every command) and an error faults as before."""
+    fake = FakeC867()
+    clock = ManualClock()
+    faults: list[str] = []
+    with TcpTransport(fake).start() as t:
+        backend = GcsBackend(controller('tcp', t, errcheck=True), errcheck_period_s=0.0, clock=clock)
+        d = Driver(backend, {}, on_fault=faults.append)
+        d.configure()
+        d.activate()
+        wait_for(lambda: fake.counts.get('POS?', 0) > 20, 10.0)
+        assert backend.errchecks == 0
+        with fake.lock:
+            log = list(fake.log)
+        start = log.index('SVO 1 0')
+        commands = [c for c in log[start:] if c != 'ERR?']
+        assert log[start:].count('ERR?') in (len(commands), len(commands) - 1)   # one after each, none extra
+        fake.inject_error(E_POS_OUT_OF_LIMITS)
+        wait_for(lambda: d.state == 'fault', 10.0)
+        assert 'GCSError' in faults[0] and 'Position out of limits' in faults[0]
+        wait_for(lambda: fake.log[-1] == 'SMO 1 0', 10.0)
+        d.shutdown()
+
+
+def test_errcheck_period_is_validated() -> None:
+    with pytest.raises(ValueError, match='errcheck_period_s = -1'):
+        GcsBackend(GcsController('tcp', '1'), errcheck_period_s=-1.0)
+    with pytest.raises(ValueError, match='errcheck_period_s = inf'):
+        GcsBackend(GcsController('tcp', '1'), errcheck_period_s=math.inf)

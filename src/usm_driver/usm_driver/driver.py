@@ -60,6 +60,8 @@ DRIVER_SCHEMA = Schema('usm_driver', (
               'after this long', lo=5, hi=10000, live=False),
     ParamSpec('gcs.errcheck', True, '-', "pipython's error check (ERR? after every command; halves the poll rate)",
               live=False),
+    ParamSpec('gcs.errcheck_period_s', 0.1, 's', 'with gcs.errcheck false: ERR? at least this often in the sample '
+              'loop (0: every poll); a controller error is a fault', lo=0.0, hi=10.0, live=False),
     ParamSpec('gcs.wait_read', True, '-', "read answers blocking in the OS (usm_driver.gcs.WaitingSerial/"
               "WaitingSocket); false: pipython's own gateways, which spin a core while waiting", live=False),
     ParamSpec('gcs.axis', '', '-', "axis identifier ('' = the first of SAI?)", live=False),

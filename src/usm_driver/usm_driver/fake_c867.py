@@ -18,6 +18,12 @@ arguments set 1 (syntax), 15 (axis), 17 (out of range), 5 (MOV with servo
 off), 7 (target outside TMN/TMX), 79 (SMO with servo on); ``STP``/``HLT``/
 ``#24`` set 10. ``ERR?`` answers the last error and clears it.
 
+Error injection: ``FakeC867(error=code)`` starts with an error latched (as a
+controller that was left in error before the host connected);
+:meth:`FakeC867.inject_error` latches one while it runs (a fault the controller
+detects on its own). Both are what the next ``ERR?`` answers, and it clears them,
+as any other error.
+
 Stage model (the M-663 behind the controller): open loop (``SVO 0``), the SMO
 value drives ``x'' = T u - b x'`` with the identified eq. (48)'s T = 4940 mm/s^2/V
 and b = 248.4 1/s (about 20 mm/s per volt, u = SMO / 32767 * 10 V); closed loop
@@ -132,13 +138,14 @@ class FakeC867:
     Args:
         baud: emulate the wire time of an RS-232 line at this rate (0: none).
         stage: the stage model (default: the M-663 as above).
+        error: a GCS error code latched before any host connects (0: none).
     """
 
-    def __init__(self, baud: int = 0, stage: StageModel | None = None) -> None:
+    def __init__(self, baud: int = 0, stage: StageModel | None = None, error: int = 0) -> None:
         self.baud = baud
         self.stage = stage or StageModel()
         self.lock = threading.Lock()
-        self.error = 0
+        self.error = int(error)
         self.servo = False
         self.smo = 0
         self.target_mm = self.stage.x_mm
@@ -148,6 +155,17 @@ class FakeC867:
         """Commands received per name ('SMO', 'POS?', '#24', ...)."""
         self.silent = False
         """Fault injection: True makes the controller stop answering (a hung controller, a cut RS-232 line)."""
+
+    def inject_error(self, code: int) -> int:
+        """Latch GCS error ``code`` now, as the controller does when it detects a fault on its own.
+
+        The next ``ERR?`` answers it and clears it; a later error overwrites it (GCS keeps the
+        last one). Returns the number of commands received so far (``len(log)``), so a test can
+        look at what came after.
+        """
+        with self.lock:
+            self.error = int(code)
+            return len(self.log)
 
     # -- parsing ------------------------------------------------------------------------------
     def feed(self, buffer: bytearray) -> bytes:
