@@ -8,12 +8,20 @@ one per node (each found through the ament index under ``lib/<pkg>``, as
 built), or all nodes in one process (``compose``). Each process writes its own
 log file in the run folder; each gets SIGTERM if the launcher dies
 (PR_SET_PDEATHSIG), so a killed launcher leaves no node behind.
+
+Parameters cannot be lost on the way: a profile's mode entry or a ``--set`` for a
+node the profile does not run is refused before anything starts
+(:meth:`GraphSpec.check_node`); the parameter names are checked by each node at
+its start (``ear_force_common.ros.check_overrides``), and a node that refuses one
+exits with one ``error: ...`` line, which :meth:`Graph.failure_report` reports
+as the option or profile entry the value came from.
 """
 
 from __future__ import annotations
 
 import ctypes
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -54,6 +62,8 @@ class GraphSpec:
     nodes: list[NodeEntry]
     modes: dict[str, dict[str, dict[str, Any]]]
     root: Path
+    source: Path | None = None
+    """The profile file, to name it in messages."""
 
     @classmethod
     def from_yaml(cls, path: str | Path, root: str | Path | None = None) -> GraphSpec:
@@ -69,10 +79,35 @@ class GraphSpec:
             modes = {m: dict(v) for m, v in doc['modes'].items()}
         except (KeyError, TypeError) as exc:
             raise ParamError(f'{path}: not a graph profile (missing {exc})') from None
-        for mode in modes:
+        spec = cls(doc.get('profile', path.stem), nodes, modes, Path(root) if root else path.parent.parent, path)
+        for mode, entries in modes.items():
             if mode not in MODES:
                 raise ParamError(f'{path}: mode {mode!r} is unknown; allowed: {", ".join(MODES)}')
-        return cls(doc.get('profile', path.stem), nodes, modes, Path(root) if root else path.parent.parent)
+            for node, values in entries.items():
+                spec.check_node(str(node), f'{path}: modes: {mode}: {node}')
+                if not isinstance(values, dict) or not all(isinstance(k, str) for k in values):
+                    raise ParamError(f'{path}: modes: {mode}: {node}: expected a mapping of parameter names to '
+                                     f'values, got {values!r}')
+        return spec
+
+    def node_names(self) -> list[str]:
+        """The profile's node names, and the recorder's (``launch --record``)."""
+        return [*(e.node for e in self.nodes), RECORDER.node]
+
+    def check_node(self, node: str, what: str) -> None:
+        """Raise ParamError (``what`` names the option or entry) unless ``node`` is a node of this profile.
+
+        Parameters for a node the graph does not run would be dropped without a word: a misspelt
+        node name in ``--set`` or in a profile's ``modes`` is refused before anything starts.
+        """
+        names = self.node_names()
+        if node in names:
+            return
+        import difflib
+
+        close = difflib.get_close_matches(node, names, n=1)
+        hint = f' (did you mean {close[0]!r}?)' if close else ''
+        raise ParamError(f'{what}: graph {self.profile} has no node {node!r}{hint}; its nodes: {", ".join(names)}')
 
     def param_files(self, entry: NodeEntry) -> list[Path]:
         files = [(self.root / p) if not Path(p).is_absolute() else Path(p) for p in entry.params]
@@ -132,6 +167,13 @@ class Graph:
     """Nodes that always get their own process (the recorder), started before and stopped after the rest."""
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     logs: dict[str, Path] = field(default_factory=dict)
+    origins: dict[tuple[str, str], str] = field(default_factory=dict)
+    """(node, parameter) -> the option it came from (``--set force_controller.law=pi``), for messages."""
+
+    @property
+    def overrides_path(self) -> Path:
+        """The parameter file the launcher writes for every process (the profile's mode entries and the overrides)."""
+        return self.run_dir / 'overrides.yaml'
 
     def _overrides_file(self) -> Path:
         if self.mode not in self.spec.modes:
@@ -142,7 +184,7 @@ class Graph:
             values = dict(self.spec.modes[self.mode].get(entry.node, {}))
             values.update(self.overrides.get(entry.node, {}))
             doc[entry.node] = {'ros__parameters': values}
-        path = self.run_dir / 'overrides.yaml'
+        path = self.overrides_path
         path.write_text(yaml.safe_dump(doc, sort_keys=False))
         return path
 
@@ -177,6 +219,49 @@ class Graph:
     def failed(self) -> dict[str, int]:
         """Processes that have already exited (name -> exit code); none should while running."""
         return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
+
+    def failure_report(self) -> str:
+        """The processes that have exited, each with the one-line error its log ends with (run_nodes' ``error: ...``).
+
+        An error about the launcher's own overrides file names the option or profile entry the value
+        came from instead (see :meth:`explain`).
+        """
+        parts = []
+        for name, code in self.failed().items():
+            line = self.error_line(name)
+            parts.append(f'{name} exited with {code}: {line}' if line else
+                         f'{name} exited with {code} (log {self.logs.get(name)})')
+        return '; '.join(parts)
+
+    def error_line(self, name: str) -> str:
+        """The last ``error: ...`` line of a process's log, explained; '' if there is none."""
+        try:
+            lines = self.logs[name].read_text(errors='replace').splitlines()
+        except (KeyError, OSError):
+            return ''
+        errors = [line[len('error: '):] for line in lines if line.startswith('error: ')]
+        return self.explain(errors[-1]) if errors else ''
+
+    def explain(self, line: str) -> str:
+        """A node's one-line error about :attr:`overrides_path`, told as the ``--set`` option or profile entry.
+
+        ``<run>/overrides.yaml: safety_supervisor: unknown parameter 'force_limt_n' ...`` becomes
+        ``--set safety_supervisor.force_limt_n=0.1: safety_supervisor: unknown parameter ...``.
+        """
+        prefix = f'{self.overrides_path}: '
+        if not line.startswith(prefix):
+            return line
+        rest = line[len(prefix):]
+        node = rest.split(':', 1)[0].split(' ', 1)[0].strip('/').split('/')[-1]
+        mode_entries = self.spec.modes.get(self.mode, {}).get(node, {})
+        where = self.spec.source or f'graph {self.spec.profile}'
+        candidates = [(key, origin) for (n, key), origin in self.origins.items() if n == node]
+        candidates += [(key, f'{where}: modes: {self.mode}') for key in mode_entries
+                       if (node, key) not in self.origins]
+        for key, origin in sorted(candidates, key=lambda c: -len(c[0])):
+            if re.search(rf"(^|[' ]){re.escape(key)}(' | =|'$)", rest.split(': ', 1)[-1]):
+                return f'{origin}: {rest}'
+        return line
 
     def cpu_seconds(self) -> dict[str, float]:
         """CPU time (user + system) each process has used so far, from /proc (Linux)."""

@@ -13,6 +13,7 @@ same ``config/*.yaml`` drives ``ros2 run`` on the lab PC and the offline runner.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,7 +24,17 @@ import yaml
 
 
 class ParamError(ValueError):
-    """A parameter value, name or file that cannot be used; the message says why."""
+    """A parameter value, name or file that cannot be used; the message says why.
+
+    Args:
+        message: one line for the user: what was wrong, with which value, what is allowed.
+        name: the parameter the error is about, when there is one (``force_limit_n``); the node
+            plumbing uses it to name the parameter file and node the value came from.
+    """
+
+    def __init__(self, message: str, *, name: str | None = None) -> None:
+        super().__init__(message)
+        self.name = name
 
 
 @dataclass(frozen=True)
@@ -73,26 +84,28 @@ class ParamSpec:
         """
         if isinstance(self.default, str):
             if not isinstance(value, str):
-                raise ParamError(f'{self.name} = {value!r} must be a string, one of {self.range_text()}')
+                raise ParamError(f'{self.name} = {value!r} must be a string, one of {self.range_text()}',
+                                 name=self.name)
             if self.choices and value not in self.choices:
-                raise ParamError(f'{self.name} = {value!r} is unknown; allowed: {self.range_text()}')
+                raise ParamError(f'{self.name} = {value!r} is unknown; allowed: {self.range_text()}', name=self.name)
             return value
         if isinstance(self.default, bool):
             if not isinstance(value, (bool, np.bool_)):
-                raise ParamError(f'{self.name} = {value!r} must be true or false')
+                raise ParamError(f'{self.name} = {value!r} must be true or false', name=self.name)
             return bool(value)
         if isinstance(value, (list, tuple, np.ndarray)):
             if not self.per_run:
-                raise ParamError(f'{self.name} must be one number for the whole batch, got {value!r}')
+                raise ParamError(f'{self.name} must be one number for the whole batch, got {value!r}',
+                                 name=self.name)
             arr = np.asarray(value, dtype=float)
             for v in arr.ravel():
                 self._check_number(float(v))
             return arr
         if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise ParamError(f'{self.name} = {value!r} must be a number [{self.unit}]')
+            raise ParamError(f'{self.name} = {value!r} must be a number [{self.unit}]', name=self.name)
         if isinstance(self.default, int):
             if float(value) != int(value):
-                raise ParamError(f'{self.name} = {value!r} must be a whole number')
+                raise ParamError(f'{self.name} = {value!r} must be a whole number', name=self.name)
             self._check_number(float(value))
             return int(value)
         self._check_number(float(value))
@@ -100,13 +113,13 @@ class ParamSpec:
 
     def _check_number(self, v: float) -> None:
         if not math.isfinite(v):
-            raise ParamError(f'{self.name} = {v!r} must be finite')
+            raise ParamError(f'{self.name} = {v!r} must be finite', name=self.name)
         below = self.lo is not None and (v <= self.lo if self.lo_open else v < self.lo)
         above = self.hi is not None and (v >= self.hi if self.hi_open else v > self.hi)
         if below or above:
             raise ParamError(
-                f'{self.name} = {v:g} is outside {self.range_text()} [{self.unit}]: {self.description}'
-            )
+                f'{self.name} = {v:g} is outside {self.range_text()} [{self.unit}]: {self.description}',
+                name=self.name)
 
 
 @dataclass(frozen=True)
@@ -175,15 +188,55 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return out
 
 
-def load_ros_params(path: str | Path, node_name: str) -> dict[str, Any]:
-    """The parameters a ROS 2 parameter file gives the node ``node_name``.
+@dataclass(frozen=True)
+class Section:
+    """One node section of a ROS 2 parameter file.
 
-    Entries under ``/**`` apply to every node and come first; entries under the
-    node's own name (with or without a leading ``/``) override them. Nested keys
-    are flattened with dots.
+    Args:
+        name: the node key as written (``safety_supervisor``, ``/**``, ``lab/membrane_sim``).
+        pattern: the same as rcl matches it against a node's fully qualified name: with a
+            leading ``/``; ``/*`` is one name token, ``/**`` any number of them.
+        params: the section's ``ros__parameters``, nested keys flattened with dots.
+    """
+
+    name: str
+    pattern: str
+    params: dict[str, Any]
+
+    def matches(self, node_fqn: str) -> bool:
+        """Whether rcl gives this section to the node ``node_fqn`` (``/safety_supervisor``; a bare name is rooted)."""
+        return section_matches(self.pattern, node_fqn)
+
+
+def section_matches(pattern: str, node_fqn: str) -> bool:
+    """Whether a parameter-file node key applies to a node, the way rclpy matches them.
+
+    ``pattern`` and ``node_fqn`` get a leading ``/`` if they lack one; in ``pattern``, ``/*``
+    matches one name token and ``/**`` any number of them (``/**`` is every node).
+    """
+    pattern = pattern if pattern.startswith('/') else '/' + pattern
+    fqn = node_fqn if node_fqn.startswith('/') else '/' + node_fqn
+    regex = re.escape(pattern).replace(r'/\*\*', r'(/\w+)*').replace(r'/\*', r'(/\w+)')
+    return re.fullmatch(regex, fqn) is not None
+
+
+def _yaml_problem(exc: yaml.YAMLError) -> str:
+    """A YAML error as one line: the problem and where."""
+    if isinstance(exc, yaml.MarkedYAMLError) and exc.problem_mark is not None:
+        mark = exc.problem_mark
+        return f'{exc.problem or exc.context or "syntax error"} at line {mark.line + 1}, column {mark.column + 1}'
+    return ' '.join(str(exc).split())
+
+
+def read_param_file(path: str | Path) -> list[Section]:
+    """Every node section of a ROS 2 parameter file, in file order (later sections win, as in rcl).
+
+    Node keys may nest (``/**: {safety_supervisor: {ros__parameters: ...}}`` or ``ns: {node: ...}``),
+    as rcl allows; an empty file has no sections.
 
     Raises:
-        ParamError: the file is missing, is not YAML, or is not a parameter file.
+        ParamError: the file is missing or unreadable, is not YAML, or is not a parameter file
+            (one line naming the file, and the node key where there is one).
     """
     path = Path(path)
     try:
@@ -193,18 +246,49 @@ def load_ros_params(path: str | Path, node_name: str) -> dict[str, Any]:
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ParamError(f'{path}: not valid YAML ({exc})') from None
+        raise ParamError(f'{path}: not valid YAML ({_yaml_problem(exc)})') from None
+    if doc is None:
+        return []
     if not isinstance(doc, Mapping):
         raise ParamError(f'{path}: not a ROS 2 parameter file (expected "node: ros__parameters: ...")')
+    sections: list[Section] = []
+
+    def walk(tree: Mapping[Any, Any], parts: list[str]) -> None:
+        for key, value in tree.items():
+            key = str(key)
+            if key == 'ros__parameters' and parts:
+                if value is not None and not isinstance(value, Mapping):
+                    raise ParamError(f'{path}: {"/".join(parts)}: "ros__parameters" must be a mapping of names '
+                                     f'to values, got {value!r}')
+                name = '/'.join(parts)
+                pattern = '/' + '/'.join(p.strip('/') for p in parts)
+                sections.append(Section(name, pattern, flatten(value or {})))
+            elif isinstance(value, Mapping):
+                walk(value, [*parts, key])
+            else:
+                where = '/'.join([*parts, key])
+                raise ParamError(f'{path}: entry {where!r} has no "ros__parameters" mapping '
+                                 f'(expected "node: ros__parameters: name: value")')
+
+    walk(doc, [])
+    return sections
+
+
+def load_ros_params(path: str | Path, node_name: str) -> dict[str, Any]:
+    """The parameters a ROS 2 parameter file gives the node ``node_name``.
+
+    ``node_name`` is a bare name (``safety_supervisor``) or a fully qualified one
+    (``/lab/safety_supervisor``). Every section that rcl would give the node applies, in file
+    order: ``/**`` and other wildcards, the node's own name with or without a leading ``/``.
+    Nested keys are flattened with dots.
+
+    Raises:
+        ParamError: the file is missing, is not YAML, or is not a parameter file.
+    """
     params: dict[str, Any] = {}
-    bare = node_name.lstrip('/')
-    for key in ('/**', bare, '/' + bare):
-        entry = doc.get(key)
-        if entry is None:
-            continue
-        if not isinstance(entry, Mapping) or 'ros__parameters' not in entry:
-            raise ParamError(f'{path}: entry {key!r} has no "ros__parameters" mapping')
-        params.update(flatten(entry['ros__parameters'] or {}))
+    for section in read_param_file(path):
+        if section.matches(node_name):
+            params.update(section.params)
     return params
 
 

@@ -10,28 +10,45 @@ therefore loops on ``spin_until_future_complete(future, timeout_sec=0.2)``
 while ``rclpy.ok()``, and :func:`guarded` wraps every callback so that an
 exception is logged, counted as a node failure, and ends the spin loop
 instead of reaching the executor.
+
+Start checks: rclpy ignores a parameter-file key that no node declared (a typo
+such as ``force_limt_n``) and a file whose node key matches no node. Once the
+nodes of a process are built, :func:`run_nodes` refuses both
+(:func:`check_overrides`) and fixes ``use_sim_time`` (:func:`freeze`): one
+line ``error: <file>: <node>: <what>`` and exit status 1, as for a missing
+file, bad YAML or a value of the wrong type. ``node._parameter_overrides`` (the
+values rclpy got from ``--params-file`` and ``-p``) is a private attribute of
+rclpy 7.1.6; tests/test_param_files.py fails if a later rclpy drops it.
 """
 
 from __future__ import annotations
 
+import contextlib
+import difflib
 import functools
 import math
+import os
+import re
+import sys
+import tempfile
 import time
 import traceback
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 
 from .interfaces import DIAGNOSTICS_TOPIC, QosSpec, Topic
-from .params import ParamError, Schema
+from .params import ParamError, Schema, read_param_file
 
 EXECUTORS = ('events', 'single')
 
@@ -84,7 +101,14 @@ def declare_schema(node: Node, schema: Schema, prefix: str = '', *, read_only: b
 def read_schema(node: Node, schema: Schema, prefix: str = '') -> dict[str, Any]:
     """The node's current values of ``schema``'s parameters, checked (raises ParamError)."""
     values = {spec.name: node.get_parameter(prefix + spec.name).value for spec in schema.specs}
-    return schema.resolve(values)
+    try:
+        return schema.resolve(values)
+    except ParamError as exc:
+        if not prefix or exc.name is None:
+            raise
+        text = str(exc)
+        text = prefix + text if text.startswith(exc.name) else text
+        raise ParamError(text, name=prefix + exc.name) from None
 
 
 def check_parameters(params: Sequence[Any], schemas: dict[str, Schema]) -> SetParametersResult:
@@ -101,6 +125,345 @@ def check_parameters(params: Sequence[Any], schemas: dict[str, Schema]) -> SetPa
                 except ParamError as exc:
                     return SetParametersResult(successful=False, reason=str(exc))
     return SetParametersResult(successful=True)
+
+
+# -- parameter overrides from the command line, checked at start ---------------------------------------
+
+FIXED_AT_START = ('use_sim_time',)
+"""Parameters no node may change once it runs: its clock (and every timer on it, the watchdogs) is built on them."""
+
+_VALUE_FLAGS = frozenset({'-r', '--remap', '--log-level', '--log-config-file', '-e', '--enclave',
+                          '--log-file-name'})
+"""rcl's ROS arguments that take a value (skipped when looking for --params-file and -p)."""
+
+_TYPE_TEXT = {'BOOL': 'true or false', 'INTEGER': 'a whole number', 'DOUBLE': 'a number', 'STRING': 'a string',
+              'BYTE_ARRAY': 'a list of bytes', 'BOOL_ARRAY': 'a list of true/false',
+              'INTEGER_ARRAY': 'a list of whole numbers', 'DOUBLE_ARRAY': 'a list of numbers',
+              'STRING_ARRAY': 'a list of strings'}
+
+
+@dataclass(frozen=True)
+class Override:
+    """One parameter value given to the process: a key of a ``--params-file`` section or a ``-p`` rule.
+
+    Args:
+        origin: the parameter file as given on the command line, or ``-p name:=value``.
+        section: the node key as written in the file (``safety_supervisor``, ``/**``); for a ``-p``
+            rule its node name, or ``''`` (every node).
+        pattern: the node pattern rcl matches (``/safety_supervisor``, ``/**``).
+        name, value: the parameter and its value.
+    """
+
+    origin: str
+    section: str
+    pattern: str
+    name: str
+    value: Any
+
+    def applies_to(self, node_fqn: str) -> bool:
+        """Whether rcl gives this value to the node ``node_fqn``."""
+        from .params import section_matches
+
+        return section_matches(self.pattern, node_fqn)
+
+    def where(self, node: str) -> str:
+        """``origin: section`` for a message, naming ``node`` when the section is a wildcard."""
+        section = self.section or node
+        label = section if section.strip('/').split('/')[-1] == node else f'{section} ({node})'
+        return f'{self.origin}: {label}'
+
+
+def ros_arguments(args: Sequence[str] | None = None) -> list[tuple[str, str]]:
+    """The ``--params-file`` and ``-p``/``--param`` arguments among the ROS arguments of ``args``.
+
+    ``args`` is what ``rclpy.init`` gets (``sys.argv`` if None): ROS arguments follow ``--ros-args``
+    up to ``--`` or the end, as ``rclpy.utilities.remove_ros_args`` splits them.
+
+    Returns:
+        (flag, value) pairs in command-line order, flag ``--params-file`` or ``-p``.
+    """
+    argv = list(sys.argv if args is None else args)
+    out: list[tuple[str, str]] = []
+    inside = False
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a == '--ros-args':
+            inside = True
+        elif a == '--':
+            inside = False
+        elif inside and i + 1 < len(argv) and a in ('--params-file', '-p', '--param'):
+            out.append(('--params-file' if a == '--params-file' else '-p', argv[i + 1]))
+            i += 1
+        elif inside and a in _VALUE_FLAGS:
+            i += 1
+        i += 1
+    return out
+
+
+def command_line_overrides(args: Sequence[str] | None = None) -> list[Override]:
+    """Every parameter value the ROS arguments of ``args`` give, in the order rcl applies them (later wins).
+
+    Raises:
+        ParamError: a parameter file that cannot be read (one line naming it).
+    """
+    import yaml
+
+    out: list[Override] = []
+    for flag, value in ros_arguments(args):
+        if flag == '--params-file':
+            for sec in read_param_file(value):
+                out += [Override(value, sec.name, sec.pattern, k, v) for k, v in sec.params.items()]
+            continue
+        rule, _, text = value.partition(':=')
+        node, _, name = rule.rpartition(':')
+        try:
+            parsed = yaml.safe_load(text)
+        except yaml.YAMLError:
+            parsed = text
+        out.append(Override(f'-p {value}', node, '/' + node if node else '/**', name, parsed))
+    return out
+
+
+def _suggest(name: str, names: Sequence[str]) -> str:
+    """`` (did you mean 'x'?)`` for the closest of ``names``, or ''."""
+    last = name.rsplit('.', 1)[-1]
+    by_suffix = [n for n in names if n.endswith('.' + name) or n.rsplit('.', 1)[-1] == last]
+    close = by_suffix[:1] or difflib.get_close_matches(name, names, n=1)
+    if not close:
+        leaves = {n.rsplit('.', 1)[-1]: n for n in names}
+        close = [leaves[m] for m in difflib.get_close_matches(last, list(leaves), n=1)]
+    return f' (did you mean {close[0]!r}?)' if close else ''
+
+
+def _declared(node: Node) -> list[str]:
+    return list(node.list_parameters([], 0).names)
+
+
+def check_overrides(nodes: Node | Sequence[Node], args: Sequence[str] | None = None) -> None:
+    """Refuse parameter values that no node of the process would use (rclpy ignores them silently).
+
+    Run it once the nodes are built (whatever they declared by then counts). Two checks:
+
+    - every ``--params-file`` has a section (its own name, a wildcard such as ``/**``) for at
+      least one of ``nodes`` (else its node key is misspelt, or it is another node's file);
+    - every parameter override a node received (``--params-file``, ``-p``, ``parameter_overrides``)
+      names a parameter the node declared.
+
+    Args:
+        nodes: the nodes of this process.
+        args: what ``rclpy.init`` got (``sys.argv`` if None), to name the file a value came from.
+
+    Raises:
+        ParamError: one line naming the file (or ``-p`` rule), the node and the key, with the closest
+            known name if there is one, e.g. ``config/safety.yaml: safety_supervisor: unknown
+            parameter 'force_limt_n' (did you mean 'force_limit_n'?)``.
+    """
+    nodes = [nodes] if isinstance(nodes, Node) else list(nodes)
+    names = [n.get_name() for n in nodes]
+    fqns = [n.get_fully_qualified_name() for n in nodes]
+    for flag, path in ros_arguments(args):
+        if flag != '--params-file':
+            continue
+        sections = read_param_file(path)
+        if any(sec.matches(fqn) for sec in sections for fqn in fqns):
+            continue
+        if not sections:
+            raise ParamError(f'{path}: no parameters for {", ".join(names)}: the file has no node sections '
+                             f'(expected "{names[0]}: ros__parameters: name: value")')
+        keys = ', '.join(repr(sec.name) for sec in sections)
+        hint = next((_suggest(sec.name.strip('/').split('/')[-1], names) for sec in sections
+                     if _suggest(sec.name.strip('/').split('/')[-1], names)), '')
+        raise ParamError(f'{path}: no section for node {", ".join(names)}; the file has {keys}{hint}')
+    given = command_line_overrides(args)
+    for node, fqn in zip(nodes, fqns, strict=True):
+        declared = _declared(node)
+        for name in getattr(node, '_parameter_overrides', {}):
+            if node.has_parameter(name):
+                continue
+            origin = [o for o in given if o.name == name and o.applies_to(fqn)]
+            where = origin[-1].where(node.get_name()) if origin else f'parameter_overrides: {node.get_name()}'
+            raise ParamError(f'{where}: unknown parameter {name!r}{_suggest(name, declared)}')
+
+
+def freeze(node: Node, names: Iterable[str] = FIXED_AT_START) -> None:
+    """Refuse every runtime change of ``names`` on ``node``: their values at this call stand, with a reason.
+
+    ``use_sim_time`` is the reason this exists: flipped at runtime, rclpy switches the node clock,
+    and a timer on it (the supervisor's watchdogs) stops until a /clock arrives that may never come.
+    The callback is installed last, so rclpy runs it first: the TimeSource never sees a refused value.
+    """
+    fixed = {n: node.get_parameter(n).value for n in names if node.has_parameter(n)}
+
+    def refuse(params: list[Any]) -> SetParametersResult:
+        for p in params:
+            if p.name in fixed and (type(p.value) is not type(fixed[p.name]) or p.value != fixed[p.name]):
+                return SetParametersResult(
+                    successful=False,
+                    reason=f'{p.name} is fixed at start ({fixed[p.name]!r}): the node clock and its timers (the '
+                           f'watchdogs) are built on it; restart the node with -p {p.name}:=... to change it')
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(refuse)
+
+
+def start_checks(nodes: Node | Sequence[Node], args: Sequence[str] | None = None) -> None:
+    """What :func:`run_nodes` does to every node once built: :func:`check_overrides`, then :func:`freeze`.
+
+    A test or a process that builds its nodes itself calls this before spinning them.
+
+    Raises:
+        ParamError: see :func:`check_overrides`.
+    """
+    nodes = [nodes] if isinstance(nodes, Node) else list(nodes)
+    check_overrides(nodes, args)
+    for node in nodes:
+        freeze(node)
+
+
+def _node_in_traceback(exc: BaseException) -> Node | None:
+    """The node whose construction raised ``exc`` (the ``self`` of a frame in its traceback), if any."""
+    tb = exc.__traceback__
+    found = None
+    while tb is not None:
+        candidate = tb.tb_frame.f_locals.get('self')
+        if isinstance(candidate, Node):
+            found = candidate
+        tb = tb.tb_next
+    return found
+
+
+def describe_start_error(exc: BaseException, args: Sequence[str] | None = None) -> str:
+    """One line for an error raised while a node was built, naming the file, node and key it came from.
+
+    Handles the :class:`ParamError` of a schema check (its ``name``), rclpy's
+    ``InvalidParameterTypeException`` (a value of the wrong type for a statically typed parameter)
+    and ``InvalidParameterValueException``; anything else is its message on one line.
+    """
+    node = _node_in_traceback(exc)
+    node_name = fqn = None
+    if node is not None:
+        with contextlib.suppress(Exception):      # a node that failed half-way may have no rcl handle
+            node_name, fqn = node.get_name(), node.get_fully_qualified_name()
+    text = ' '.join(str(exc).split())
+    name = getattr(exc, 'name', None)
+    value: Any = None
+    wrong_type = ''
+    if isinstance(exc, InvalidParameterTypeException):
+        m = re.match(r"Trying to set parameter '([^']*)' to '(.*)' of type '(\w+)', expecting type '(?:Type\.)?(\w+)'",
+                     text)
+        if m:
+            name, value = m.group(1), m.group(2)
+            expected = _TYPE_TEXT.get(m.group(4), m.group(4).lower())
+            wrong_type = f'has the wrong type ({m.group(3).lower()}); it must be {expected}'
+    elif isinstance(exc, InvalidParameterValueException):
+        name = text.rsplit(': ', 1)[-1]
+        text = f'{name}: {text.rsplit(": ", 1)[0]}'
+    try:
+        given = command_line_overrides(args)
+    except ParamError:
+        given = []
+    if not name and node_name:
+        # A node's own check ("force_controller: sync = 'x' is unknown ..."): the key is the name before ' = '.
+        text = text.removeprefix(f'{node_name}: ')
+        m = re.match(r'([\w.]+) = ', text)
+        name = m.group(1) if m and any(o.name == m.group(1) for o in given) else None
+        if not name:
+            return f'{node_name}: {text}'
+    if not name:
+        return text
+    origin = [o for o in given if o.name == name and (fqn is None or o.applies_to(fqn))]
+    if origin:
+        value = origin[-1].value
+    if wrong_type:
+        text = f'{name} = {value!r} {wrong_type}'
+    if origin:
+        return f'{origin[-1].where(node_name or origin[-1].section or "?")}: {text}'
+    return f'{node_name}: {text}' if node_name else text
+
+
+def _init_error(exc: Exception) -> str:
+    """One line for an rcl error at ``rclpy.init`` (a parameter file rcl cannot parse, a bad -p rule)."""
+    text = ' '.join(str(exc).split()).removeprefix('failed to initialize rcl: ')
+    detail = re.sub(r', at /\S+:\d+', '', text.split('Error: ', 1)[-1])
+    m = re.search(r"params file: '--params-file (.+?)'", text)
+    if m:
+        return f'{m.group(1)}: not a ROS 2 parameter file ({detail})'
+    m = re.search(r"override rule: '(.+?)'", text)
+    if m:
+        return f'{m.group(1)}: cannot parse the parameter rule (expected -p name:=value; {detail})'
+    return f'cannot start: {re.sub(r", at /[^,]+", "", text)}'
+
+
+def init_checked(args: Sequence[str] | None = None) -> str:
+    """``rclpy.init(args)``, with its parameter files read first; '' or a one-line reason it failed.
+
+    A missing file, bad YAML or a file that is not a parameter file is found here, by reading each
+    ``--params-file`` (rcl's own messages name neither line nor key well); what only rcl refuses
+    (mixed-type lists ...) is its error on one line. rcl's own error log during init is muted: the
+    returned line says it all.
+    """
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from rclpy.logging import LoggingSeverity, get_logger_level, set_logger_level
+
+    argv = list(sys.argv if args is None else args)
+    for flag, path in ros_arguments(argv):
+        if flag == '--params-file':
+            try:
+                read_param_file(path)
+            except ParamError as exc:
+                return str(exc)
+    muted = not any('rcl' in a for flag, a in zip(argv, argv[1:], strict=False) if flag == '--log-level')
+    level = get_logger_level('rcl')
+    if muted:
+        set_logger_level('rcl', LoggingSeverity.FATAL)
+    try:
+        rclpy.init(args=argv)
+    except _rclpy.RCLError as exc:
+        return _init_error(exc)
+    finally:
+        if muted:
+            set_logger_level('rcl', level)
+    return ''
+
+
+class _Held:
+    discard = False
+
+
+@contextlib.contextmanager
+def _held_output() -> Iterator[_Held]:
+    """Hold what the process writes to stdout/stderr (rcl logs too) until the block ends.
+
+    At the end it is written out, unless the block set ``discard``: a node that fails its start
+    checks then prints one line, not its start-up log for a configuration that never runs. Any
+    other failure (a device that does not answer) keeps its log: that is where the cause is.
+    """
+    held = _Held()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    try:
+        saved = [os.dup(1), os.dup(2)]
+    except OSError:
+        yield held                      # no stdout/stderr to hold
+        return
+    files = [tempfile.TemporaryFile(), tempfile.TemporaryFile()]
+    os.dup2(files[0].fileno(), 1)
+    os.dup2(files[1].fileno(), 2)
+    try:
+        yield held
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        for fd, copy, f in zip((1, 2), saved, files, strict=True):
+            os.dup2(copy, fd)
+            os.close(copy)
+            if not held.discard:
+                f.seek(0)
+                data = f.read()
+                if data:
+                    os.write(fd, data)
+            f.close()
 
 
 # -- diagnostics -----------------------------------------------------------------------------------
@@ -289,24 +652,38 @@ def handle_sigterm() -> None:
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
               executor_kind: str | None = None) -> int:
-    """``main()`` body: init, build the nodes, spin, destroy, shut down; returns the exit status.
+    """``main()`` body: init, build the nodes, check them, spin, destroy, shut down; returns the exit status.
 
-    The executor is ``executor_kind``, else ``$EAR_FORCE_EXECUTOR``, else ``events``.
+    The executor is ``executor_kind``, else ``$EAR_FORCE_EXECUTOR``, else ``events``. Once built,
+    every node goes through :func:`start_checks` (no parameter value that no node declared, no
+    parameter file without a section for these nodes; ``use_sim_time`` fixed). A parameter error
+    at start (a bad file, an unknown key, a wrong type, a value out of range) is one line,
+    ``error: <file>: <node>: <what>``, and exit status 1: no traceback, and none of the start-up
+    log of a node that will not run.
     """
-    import os
-
     executor_kind = executor_kind or os.environ.get('EAR_FORCE_EXECUTOR', 'events')
-    rclpy.init(args=args)
+    argv = list(sys.argv if args is None else args)
+    why = init_checked(argv)
+    if why:
+        print(f'error: {why}', flush=True)
+        return 1
     handle_sigterm()
     nodes: list[Node] = []
     ok = False
     try:
-        nodes = [f() for f in factories]
+        with _held_output() as held:
+            try:
+                for factory in factories:
+                    nodes.append(factory())
+                start_checks(nodes, argv)
+            except (ParamError, InvalidParameterTypeException, InvalidParameterValueException):
+                held.discard = True      # a configuration that never runs: its start-up log would only mislead
+                raise
         ok = spin(nodes, executor_kind)
     except (KeyboardInterrupt, ExternalShutdownException):
         ok = not FAILURE.failed
-    except (ParamError, ValueError) as exc:
-        print(f'error: {exc}', flush=True)
+    except (ParamError, ValueError, InvalidParameterTypeException, InvalidParameterValueException) as exc:
+        print(f'error: {describe_start_error(exc, argv)}', flush=True)
         ok = False
     finally:
         for node in nodes:
