@@ -120,7 +120,11 @@ def main(argv: list[str] | None = None) -> int:
     failed: list[str] = []
     t0 = time.monotonic()
     if not args.fresh_graph:
-        failed += _run_live(args, mode, cells, stamp, logs, bags, name)
+        try:
+            failed += _run_live(args, mode, cells, stamp, logs, bags, name)
+        except ParamError as exc:                 # a --set for a node the graph does not run
+            print(f'experiment: {exc}', file=sys.stderr)
+            return 2
     else:
         failed += _run_fresh(args, mode, cells, stamp, logs, bags, name)
     print(f'{len(bags)} of {len(cells)} runs recorded in {time.monotonic() - t0:.0f} s under {args.bag_dir}/')
@@ -153,11 +157,12 @@ def _run_live(args: argparse.Namespace, mode: str, cells: list[Cell], stamp: str
             bar.update()
             bar.set_postfix_str(f'{cell.key} done, {time.monotonic() - t0:.0f} s')
 
-        from .launch import _parse_set
+        from .launch import _parse_set, check_set_node
 
         base: dict[str, dict[str, object]] = {}
         for item in args.set or []:
             node, key, value = _parse_set(item)
+            check_set_node(spec, node, f'--set {item}', True)      # the session records every cell
             base.setdefault(node, {})[key] = value
         codes = run_cells(spec, mode, cells,
                           lambda c: Path(args.bag_dir) / f'{stamp}_{c.law}_{c.case}_s{c.seed}_{mode}',

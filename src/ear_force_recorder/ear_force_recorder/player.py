@@ -60,7 +60,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from ear_force_common import interfaces as itf
 from ear_force_common.interfaces import QosSpec
-from ear_force_common.ros import guarded, handle_sigterm, qos, spin, to_stamp
+from ear_force_common.params import ParamError
+from ear_force_common.ros import guarded, handle_sigterm, qos, spin, start_checks, to_stamp
 
 from .node import message_class
 
@@ -350,10 +351,11 @@ def main(args: list[str] | None = None) -> int:
     status = 1
     try:
         node = PlayerNode(opts)
+        start_checks([node], argv[1:])           # a typo in a -p / params file: one line, exit 2
         status = 0 if spin([node], done=node.done) else 1
         if not node.finished:
             print(f'player: stopped after {node.published} messages (last stamp {node.last_ns} ns)', file=sys.stderr)
-    except PlayerError as exc:
+    except (PlayerError, ParamError) as exc:
         print(f'player: {exc}', file=sys.stderr)
         status = 2
     finally:
