@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -41,6 +43,8 @@ from std_srvs.srv import SetBool, Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError, load_ros_params
 from ear_force_common.ros import STOP, handle_sigterm, qos, stamp_ns
+from ear_force_safety import operator
+from ear_force_safety.token import TOKEN_ENV, token_path
 from force_analysis.traces import align, paper_case, stats_window
 
 from .graph import MODES, RECORDER, Graph, GraphSpec, lockstep_readers
@@ -90,27 +94,61 @@ class Monitor(Node):
         self.latest_ns = -1
         self.start_ns = 0
         self.lockstep = use_sim_time
+        self.skipped: dict[str, int] = {}
+        """Messages the launcher skipped, per stream: empty, short, non-finite, a force in another frame
+        (never recorded, never raised on)."""
+
+    def _skip(self, stream: str) -> None:
+        """Count a message the launcher cannot use (empty, short, non-finite, a force in another frame)."""
+        self.skipped[stream] = self.skipped.get(stream, 0) + 1
+
+    @staticmethod
+    def _first(msg: JointState) -> float | None:
+        """``position[0]`` if the message has one and it is finite, else None."""
+        if len(msg.position) < 1 or not math.isfinite(msg.position[0]):
+            return None
+        return float(msg.position[0])
 
     def on_force(self, msg: WrenchStamped) -> None:
         ns = stamp_ns(msg.header.stamp)
+        f_n = msg.wrench.force.z
+        if not math.isfinite(f_n) or msg.header.frame_id != itf.TOOL_FRAME:
+            self._skip('force')          # a foreign or broken sample: not part of the run's trace
+            return
         if self.first_wall is None:
             self.first_wall = time.monotonic()
-        self.force[ns] = msg.wrench.force.z
+        self.force[ns] = f_n
         self.latest_ns = max(self.latest_ns, ns)
 
     def on_desired(self, msg: JointState) -> None:
-        self.desired[stamp_ns(msg.header.stamp)] = msg.position[0]
+        value = self._first(msg)
+        if value is None:
+            self._skip('desired')
+            return
+        self.desired[stamp_ns(msg.header.stamp)] = value
 
     def on_joint(self, msg: JointState) -> None:
-        self.position[stamp_ns(msg.header.stamp)] = msg.position[0]
+        value = self._first(msg)
+        if value is None:
+            self._skip('joint')
+            return
+        self.position[stamp_ns(msg.header.stamp)] = value
 
     def on_state(self, msg: JointState) -> None:
-        if self.status == 'running':
-            self.period.append(msg.position[PERIOD_I])
-            self.lateness.append(msg.position[LATENESS_I])
+        if self.status != 'running':
+            return
+        if len(msg.position) <= max(PERIOD_I, LATENESS_I):
+            self._skip('state')
+            return
+        self.period.append(msg.position[PERIOD_I])          # NaN for a first step: timing() drops it
+        self.lateness.append(msg.position[LATENESS_I])
 
     def on_command(self, msg: JointState) -> None:
-        self.command[stamp_ns(msg.header.stamp)] = msg.position[0]
+        value = self._first(msg)
+        if value is None:
+            self._skip('command')
+            return
+        self.command[stamp_ns(msg.header.stamp)] = value
 
     def on_safety(self, msg: DiagnosticStatus) -> None:
         if msg.level == DiagnosticStatus.ERROR:
@@ -123,7 +161,10 @@ class Monitor(Node):
     def on_status(self, msg: String) -> None:
         self.status = msg.data.split(':', 1)[0]
         if ' @ ' in msg.data:
-            self.start_ns = int(msg.data.rsplit(' @ ', 1)[1])
+            try:
+                self.start_ns = int(msg.data.rsplit(' @ ', 1)[1])
+            except ValueError:
+                self._skip('status')     # not "status: profile @ <ns>": keep the start stamp known so far
         self.get_logger().info(f'trajectory_server: {msg.data}')
 
     def timing(self) -> dict[str, float]:
@@ -176,6 +217,17 @@ def _parse_set(item: str) -> tuple[str, str, Any]:
     return node, name, _parse_value(value)
 
 
+def check_set_node(spec: GraphSpec, node: str, what: str, record: bool) -> None:
+    """Refuse (ParamError naming ``what``) an override for a node the graph will not run.
+
+    The parameter names themselves are checked by each node at its start (run_nodes); the
+    launcher then reports that node's one-line error as the option it came from.
+    """
+    spec.check_node(node, what)
+    if node == RECORDER.node and not record:
+        raise ParamError(f'{what}: the recorder runs only with --record')
+
+
 def _parse_at(item: str) -> Scheduled:
     """'T:node.param=value' -> Scheduled."""
     at, sep, rest = item.partition(':')
@@ -206,19 +258,53 @@ def _set_remote(executor: Any, node: Node, target: str, name: str, value: Any, t
 _PARAM_CLIENTS: dict[int, dict[str, Any]] = {}
 
 
+def use_run_token(run_dir: Path) -> Path:
+    """The operator token file of this run: ``$EAR_FORCE_OPERATOR_TOKEN`` if set, else ``run_dir/operator_token``.
+
+    Sets the variable for this process and every node it starts; the nodes create the file (mode 0600).
+    """
+    os.environ.setdefault(TOKEN_ENV, str(Path(run_dir).resolve() / 'operator_token'))
+    return token_path()
+
+
+def operator_call(executor: Any, node: Node, action: Any, graph: Graph | None = None, attempts: int = 3) -> str:
+    """An operator action (``operator.enable``, ``operator.reset``) with retries (a dropped DDS answer).
+
+    Raises:
+        RuntimeError: refused (the reason), or a node exited.
+    """
+    why = ''
+    for _ in range(attempts):
+        ok, why = action(executor, node)
+        if ok:
+            return why
+        if graph is not None and graph.failed():
+            raise RuntimeError(f'node exited: {graph.failure_report()}')
+        if 'no answer' not in why:
+            break
+    raise RuntimeError(f'{getattr(action, "__name__", "operator action")} refused: {why}')
+
+
 def run(args: argparse.Namespace) -> int:
     """Run one experiment; returns the exit status."""
     root = Path(args.root).resolve()
     spec = GraphSpec.from_yaml(args.graph, root=root)
     overrides: dict[str, dict[str, Any]] = {}
+    origins: dict[tuple[str, str], str] = {}       # where each override came from, for a node's error
     for item in args.set or []:
         node, name, value = _parse_set(item)
+        check_set_node(spec, node, f'--set {item}', bool(args.record))
         overrides.setdefault(node, {})[name] = value
+        origins[(node, name)] = f'--set {item}'
     if args.law:
         overrides.setdefault('force_controller', {})['law'] = args.law
+        origins[('force_controller', 'law')] = f'--law {args.law}'
     if args.seed is not None:
         overrides.setdefault('membrane_sim', {})['seed'] = args.seed
+        origins[('membrane_sim', 'seed')] = f'--seed {args.seed}'
     schedule = [_parse_at(a) for a in args.at or []]
+    for item, sched in zip(args.at or [], schedule, strict=True):
+        check_set_node(spec, sched.node, f'--at {item}', bool(args.record))
     if args.mode == 'lockstep':
         # Every writer waits for all its readers (node, launcher, recorder, supervisor) before the first sample.
         for node, n in lockstep_readers(spec, bool(args.record)).items():
@@ -249,8 +335,11 @@ def run(args: argparse.Namespace) -> int:
                                  'run_metadata': json.dumps(meta, sort_keys=True, default=str),
                                  'use_sim_time': args.mode == 'lockstep'}
         standalone.append(RECORDER)
+    token_file = use_run_token(run_dir)
     graph = Graph(spec, args.mode, run_dir, compose=args.compose, executor=args.executor, overrides=overrides,
-                  standalone=standalone)
+                  standalone=standalone, origins=origins)
+    print(f'[launch] operator token: {token_file} (reset, enable: python -m ear_force_safety.operator --help)',
+          flush=True)
     print(f'[launch] {spec.profile} graph, {args.mode}, law {law}, '
           f'{"composed in one process" if args.compose else "one process per node"}, '
           f'{args.executor} executor; logs in {run_dir}', flush=True)
@@ -276,7 +365,7 @@ def run(args: argparse.Namespace) -> int:
         while rclpy.ok() and not STOP['requested'] and not monitor.flowing():
             executor.spin_until_future_complete(idle, timeout_sec=0.1)
             if graph.failed():
-                raise RuntimeError(f'node exited during start-up: {graph.failed()}')
+                raise RuntimeError(f'node exited during start-up: {graph.failure_report()}')
             if time.monotonic() > deadline:
                 raise RuntimeError(f'the graph did not come up within {args.startup_timeout_s:g} s')
         if STOP['requested']:
@@ -286,8 +375,7 @@ def run(args: argparse.Namespace) -> int:
             # The law from scratch and enabled right at the start: whatever it did to an idle plant while
             # the graph came up (a law with 0 N desired and no contact drifts) is gone. The hardware
             # profile starts the controller disabled, so nothing moves before this point.
-            _call(executor, monitor, monitor.enable_client, 'force_controller/enable', args.startup_timeout_s,
-                  ready, graph, took_effect=lambda: False, request=SetBool.Request(data=True))
+            operator_call(executor, monitor, operator.enable, graph)
             _call(executor, monitor, monitor.ctrl_reset_client, 'force_controller/reset', args.startup_timeout_s,
                   ready, graph, took_effect=lambda: False)     # after enable: fresh, not a handover from 0 V
             _call(executor, monitor, monitor.start_client, 'trajectory_server/start', args.startup_timeout_s,
@@ -302,7 +390,11 @@ def run(args: argparse.Namespace) -> int:
             for item in schedule:
                 if not item.done and first_ns is not None and (monitor.latest_ns - first_ns) * 1e-9 >= item.at_s:
                     item.done = True
-                    why = _set_remote(executor, monitor, item.node, item.name, item.value)
+                    if (item.node, item.name, item.value) == (itf.COMMANDER_NODE, 'enabled', True):
+                        ok, why = operator.enable(executor, monitor)      # enabling needs the operator token
+                        why = '' if ok else why
+                    else:
+                        why = _set_remote(executor, monitor, item.node, item.name, item.value)
                     print(f'[launch] t = {item.at_s:g} s: {item.node}.{item.name} = {item.value!r}'
                           f'{" rejected: " + why if why else ""}', flush=True)
             if monitor.safety:
@@ -313,7 +405,7 @@ def run(args: argparse.Namespace) -> int:
                 _drain_to(executor, monitor, first_ns, hi)
                 break
             if graph.failed():
-                raise RuntimeError(f'node exited during the run: {graph.failed()}')
+                raise RuntimeError(f'node exited during the run: {graph.failure_report()}')
             if time.monotonic() > deadline:
                 raise RuntimeError(f'the experiment did not finish within {args.timeout_s:g} s')
         else:
@@ -392,7 +484,7 @@ def _call(executor: Any, monitor: Monitor, client: Any, what: str, timeout_s: fl
             raise KeyboardInterrupt
         executor.spin_until_future_complete(idle, timeout_sec=0.05)
         if graph.failed():
-            raise RuntimeError(f'node exited during start-up: {graph.failed()}')
+            raise RuntimeError(f'node exited during start-up: {graph.failure_report()}')
         if time.monotonic() > deadline:
             raise RuntimeError(f'{what}: the graph was not matched within {timeout_s:g} s')
     future = client.call_async(request if request is not None else Trigger.Request())

@@ -11,7 +11,10 @@ For each cell the session, through the nodes' own parameters and services:
 3. starts a recorder for the cell's bag (its own process, run metadata from
    :func:`ear_force_bringup.launch.run_metadata`) and waits until it records;
 4. calls ``membrane_sim/reset`` (a fresh plant at rest; in lockstep this
-   pauses the simulation) and ``force_controller/reset`` (the law from scratch);
+   pauses the simulation), enables the controller with the operator token
+   (:mod:`ear_force_safety.operator`; after a trip in an earlier cell it first
+   resets the supervisor with it) and calls ``force_controller/reset`` (the
+   law from scratch);
 5. calls ``trajectory_server/start`` and, in lockstep, ``membrane_sim/start``;
 6. waits for ``finished`` and the command for the profile's last sample;
 7. lockstep: ``membrane_sim/reset`` pauses the simulation at once; stops the recorder.
@@ -34,14 +37,15 @@ from typing import Any
 
 import rclpy
 from rclpy.task import Future
-from std_srvs.srv import SetBool, Trigger
+from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import load_ros_params
 from ear_force_common.ros import STOP, handle_sigterm
+from ear_force_safety import operator
 
 from .graph import RECORDER, Graph, GraphSpec, lockstep_readers
-from .launch import Monitor, _call, _set_remote, run_metadata
+from .launch import Monitor, _call, _set_remote, operator_call, run_metadata, use_run_token
 
 WAIT_S = 60.0
 
@@ -52,6 +56,7 @@ class Session:
     def __init__(self, spec: GraphSpec, mode: str, run_dir: Path, compose: bool = False, executor: str = 'events',
                  base_overrides: dict[str, dict[str, Any]] | None = None) -> None:
         self.spec, self.mode, self.run_dir = spec, mode, run_dir
+        self.token_file = use_run_token(run_dir)       # reset and enable need it (ear_force_safety.operator)
         self.args = argparse.Namespace(mode=mode, compose=compose, executor=executor)
         over = {k: dict(v) for k, v in (base_overrides or {}).items()}
         over.setdefault('trajectory_server', {})['autostart'] = False
@@ -91,16 +96,15 @@ class Session:
         self.sim = any(e.node == 'membrane_sim' for e in self.spec.nodes)
         if self.mode == 'lockstep' and not self.sim:
             raise RuntimeError(f'graph {self.spec.profile}: lockstep needs membrane_sim')
-        for name in ((itf.SRV_SIM_RESET,) if self.sim else ()) + (itf.SRV_CTRL_RESET, itf.SRV_SAFETY_RESET):
+        for name in ((itf.SRV_SIM_RESET,) if self.sim else ()) + (itf.SRV_CTRL_RESET,):
             self.clients[name] = self.monitor.create_client(Trigger, name)
-        self.clients[itf.SRV_ENABLE] = self.monitor.create_client(SetBool, itf.SRV_ENABLE)
         self.graph.start()
         deadline = time.monotonic() + WAIT_S
         while not (self.monitor.matched() and all(c.service_is_ready() for c in self.clients.values())
                    and self.monitor.start_client.service_is_ready()):
             self._spin(0.05)
             if self.graph.failed():
-                raise RuntimeError(f'node exited during start-up: {self.graph.failed()}')
+                raise RuntimeError(f'node exited during start-up: {self.graph.failure_report()}')
             if time.monotonic() > deadline:
                 raise RuntimeError(f'the graph did not come up within {WAIT_S:g} s')
 
@@ -123,7 +127,7 @@ class Session:
 
     def _trigger(self, name: str) -> str:
         client = self.clients[name]
-        future = client.call_async(SetBool.Request(data=True) if name == itf.SRV_ENABLE else Trigger.Request())
+        future = client.call_async(Trigger.Request())
         deadline = time.monotonic() + 10.0
         while not future.done() and time.monotonic() < deadline:
             self.executor.spin_until_future_complete(future, timeout_sec=0.05)
@@ -149,8 +153,10 @@ class Session:
         mon = self.monitor
         assert mon is not None
         if mon.safety:                                 # an earlier cell tripped: start this one clean
-            self._trigger(itf.SRV_SAFETY_RESET)
-            self._trigger(itf.SRV_ENABLE)
+            operator_call(self.executor, mon, operator.reset, self.graph)      # the controller disabled itself
+            if not self.sim:                           # hardware: the driver's guard needs the second step
+                operator_call(self.executor, mon, lambda ex, node: operator.rearm(ex, node), self.graph)
+            operator_call(self.executor, mon, operator.enable, self.graph)
             mon.safety = ''
         ctrl_files = self.files_of('force_controller')
         schema = law_schema(law)
@@ -196,7 +202,7 @@ class Session:
         # running on an idle plant while the recorder starts drifts (AITSMFC backed off 0.46 mm in 2 s).
         if self.sim:                                   # hardware: the stage stays where it is
             self._trigger(itf.SRV_SIM_RESET)
-        self._trigger(itf.SRV_ENABLE)                  # the hardware profile starts the controller disabled
+        operator_call(self.executor, mon, operator.enable, self.graph)   # hardware starts disabled; needs the token
         self._trigger(itf.SRV_CTRL_RESET)              # after enable: a fresh law, not a handover from 0 V
         _call(self.executor, mon, mon.start_client, 'trajectory_server/start', WAIT_S, lambda: True, self.graph,
               took_effect=lambda: mon.status == 'running')
@@ -212,7 +218,7 @@ class Session:
                 self._stop_cell()
                 raise RuntimeError(f'safety trip: {mon.safety}')
             if self.graph.failed():
-                raise RuntimeError(f'node exited during the run: {self.graph.failed()}')
+                raise RuntimeError(f'node exited during the run: {self.graph.failure_report()}')
             if time.monotonic() - t0 > timeout_s:
                 raise RuntimeError(f'the cell did not finish within {timeout_s:g} s')
         from trajectory_server.profiles import make_profile

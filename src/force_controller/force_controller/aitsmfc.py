@@ -31,35 +31,48 @@ from typing import Any
 
 from ear_force_common.params import ParamSpec, Schema
 
-from .core import NOMINAL_B, NOMINAL_K, NOMINAL_M, ForceLaw, SlidingManifold, common_specs, itsm_specs
+from .core import BOUND_FACTOR, NOMINAL_B, NOMINAL_K, NOMINAL_M, ForceLaw, SlidingManifold, common_specs, itsm_specs
 from .differentiator import RobustExactDifferentiator
 
+_AT_MOST = f'at most {BOUND_FACTOR:g}x the Table I value'
+_AT_MOST_ID = f'at most {BOUND_FACTOR:g}x the identified value'
+LAMBDA_HAT_MAX = 50.0
 
-def _bound(name: str, default: float, unit: str, what: str) -> ParamSpec:
-    return ParamSpec(name, default, unit, f'projection bound: {what} (Remark 2)', lo=0.0)
+
+def _bound(name: str, default: float, unit: str, what: str, nominal: float) -> ParamSpec:
+    return ParamSpec(name, default, unit, f'projection bound: {what} (Remark 2); at most {BOUND_FACTOR:g}x '
+                     f'{nominal:g}', lo=0.0, hi=BOUND_FACTOR * nominal)
 
 
 SCHEMA = Schema('aitsmfc', (
     *common_specs(),
     *itsm_specs(sigma1=0.1, sigma2=500.0, rho=0.1),
-    ParamSpec('phi', 0.02, 'N', 'boundary-layer thickness phi of sat(s/phi), eq. (46)', lo=0.0, lo_open=True),
-    ParamSpec('lambda0', 500.0, 'mm/s^3', 'RED bound lambda_0 on |x\'\'\'|, eq. (45)', lo=0.0, lo_open=True,
+    ParamSpec('phi', 0.02, 'N', f'boundary-layer thickness phi of sat(s/phi), eq. (46); {_AT_MOST}', lo=0.0,
+              lo_open=True, hi=BOUND_FACTOR * 0.02),
+    ParamSpec('lambda0', 500.0, 'mm/s^3', f'RED bound lambda_0 on |x\'\'\'|, eq. (45); {_AT_MOST}', lo=0.0,
+              lo_open=True, hi=BOUND_FACTOR * 500.0, live=False),
+    ParamSpec('P_m', 100.0, '-', f'adaptation gain P_m of m_hat, eq. (34); {_AT_MOST}', lo=0.0,
+              hi=BOUND_FACTOR * 100.0),
+    ParamSpec('P_b', 100.0, '-', f'adaptation gain P_b of b_hat, eq. (34); {_AT_MOST}', lo=0.0,
+              hi=BOUND_FACTOR * 100.0),
+    ParamSpec('P_k', 100.0, '-', f'adaptation gain P_k of k_hat, eq. (34); {_AT_MOST}', lo=0.0,
+              hi=BOUND_FACTOR * 100.0),
+    ParamSpec('m_hat0', NOMINAL_M, '-', f'initial m_hat (identified m_n, eq. (48)); {_AT_MOST_ID}', lo=0.0,
+              hi=BOUND_FACTOR * NOMINAL_M, live=False),
+    ParamSpec('b_hat0', NOMINAL_B, '1/s', f'initial b_hat (identified b_n, eq. (48)); {_AT_MOST_ID}', lo=0.0,
+              hi=BOUND_FACTOR * NOMINAL_B, live=False),
+    ParamSpec('k_hat0', NOMINAL_K, '1/s^2', f'initial k_hat (identified k_n, eq. (48)); {_AT_MOST_ID}', lo=0.0,
+              hi=BOUND_FACTOR * NOMINAL_K, live=False),
+    ParamSpec('lambda_hat0', 0.0, 'N', 'initial switching gain lambda_hat (not given in the paper); at most '
+              f'{BOUND_FACTOR:g}x the default lambda_hat_max', lo=0.0, hi=BOUND_FACTOR * LAMBDA_HAT_MAX,
               live=False),
-    ParamSpec('P_m', 100.0, '-', 'adaptation gain P_m of m_hat, eq. (34)', lo=0.0),
-    ParamSpec('P_b', 100.0, '-', 'adaptation gain P_b of b_hat, eq. (34)', lo=0.0),
-    ParamSpec('P_k', 100.0, '-', 'adaptation gain P_k of k_hat, eq. (34)', lo=0.0),
-    ParamSpec('m_hat0', NOMINAL_M, '-', 'initial m_hat (identified m_n, eq. (48))', lo=0.0, live=False),
-    ParamSpec('b_hat0', NOMINAL_B, '1/s', 'initial b_hat (identified b_n, eq. (48))', lo=0.0, live=False),
-    ParamSpec('k_hat0', NOMINAL_K, '1/s^2', 'initial k_hat (identified k_n, eq. (48))', lo=0.0, live=False),
-    ParamSpec('lambda_hat0', 0.0, 'N', 'initial switching gain lambda_hat (not given in the paper)', lo=0.0,
-              live=False),
-    _bound('m_hat_min', 0.5 * NOMINAL_M, '-', 'lowest m_hat (half the identified m_n)'),
-    _bound('m_hat_max', NOMINAL_M, '-', 'highest m_hat (the identified m_n)'),
-    _bound('b_hat_min', 0.5 * NOMINAL_B, '1/s', 'lowest b_hat (half the identified b_n)'),
-    _bound('b_hat_max', NOMINAL_B, '1/s', 'highest b_hat (the identified b_n)'),
-    _bound('k_hat_min', 0.0, '1/s^2', 'lowest k_hat'),
-    _bound('k_hat_max', 2.0 * NOMINAL_K, '1/s^2', 'highest k_hat (twice the identified k_n)'),
-    _bound('lambda_hat_max', 50.0, 'N', 'highest switching gain lambda_hat'),
+    _bound('m_hat_min', 0.5 * NOMINAL_M, '-', 'lowest m_hat (half the identified m_n)', NOMINAL_M),
+    _bound('m_hat_max', NOMINAL_M, '-', 'highest m_hat (the identified m_n)', NOMINAL_M),
+    _bound('b_hat_min', 0.5 * NOMINAL_B, '1/s', 'lowest b_hat (half the identified b_n)', NOMINAL_B),
+    _bound('b_hat_max', NOMINAL_B, '1/s', 'highest b_hat (the identified b_n)', NOMINAL_B),
+    _bound('k_hat_min', 0.0, '1/s^2', 'lowest k_hat', NOMINAL_K),
+    _bound('k_hat_max', 2.0 * NOMINAL_K, '1/s^2', 'highest k_hat (twice the identified k_n)', NOMINAL_K),
+    _bound('lambda_hat_max', LAMBDA_HAT_MAX, 'N', 'highest switching gain lambda_hat', LAMBDA_HAT_MAX),
 ))
 
 

@@ -50,6 +50,14 @@ NOMINAL_B = 248.4
 NOMINAL_K = 202.0
 NOMINAL_T = 4940.0
 
+BOUND_FACTOR = 1000.0
+"""Every gain has a finite upper bound, generous but finite: this many times its Table I (or
+identified, eq. (48)) value, unless its schema gives a physical bound instead (PI's K_p, K_i). A typo
+such as ``kp: 1e12`` is refused instead of driving the stage to the rail; retuning within three orders
+of magnitude stays possible."""
+_AT_MOST_TABLE = f'at most {BOUND_FACTOR:g}x the Table I value'
+_AT_MOST_ID = f'at most {BOUND_FACTOR:g}x the identified value'
+
 
 def common_specs() -> tuple[ParamSpec, ...]:
     """Parameters every law has: timing, output limit and the nominal model (48)."""
@@ -58,29 +66,31 @@ def common_specs() -> tuple[ParamSpec, ...]:
                   lo=0.0, lo_open=True, hi=0.1, live=False, per_run=False),
         ParamSpec('voltage_limit_v', 10.0, 'V', 'command clamp; the C-867 analog input takes +-10 V',
                   lo=0.0, lo_open=True, hi=10.0),
-        ParamSpec('T', NOMINAL_T, 'mm/s^2/V', 'electromechanical gain T of the nominal model, eq. (48)',
-                  lo=0.0, lo_open=True, live=False),
+        ParamSpec('T', NOMINAL_T, 'mm/s^2/V', 'electromechanical gain T of the nominal model, eq. (48); '
+                  f'at most {BOUND_FACTOR:g}x the identified value', lo=0.0, lo_open=True,
+                  hi=BOUND_FACTOR * NOMINAL_T, live=False),
     )
 
 
 def model_specs() -> tuple[ParamSpec, ...]:
     """The nominal model's m_n, b_n, k_n of eq. (48) (mass normalised to 1)."""
     return (
-        ParamSpec('m_n', NOMINAL_M, '-', 'nominal mass m_n, eq. (48) (normalised)', lo=0.0, lo_open=True,
-                  live=False, per_run=False),
-        ParamSpec('b_n', NOMINAL_B, '1/s', 'nominal damping b_n, eq. (48)', lo=0.0, live=False,
-                  per_run=False),
-        ParamSpec('k_n', NOMINAL_K, '1/s^2', 'nominal stiffness k_n, eq. (48)', lo=0.0, live=False,
-                  per_run=False),
+        ParamSpec('m_n', NOMINAL_M, '-', f'nominal mass m_n, eq. (48) (normalised); {_AT_MOST_ID}', lo=0.0,
+                  lo_open=True, hi=BOUND_FACTOR * NOMINAL_M, live=False, per_run=False),
+        ParamSpec('b_n', NOMINAL_B, '1/s', f'nominal damping b_n, eq. (48); {_AT_MOST_ID}', lo=0.0,
+                  hi=BOUND_FACTOR * NOMINAL_B, live=False, per_run=False),
+        ParamSpec('k_n', NOMINAL_K, '1/s^2', f'nominal stiffness k_n, eq. (48); {_AT_MOST_ID}', lo=0.0,
+                  hi=BOUND_FACTOR * NOMINAL_K, live=False, per_run=False),
     )
 
 
 def itsm_specs(sigma1: float, sigma2: float, rho: float) -> tuple[ParamSpec, ...]:
     """The integral terminal sliding manifold (11) parameters, with a law's Table I defaults."""
     return (
-        ParamSpec('sigma1', sigma1, '1/s', 'sigma_1 of the sliding manifold (11), > 0', lo=0.0, lo_open=True),
-        ParamSpec('sigma2', sigma2, 'N^(1-rho)', 'sigma_2 of the sliding manifold (11), > 0',
-                  lo=0.0, lo_open=True),
+        ParamSpec('sigma1', sigma1, '1/s', f'sigma_1 of the sliding manifold (11), > 0; {_AT_MOST_TABLE}',
+                  lo=0.0, lo_open=True, hi=BOUND_FACTOR * sigma1),
+        ParamSpec('sigma2', sigma2, 'N^(1-rho)', f'sigma_2 of the sliding manifold (11), > 0; {_AT_MOST_TABLE}',
+                  lo=0.0, lo_open=True, hi=BOUND_FACTOR * sigma2),
         ParamSpec('rho', rho, '-', 'exponent rho of sig(e_f)^rho in (11), 0 < rho < 1',
                   lo=0.0, hi=1.0, lo_open=True, hi_open=True),
     )

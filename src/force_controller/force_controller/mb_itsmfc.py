@@ -15,17 +15,21 @@ from typing import Any
 
 from ear_force_common.params import ParamSpec, Schema
 
-from .core import ForceLaw, SlidingManifold, common_specs, itsm_specs, model_specs
+from .core import BOUND_FACTOR, ForceLaw, SlidingManifold, common_specs, itsm_specs, model_specs
 from .differentiator import RobustExactDifferentiator
+
+_AT_MOST = f'at most {BOUND_FACTOR:g}x the Table I value'
 
 SCHEMA = Schema('mb_itsmfc', (
     *common_specs(),
     *model_specs(),
     *itsm_specs(sigma1=0.1, sigma2=500.0, rho=0.1),
-    ParamSpec('lambda', 10.0, 'N', 'switching gain lambda of (49), > 0', lo=0.0),
-    ParamSpec('phi', 0.02, 'N', 'boundary-layer thickness phi of sat(s/phi), eq. (46)', lo=0.0, lo_open=True),
-    ParamSpec('lambda0', 500.0, 'mm/s^3', 'RED bound lambda_0 on |x\'\'\'|, eq. (45)', lo=0.0, lo_open=True,
-              live=False),
+    ParamSpec('lambda', 10.0, 'N', f'switching gain lambda of (49), > 0; {_AT_MOST}', lo=0.0,
+              hi=BOUND_FACTOR * 10.0),
+    ParamSpec('phi', 0.02, 'N', f'boundary-layer thickness phi of sat(s/phi), eq. (46); {_AT_MOST}', lo=0.0,
+              lo_open=True, hi=BOUND_FACTOR * 0.02),
+    ParamSpec('lambda0', 500.0, 'mm/s^3', f'RED bound lambda_0 on |x\'\'\'|, eq. (45); {_AT_MOST}', lo=0.0,
+              lo_open=True, hi=BOUND_FACTOR * 500.0, live=False),
 ))
 
 

@@ -25,13 +25,17 @@ from typing import Any
 
 from ear_force_common.params import ParamSpec, Schema
 
-from .core import ForceLaw, SlidingManifold, common_specs, itsm_specs
+from .core import BOUND_FACTOR, ForceLaw, SlidingManifold, common_specs, itsm_specs
+
+_AT_MOST = f'at most {BOUND_FACTOR:g}x the Table I value'
 
 SCHEMA = Schema('mf_itsmfc', (
     *common_specs(),
     *itsm_specs(sigma1=0.1, sigma2=50.0, rho=0.2),
-    ParamSpec('k1', 0.1, 'N', 'gain k_1 of the linear reaching term k_1 s, eq. (50)', lo=0.0),
-    ParamSpec('k2', 0.1, 'N', 'gain k_2 of the power reaching term k_2 sig(s)^gamma, eq. (50)', lo=0.0),
+    ParamSpec('k1', 0.1, 'N', f'gain k_1 of the linear reaching term k_1 s, eq. (50); {_AT_MOST}', lo=0.0,
+              hi=BOUND_FACTOR * 0.1),
+    ParamSpec('k2', 0.1, 'N', f'gain k_2 of the power reaching term k_2 sig(s)^gamma, eq. (50); {_AT_MOST}',
+              lo=0.0, hi=BOUND_FACTOR * 0.1),
     ParamSpec('gamma', 0.5, '-', 'exponent of sig(s)^gamma in (50); not given in the paper',
               lo=0.0, hi=1.0, lo_open=True, hi_open=True),
 ))

@@ -12,8 +12,32 @@ descriptors. Invalid values are rejected with the schema's reason; parameters
 that may not change while running are read-only. Switching law or changing
 gains is bumpless (see :class:`force_controller.core.ForceLaw`).
 
-Service ``force_controller/enable`` (std_srvs/SetBool): disabled means 0 V and
-a law that is reset when enabled again.
+Inputs are checked before any law sees them (:mod:`force_controller.inputs`,
+parameters ``inputs.*``, read only):
+
+* ``inputs.sensor_range_n`` (15 N): a force sample beyond +-this is a fault;
+* ``inputs.future_tolerance_s`` (0.01 s): a sample stamped further ahead of the
+  node clock is a fault; ``inputs.max_age_s`` (0.05 s): an older one is
+  dropped (a backlog after a stall is never stepped);
+* ``inputs.fault_limit`` (5): that many faulty force or encoder samples in a
+  row disable the controller (0 V, ERROR in /diagnostics, the reason logged);
+* ``inputs.force_limit_n`` (the supervisor's 0.30 N) and
+  ``inputs.desired_margin_n`` (0.05 N): the desired force is clamped to
+  [0, 0.25 N]; ``inputs.desired_rate_max_n_per_s`` (2 N/s) limits its rise.
+
+A faulty force or encoder sample is never stepped: the node holds its last
+command and answers the sample's stamp with it (lockstep time goes on). A law
+output that is not finite gives 0 V and a reset law. The counters, by stream
+and reason, are in /diagnostics (``inputs.force.nonfinite`` ...).
+
+Service ``force_controller/enable`` (std_srvs/SetBool): false (anyone) means
+0 V and a law that is reset when enabled again; true is refused. Enabling
+needs the operator token (:mod:`ear_force_safety.operator`): ``enable_token``
+set to it together with ``enabled: true`` in one atomic parameter set
+(``python -m ear_force_safety.operator enable``), refused while
+``safety/tripped`` is true. ``enabled`` from a parameter file at start needs no
+token (whoever starts the node is the operator). The latched ``force_controller/enabled``
+(std_msgs/Bool) says which, at start and on every change.
 """
 
 from __future__ import annotations
@@ -44,8 +68,10 @@ from ear_force_common.ros import (
     run_nodes,
     stamp_ns,
 )
+from ear_force_safety.operator import CONSOLE, TokenParameter
 
 from .core import ForceLaw, Measurement
+from .inputs import ANSWERED, INPUTS_SCHEMA, SampleGate
 from .laws import LAW_NAMES, LAWS, make_law
 
 SYNC_MODES = ('latest', 'stamp')
@@ -65,7 +91,10 @@ class ForceControllerNode(Node):
             'desired force; stamp: wait until all three share the stamp (lockstep)'))
         for name, cls in LAWS.items():
             declare_schema(self, cls.schema, prefix=name + '.')
+        declare_schema(self, INPUTS_SCHEMA, prefix='inputs.')
         self.schemas = {name + '.': cls.schema for name, cls in LAWS.items()}
+        self.schemas['inputs.'] = INPUTS_SCHEMA
+        self.gate = SampleGate(read_schema(self, INPUTS_SCHEMA, 'inputs.'))
         self.min_subscribers = int(self.declare_parameter('min_subscribers', 1, ParameterDescriptor(
             read_only=True, description='stamp sync: take the first step only once this many readers are matched '
             'to stage/command (lockstep re-sends the first sample until then)')).value)
@@ -77,10 +106,15 @@ class ForceControllerNode(Node):
             raise ParamError(f'force_controller: law = {law_name!r} is unknown; allowed: {", ".join(LAW_NAMES)}')
         self.enabled = bool(self.get_parameter('enabled').value)
         self.law: ForceLaw = make_law(law_name, read_schema(self, LAWS[law_name].schema, law_name + '.'))
+        self.token = TokenParameter(self, {'enable_token': 'enable the controller, with enabled: true in the same '
+                                                           'atomic set (refused while a safety trip is latched)'})
+        self.safety_tripped: bool | None = None
+        """The latest safety/tripped (None: not heard yet)."""
         self.add_on_set_parameters_callback(self.validate_parameters)
         self.add_post_set_parameters_callback(guarded(self, self.apply_parameters))
 
-        self.joint: tuple[int, float] | None = None
+        self.joint: tuple[int, float | None] | None = None
+        """(stamp, position), position None when that stamp's encoder sample was faulty."""
         self.desired: tuple[int, float, float] | None = None
         self.force: tuple[int, float] | None = None
         self.desired_by_stamp: dict[int, tuple[int, float, float]] = {}
@@ -90,12 +124,19 @@ class ForceControllerNode(Node):
         self.meas = Measurement(0.0, 0.0, 0.0, 0.0, 0.0)
         self.rate = RateMeter(itf.SAMPLE_TIME_NS * 1e-9)
         self.max_compute_s = 0.0
+        self.last_u = 0.0
+        """The last command published: what a faulty sample is answered with."""
+        self.held = 0
+        self.input_fault: str | None = None
+        """Why the controller disabled itself on its inputs (None: it did not)."""
+        self.faults_reported = 0
 
         self.cmd_msg = JointState(name=[itf.COMMAND_CHANNEL], position=[0.0])
         self.state_msg = JointState(name=list(itf.STATE_CHANNELS), position=[0.0] * len(itf.STATE_CHANNELS))
         self.pub_cmd = self.create_publisher(JointState, itf.COMMAND.name, qos(itf.COMMAND))
         self.pub_state = self.create_publisher(JointState, itf.CONTROLLER_STATE.name, qos(itf.CONTROLLER_STATE))
         self.pub_law = self.create_publisher(String, itf.CONTROLLER_LAW.name, qos(itf.CONTROLLER_LAW))
+        self.pub_enabled = self.create_publisher(Bool, itf.CONTROLLER_ENABLED.name, qos(itf.CONTROLLER_ENABLED))
         self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.on_force), qos(itf.WRENCH))
         self.create_subscription(JointState, itf.JOINT_STATES.name, guarded(self, self.on_joint),
                                  qos(itf.JOINT_STATES))
@@ -107,6 +148,7 @@ class ForceControllerNode(Node):
         self.diag = Diagnostics(self)
         self.create_timer(1.0, guarded(self, self.report))
         self.pub_law.publish(String(data=self.law.name))
+        self.pub_enabled.publish(Bool(data=self.enabled))
         self.get_logger().info(f'law {self.law.name}, sync {self.sync}, {"enabled" if self.enabled else "disabled"}')
 
     # -- parameters ---------------------------------------------------------------------------------
@@ -118,6 +160,16 @@ class ForceControllerNode(Node):
                                            reason=f'law = {p.value!r} is unknown; allowed: {", ".join(LAW_NAMES)}')
             if p.name == 'enabled' and not isinstance(p.value, bool):
                 return SetParametersResult(successful=False, reason='enabled must be true or false')
+        token = TokenParameter.verdict(params, 'enable_token')
+        if token is False:
+            return TokenParameter.refused('enable_token', 'enable')
+        if any(p.name == 'enabled' and p.value is True for p in params) and not self.enabled:
+            if token is None:
+                return SetParametersResult(successful=False, reason=f'enabling needs the operator token: '
+                                           f'`{CONSOLE} enable` as the lab user')
+            if self.safety_tripped:
+                return SetParametersResult(successful=False, reason='enable refused: a safety trip is latched '
+                                           f'(safety/tripped true); reset it first: `{CONSOLE} reset`')
         return check_parameters(params, self.schemas)
 
     def apply_parameters(self, params: list[Parameter]) -> None:
@@ -146,10 +198,18 @@ class ForceControllerNode(Node):
     def _set_enabled(self, on: bool) -> None:
         if on and not self.enabled:
             self.law.reset(u_start=0.0)
+            self.gate.clear_runs()
+            self.input_fault = None
+        changed = on != self.enabled
         self.enabled = on
+        if not on:
+            self.last_u = 0.0
+        if changed:
+            self.pub_enabled.publish(Bool(data=on))
 
     def on_tripped(self, msg: Bool) -> None:
         """A safety trip disables the controller (0 V); it stays disabled until enabled again."""
+        self.safety_tripped = bool(msg.data)
         if msg.data and self.enabled:
             self.set_parameters([Parameter('enabled', value=False)])
             self.get_logger().error('safety/tripped: disabled (0 V); enable again after safety/reset')
@@ -159,47 +219,114 @@ class ForceControllerNode(Node):
         name = self.law.name
         self.law = make_law(name, read_schema(self, LAWS[name].schema, name + '.'))
         self.desired_by_stamp = {k: v for k, v in self.desired_by_stamp.items() if k > self.last_step_ns}
-        response.success, response.message = True, f'{name}: reset'
         self.get_logger().info(f'{name}: reset after the sample stamped {self.last_step_ns} ns')
+        # Nothing of the old run can block the new one: no stamp to be newer than (a clock that went
+        # back, or a sample stamped ahead), no desired force to ramp from, no run of faults.
+        self.last_step_ns = -1
+        self.force = self.joint = self.desired = None
+        self.last_u = 0.0
+        self.gate.reset()
+        response.success, response.message = True, f'{name}: reset'
         return response
 
     def on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
-        self.set_parameters([Parameter('enabled', value=bool(request.data))])
+        """false: disable (anyone may); true: refused unless already enabled (enabling needs the token)."""
+        if request.data and not self.enabled:
+            response.success = False
+            response.message = (f'{itf.SRV_ENABLE}(true) needs the operator token: `{CONSOLE} enable` as the lab '
+                                'user (enable_token with enabled: true)')
+            self.get_logger().warning(f'{response.message} (a tokenless enable was refused)')
+            return response
+        if not request.data:
+            self.set_parameters([Parameter('enabled', value=False)])
         response.success = True
         response.message = f'{"enabled" if self.enabled else "disabled (0 V)"}: {self.law.name}'
         return response
 
     # -- samples ------------------------------------------------------------------------------------
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
     def on_joint(self, msg: JointState) -> None:
-        self.joint = (stamp_ns(msg.header.stamp), msg.position[0])
+        ns = stamp_ns(msg.header.stamp)
+        reason = self.gate.encoder(msg.name, msg.position, ns, self._now_ns())
+        if reason is None:
+            self.joint = (ns, msg.position[0])
+        elif reason in ANSWERED:
+            self.joint = (ns, None)          # this stamp's force sample is answered with the held command
+            self._refused('encoder')
+        else:
+            self._refused('encoder')
+            return
         if self.sync == 'stamp':
             self._try_step()
 
     def on_desired(self, msg: JointState) -> None:
-        d = (stamp_ns(msg.header.stamp), msg.position[0], msg.velocity[0])
+        ns = stamp_ns(msg.header.stamp)
+        reason, fd, fd_dot = self.gate.desired(msg.name, msg.position, msg.velocity, ns, self._now_ns())
+        if reason is not None:
+            self.get_logger().warning(f'desired force refused ({self.gate.last["desired"]})',
+                                      throttle_duration_sec=1.0)
+            return
+        d = (ns, fd, fd_dot)
         if self.sync == 'stamp':
-            self.desired_by_stamp[d[0]] = d
+            self.desired_by_stamp[ns] = d
             self._try_step()
         else:
             self.desired = d
 
     def on_force(self, msg: WrenchStamped) -> None:
-        self.force = (stamp_ns(msg.header.stamp), msg.wrench.force.z)
-        self._try_step()
+        ns = stamp_ns(msg.header.stamp)
+        f_n = msg.wrench.force.z
+        reason = self.gate.force(msg.header.frame_id, ns, f_n, self._now_ns(), self.last_step_ns)
+        if reason is None:
+            self.force = (ns, f_n)
+            self._try_step()
+            return
+        if reason in ANSWERED and ns > self.last_step_ns:
+            self._hold(ns)
+        self._refused('force')
+
+    def _refused(self, stream: str) -> None:
+        """A sample was refused: say so (throttled); disable after ``inputs.fault_limit`` faults in a row."""
+        self.get_logger().warning(f'{stream} sample refused ({self.gate.last[stream]})', throttle_duration_sec=1.0)
+        why = self.gate.exhausted
+        if why is None or self.input_fault is not None:
+            return
+        self.input_fault = why
+        if self.enabled:
+            self.set_parameters([Parameter('enabled', value=False)])
+        self.get_logger().error(f'inputs: {why}: disabled (0 V); enable again once the input is sound')
+        self.report()
 
     def _try_step(self) -> None:
         force, joint, desired = self.force, self.joint, self.desired
         if force is None or joint is None or force[0] <= self.last_step_ns:
             return
         if self.sync == 'stamp':
-            desired = self.desired_by_stamp.get(force[0])
-            if desired is None or force[0] != joint[0]:
+            if force[0] != joint[0]:
                 return
-            if self.steps == 0 and self.pub_cmd.get_subscription_count() < self.min_subscribers:
-                return                # not every reader of the command is matched yet
+            if joint[1] is not None:
+                desired = self.desired_by_stamp.get(force[0])
+                if desired is None:
+                    return
+                if self.steps == 0 and self.pub_cmd.get_subscription_count() < self.min_subscribers:
+                    return                # not every reader of the command is matched yet
             for ns in [ns for ns in self.desired_by_stamp if ns <= force[0]]:
                 del self.desired_by_stamp[ns]
+        if joint[1] is None:
+            self._hold(force[0])          # this sample's encoder reading was faulty: not stepped
+            return
         self._step(force[0], force[1], joint[1], desired)
+
+    def _hold(self, ns: int) -> None:
+        """Answer the sample stamped ``ns`` with the last command, without stepping the law."""
+        self.last_step_ns = ns
+        self.held += 1
+        cmd = self.cmd_msg
+        cmd.header.stamp.sec, cmd.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        cmd.position[0] = self.last_u if self.enabled else 0.0
+        self.pub_cmd.publish(cmd)
 
     def _step(self, ns: int, f_n: float, x_m: float, desired: tuple[int, float, float] | None) -> None:
         period = self.rate.tick()
@@ -210,6 +337,12 @@ class ForceControllerNode(Node):
         t0 = time.perf_counter()
         u = self.law.step(m) if self.enabled else 0.0
         compute = time.perf_counter() - t0
+        if not self.gate.output(u):       # belt and braces: the inputs are checked, the law should not do this
+            self.get_logger().error(f'{self.law.name}: command {u!r} V at {ns} ns: 0 V and the law reset',
+                                    throttle_duration_sec=1.0)
+            self.law.reset()
+            u = 0.0
+        self.last_u = float(u)
         self.max_compute_s = max(self.max_compute_s, compute)
         self.last_step_ns = ns
         self.steps += 1
@@ -230,11 +363,18 @@ class ForceControllerNode(Node):
     def report(self) -> None:
         rate, misses = self.rate.report()
         level, msg = DiagnosticStatus.OK, f'{self.law.name} {"enabled" if self.enabled else "disabled"}'
-        if self.steps and misses:
+        refused = self.gate.refused()
+        if (self.steps and misses) or refused > self.faults_reported:
             level = DiagnosticStatus.WARN
-        self.diag.publish(level, msg, {'law': self.law.name, 'enabled': self.enabled, 'rate_hz': rate,
-                                       'gaps_over_1.5_periods': misses, 'steps': self.steps,
-                                       'max_compute_s': self.max_compute_s, 'sync': self.sync})
+        self.faults_reported = refused
+        if self.input_fault is not None:
+            level, msg = DiagnosticStatus.ERROR, f'disabled on its inputs: {self.input_fault}'
+        values: dict[str, Any] = {'law': self.law.name, 'enabled': self.enabled, 'rate_hz': rate,
+                                  'gaps_over_1.5_periods': misses, 'steps': self.steps,
+                                  'max_compute_s': self.max_compute_s, 'sync': self.sync, 'held': self.held,
+                                  'input_fault': self.input_fault or ''}
+        values.update({'inputs.' + k: n for k, n in self.gate.counts.items()})
+        self.diag.publish(level, msg, values)
         self.max_compute_s = 0.0
 
 

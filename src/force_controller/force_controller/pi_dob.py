@@ -43,8 +43,10 @@ from .core import ForceLaw, common_specs, model_specs
 SCHEMA = Schema('pi', (
     *common_specs(),
     *model_specs(),
-    ParamSpec('kp', 8.0, 'V/N', 'proportional gain K_p', lo=0.0),
-    ParamSpec('ki', 0.05, 'V/(N s)', 'integral gain K_i (continuous time)', lo=0.0),
+    ParamSpec('kp', 8.0, 'V/N', 'proportional gain K_p; at most 10 V from a 1 mN error (the sensor noise)',
+              lo=0.0, hi=1e4),
+    ParamSpec('ki', 0.05, 'V/(N s)', 'integral gain K_i (continuous time); at most 10 V after 1 s of a 1 mN error',
+              lo=0.0, hi=1e4),
     ParamSpec('dob_bandwidth_hz', 150.0, 'Hz', 'disturbance-observer low-pass bandwidth (0 disables the DOB)',
               lo=0.0, hi=500.0, live=False, per_run=False),
 ))
