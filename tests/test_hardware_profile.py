@@ -24,7 +24,10 @@ pytestmark = pytest.mark.ros
 SHARED_MACHINE = ['--set', 'force_sensor.stale_timeout_s=0.5', '--set', 'safety_supervisor.force_timeout_s=0.5',
                   '--set', 'safety_supervisor.position_timeout_s=0.5',
                   '--set', 'safety_supervisor.command_trip_timeout_s=0.5',
-                  '--set', 'usm_driver.safety.command_timeout_s=0.1']
+                  '--set', 'usm_driver.safety.command_timeout_s=0.1',
+                  # The command gate's freshness bound (5 ms on the bench) for the same stalls: a command stamped
+                  # up to 50 ms before the newest force sample still counts here.
+                  '--set', 'usm_driver.command_max_age_s=0.05']
 
 
 @pytest.fixture

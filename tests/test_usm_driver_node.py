@@ -3,6 +3,10 @@
 configure -> JointState in SI; activate -> commands reach the fake as SMO; a
 stale command -> 0 V; deactivate -> 0 V; e-stop -> #24 at the fake; the
 controller dies -> ErrorProcessing -> Unconfigured, said in the diagnostics.
+Commands come from a stand-in named like the controller, stamped with the
+force sample they answer; safety/tripped and safety/status from a stand-in
+named like the supervisor; a trip clears only with the supervisor's cleared
+state, the controller disabled and the operator's re-arm (issue 13).
 Lifecycle transitions go through the node's own change_state service, as
 ``ros2 lifecycle set`` would.
 """
@@ -81,16 +85,24 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         node.create_subscription(DiagnosticArray, itf.DIAGNOSTICS_TOPIC.name,
                                  lambda m: diags.extend(s for s in m.status if 'usm_driver' in s.name),
                                  qos(itf.DIAGNOSTICS_TOPIC))
-        pub = node.create_publisher(JointState, itf.COMMAND.name, qos(itf.COMMAND))
-        tripped_pub = node.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
+        # The one commander (the controller's node name) and the supervisor (its node name): stand-ins.
+        controller = rclpy.create_node(itf.COMMANDER_NODE, context=ctx)
+        supervisor = rclpy.create_node(itf.SUPERVISOR_NODE, context=ctx)
+        executor.add_node(controller)
+        executor.add_node(supervisor)
+        pub = controller.create_publisher(JointState, itf.COMMAND.name, qos(itf.COMMAND))
+        enabled_pub = controller.create_publisher(Bool, itf.CONTROLLER_ENABLED.name, qos(itf.CONTROLLER_ENABLED))
+        tripped_pub = supervisor.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
+        status_pub = supervisor.create_publisher(DiagnosticStatus, itf.SAFETY_STATUS.name, qos(itf.SAFETY_STATUS))
         wrench_pub = node.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
-        status_pub = node.create_publisher(DiagnosticStatus, itf.SAFETY_STATUS.name, qos(itf.SAFETY_STATUS))
         change = node.create_client(ChangeState, '/usm_driver/change_state')
         get_state = node.create_client(GetState, '/usm_driver/get_state')
         estop = node.create_client(Trigger, itf.SRV_SAFETY_ESTOP)
+        ok_status = DiagnosticStatus(level=DiagnosticStatus.OK, name='safety', values=[KeyValue(key='reason')])
+        tripped_pub.publish(Bool(data=False))                # the supervisor's latched start state
+        status_pub.publish(ok_status)
+        enabled_pub.publish(Bool(data=True))
         # The supervisor serves safety/estop too: one call must reach both servers.
-        supervisor = rclpy.create_node('safety_supervisor_stand_in', context=ctx)
-        executor.add_node(supervisor)
         supervisor_estops: list[float] = []
 
         def supervisor_estop(request: Any, response: Any) -> Any:
@@ -129,6 +141,13 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
 
         smo = f'SMO 1 {units.smo_from_volts(0.05)}'
+        force = WrenchStamped()
+
+        def publish_command(msg: JointState) -> None:
+            """A force sample (0 N), then the command that answers it, stamped with it."""
+            force.header.stamp = msg.header.stamp = driver.get_clock().now().to_msg()
+            wrench_pub.publish(force)
+            pub.publish(msg)
 
         def command_for(volts: float, seconds: float) -> list[str]:
             """Publish a command every 2 ms for a while; returns what the fake received meanwhile."""
@@ -136,7 +155,7 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
             msg = JointState(name=[itf.COMMAND_CHANNEL], position=[volts])
             end = time.monotonic() + seconds
             while time.monotonic() < end:
-                pub.publish(msg)
+                publish_command(msg)
                 time.sleep(0.002)
             return fake.log[i:]
 
@@ -147,12 +166,24 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
             end = time.monotonic() + timeout_s
             while text not in fake.log[i:]:
                 assert time.monotonic() < end, f'{text!r} did not reach the fake within {timeout_s} s'
-                pub.publish(msg)
+                publish_command(msg)
                 time.sleep(0.002)
+
+        def rearm() -> None:
+            """The supervisor's cleared state, the controller disabled, then the operator's re-arm."""
+            tripped_pub.publish(Bool(data=False))
+            status_pub.publish(ok_status)
+            enabled_pub.publish(Bool(data=False))
+            _wait(lambda: driver.arm.state == 'operator', 5.0, 'the re-arm conditions (then the operator)')
+            assert driver.driver.guard.tripped is not None      # still held: the operator re-arms on the hardware
+            ok, why = driver.operator_rearm()
+            assert ok, why
+            enabled_pub.publish(Bool(data=True))
 
         assert smo not in command_for(0.05, 0.1)            # inactive: commands are ignored
         assert transition('activate') and state() == 'active'
         _wait(lambda: pub.get_subscription_count() > 0, 10.0, 'the command reader')
+        _wait(lambda: driver.arm.armed, 10.0, "the supervisor's cleared state")
         command_until(0.05, smo)                            # the command reaches the fake as SMO
         dt = _wait(lambda: fake.smo == 0, 1.0, 'SMO 0 after the commands stop')   # stale -> 0 V
         command_until(0.05, smo)
@@ -163,7 +194,8 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         assert transition('activate')
         command_until(0.05, smo)
         # safety/tripped (latched, as the supervisor publishes it): 0 V while true; a retracting
-        # reason on safety/status: the guard's retract (negative SMO); false: commands pass again.
+        # reason on safety/status: the guard's retract (negative SMO); false, status OK, the controller
+        # disabled and the operator's re-arm: commands pass again.
         tripped_pub.publish(Bool(data=True))
         _wait(lambda: driver.driver.guard.tripped is not None, 5.0, 'the trip from safety/tripped')
         assert smo not in command_for(0.05, 0.1)[5:]
@@ -171,28 +203,48 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
                                             values=[KeyValue(key='reason', value='force_limit')]))
         retract = f'SMO 1 {units.smo_from_volts(-driver.safety["retract_voltage_v"])}'
         command_until(0.05, retract)
-        tripped_pub.publish(Bool(data=False))
+        tripped_pub.publish(Bool(data=False))               # false alone re-arms nothing
+        ok, why = driver.operator_rearm()
+        assert not ok and 'safety/status is not OK' in why and 'the controller is not disabled' in why, why
+        assert smo not in command_for(0.05, 0.1)[5:]
+        rearm()
         command_until(0.05, smo)
         # force/wrench over the force limit: the driver's own guard trips and retracts at once.
         wrench = WrenchStamped()
         wrench.wrench.force.z = 0.4
+        wrench.header.stamp = driver.get_clock().now().to_msg()
         wrench_pub.publish(wrench)
         _wait(lambda: driver.driver.guard.tripped is not None, 5.0, 'the force-limit trip from force/wrench')
         assert driver.driver.guard.tripped.reason == 'force_limit'
         command_until(0.05, retract)
         tripped_pub.publish(Bool(data=True))                # the supervisor trips too, then is reset
-        time.sleep(0.1)
-        tripped_pub.publish(Bool(data=False))
+        _wait(lambda: driver.arm.tripped is True, 5.0, "the supervisor's trip")
+        rearm()
         command_until(0.05, smo)
-        # The supervisor disappears: a trip (0 V); it comes back with false: released.
-        node.destroy_publisher(tripped_pub)
+        # The supervisor disappears: a trip (0 V); it comes back: released only by the re-arm.
+        supervisor.destroy_publisher(tripped_pub)
         _wait(lambda: driver.supervisor_lost == 1 and driver.driver.guard.tripped is not None, 10.0,
               'a trip when the safety/tripped publisher went away')
-        assert driver.driver.guard.tripped.reason == 'external'
+        assert driver.driver.guard.tripped.reason == 'supervisor_lost'
         assert smo not in command_for(0.05, 0.1)[5:]
-        tripped_pub = node.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
-        tripped_pub.publish(Bool(data=False))
+        tripped_pub = supervisor.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
+        rearm()
         command_until(0.05, smo)
+        # A second publisher on stage/command (the same commands, from another node): a trip, 0 V; after it
+        # left, the re-arm as above. A command on another channel is never applied.
+        intruder = node.create_publisher(JointState, itf.COMMAND.name, qos(itf.COMMAND))
+        _wait(lambda: driver.driver.guard.tripped is not None, 5.0, 'the foreign-commander trip')
+        assert driver.driver.guard.tripped.reason == 'foreign_commander'
+        assert smo not in command_for(0.05, 0.1)[5:]
+        node.destroy_publisher(intruder)
+        _wait(lambda: driver.gate.watch.state == 'ok', 5.0, 'the intruder gone')
+        rearm()
+        command_until(0.05, smo)
+        n = driver.gate.rejected['channel']
+        wrong = JointState(name=['not_voltage'], position=[0.05])
+        for _ in range(20):
+            publish_command(wrong)
+        _wait(lambda: driver.gate.rejected['channel'] >= n + 20, 5.0, 'the wrong channel refused')
         response = call(estop, Trigger.Request(), 'e-stop')
         assert response.success
         _wait(lambda: fake.counts.get('#24') == 1 and len(supervisor_estops) == 1, 5.0,

@@ -35,12 +35,26 @@ clamp, a stale command gives 0 V, position and velocity limits, the force
 limit on the measured force, and while ``safety/tripped`` is true 0 V or a
 retract. Times are sim time in lockstep (so a run stays
 deterministic) and the monotonic clock in real time.
+
+Before it, :class:`ear_force_safety.command_gate.CommandGate` admits a command
+only from the one commander (parameter ``commander``; any other publisher on
+``stage/command`` trips), with the channel ``voltage_v``, one value, and the
+stamp of the current sample (lockstep) or of one at most ``command_max_age_s``
+before the newest (real time); anything else is counted in /diagnostics and
+not applied (lockstep still advances on a refused answer to the current
+sample, with the guard's output without it). :class:`ear_force_safety.command_gate.ArmState` holds 0 V until
+the supervisor's cleared state has been seen (lockstep does not start before;
+``require_supervisor: false`` for a bench without one), and after any trip
+re-arms the guard only from the one supervisor's ``safety/tripped: false`` and
+``safety/status: OK`` with the controller disabled; a foreign publisher on those
+topics, or a supervisor that vanishes, is a trip.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -55,6 +69,7 @@ from std_srvs.srv import Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.params import find_config
 from ear_force_common.ros import Diagnostics, RateMeter, declare_schema, guarded, qos, read_schema, run_nodes, stamp_ns
+from ear_force_safety.command_gate import GATE_SCHEMA, ArmState, CommandGate, Decision, sequence_numbers_available
 from ear_force_safety.core import SAFETY_SCHEMA, CommandGuard
 from ear_force_safety.node import retract_reason
 
@@ -124,14 +139,30 @@ class MembraneSimNode(Node):
         self.pub_wrench = self.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
         self.pub_clock = (self.create_publisher(Clock, itf.CLOCK_TOPIC.name, qos(itf.CLOCK_TOPIC))
                           if self.mode == 'lockstep' else None)
-        self.create_subscription(JointState, itf.COMMAND.name, guarded(self, self.on_command), qos(itf.COMMAND))
         # The guard's parameters: SAFETY_SCHEMA (= config/safety.yaml) under 'safety.', read once.
         declare_schema(self, SAFETY_SCHEMA, prefix='safety.')
         self.guard = CommandGuard(read_schema(self, SAFETY_SCHEMA, 'safety.'))
+        # One commander, and re-arming only from the supervisor (ear_force_safety.command_gate).
+        declare_schema(self, GATE_SCHEMA)
+        g = read_schema(self, GATE_SCHEMA)
+        ns, period = self.get_namespace(), g['graph_check_period_s']
+        self.gate = CommandGate(g['commander'], ns, 0 if self.mode == 'lockstep' else
+                                int(round(g['command_max_age_s'] * 1e9)), period)
+        self.arm = ArmState(g['supervisor'], g['commander'], ns, g['require_supervisor'], g['require_operator'],
+                            period)
+        topics = (itf.COMMAND, itf.SAFETY_TRIPPED, itf.SAFETY_STATUS, itf.CONTROLLER_ENABLED)
+        self._topic = {t.name: self.resolve_topic_name(t.name) for t in topics}
+        self._lookup: dict[str, Callable[[], list]] = {
+            t.name: (lambda name=self._topic[t.name]: self.get_publishers_info_by_topic(name)) for t in topics}
+        on_command = self.on_command_with_info if sequence_numbers_available() else self.on_command
+        self.create_subscription(JointState, itf.COMMAND.name, guarded(self, on_command), qos(itf.COMMAND))
         self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
                                  qos(itf.SAFETY_TRIPPED))
         self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, guarded(self, self.on_safety_status),
                                  qos(itf.SAFETY_STATUS))
+        self.create_subscription(Bool, itf.CONTROLLER_ENABLED.name, guarded(self, self.on_enabled),
+                                 qos(itf.CONTROLLER_ENABLED))
+        self.create_timer(0.02, guarded(self, self.watch_graph))
         self.create_service(Trigger, SRV_SIM_START, guarded(self, self.on_start))
         self.create_service(Trigger, itf.SRV_SIM_RESET, guarded(self, self.on_reset))
         self.diag = Diagnostics(self)
@@ -180,9 +211,11 @@ class MembraneSimNode(Node):
     # -- lockstep -----------------------------------------------------------------------------------
     def _ready(self) -> bool:
         # Writer-side matches (what delivery depends on), not graph discovery.
+        # Also: the supervisor's cleared state seen, and the command topic's one publisher named the commander.
         n = self.min_subscribers
         return (self.pub_wrench.get_subscription_count() >= n and self.pub_joint.get_subscription_count() >= n
-                and self.count_publishers(itf.COMMAND.name) > 0 and self.pub_clock.get_subscription_count() > 0)
+                and self.count_publishers(itf.COMMAND.name) > 0 and self.pub_clock.get_subscription_count() > 0
+                and self.arm.armed and self.gate.clear)
 
     def watch_lockstep(self) -> None:
         """Start when the controller is there; re-send sample 0 until answered; time out, loudly."""
@@ -207,42 +240,100 @@ class MembraneSimNode(Node):
         return self.k * self.ts_ns * 1e-9 if self.mode == 'lockstep' else time.monotonic()
 
     def _guarded(self) -> float:
-        """The voltage the guard lets through now, from the last published sample's measurements."""
+        """The voltage the guard lets through now, from the last published sample's measurements.
+
+        0 V while the arm state holds the guard (before the supervisor's cleared state was seen).
+        """
         _, js, w = self._sample
-        return self.guard.output(self._guard_time(), js.position[0], js.velocity[0], w.wrench.force.z)
+        u = self.guard.output(self._guard_time(), js.position[0], js.velocity[0], w.wrench.force.z)
+        tripped = self.guard.tripped
+        if tripped is not None:
+            self.arm.sync(tripped.reason)         # the guard's own trip needs a re-arm too
+            return u
+        return u if self.arm.armed else 0.0
+
+    def _decide(self, d: Decision) -> None:
+        """Apply the arm state's decision to the guard: a trip (0 V, or a retract), or a re-arm."""
+        if d.trip is not None:
+            first = self.guard.tripped is None
+            self.guard.trip(d.trip, self._guard_time(), self._sample[1].position[0])
+            if first:
+                self.get_logger().warning(f'guard tripped ({d.trip}): holding 0 V; {self.arm.describe()}')
+        if d.rearm:
+            self.guard.reset()
+            self.get_logger().info('guard armed: commands from the controller pass')
 
     def on_tripped(self, msg: Bool) -> None:
-        """safety/tripped: true holds 0 V (or retracts, see on_safety_status); false clears the guard."""
-        if msg.data and self.guard.tripped is None:
-            self.guard.trip('external', self._guard_time(), self._sample[1].position[0])
-            self.get_logger().warning('safety/tripped: holding 0 V')
-        elif not msg.data and self.guard.tripped is not None:
-            self.guard.reset()
-            self.get_logger().info('safety reset: commands pass again')
+        """safety/tripped: true holds 0 V (or retracts, see on_safety_status); false may re-arm (ArmState)."""
+        name = itf.SAFETY_TRIPPED.name
+        self._decide(self.arm.on_tripped(bool(msg.data), self.count_publishers(self._topic[name]),
+                                         self._lookup[name], time.monotonic(), self.gate.clear))
 
     def on_safety_status(self, msg: DiagnosticStatus) -> None:
-        """A retracting trip reason on safety/status starts the guard's retract."""
+        """A retracting trip reason on safety/status starts the guard's retract; level OK may re-arm."""
         reason = retract_reason(msg)
         if reason is not None:
-            self.guard.trip(reason, self._guard_time(), self._sample[1].position[0])
+            self._decide(self.arm.note_trip(reason))
+        name = itf.SAFETY_STATUS.name
+        self._decide(self.arm.on_status(msg.level == DiagnosticStatus.OK, self.count_publishers(self._topic[name]),
+                                        self._lookup[name], time.monotonic(), self.gate.clear))
+
+    def on_enabled(self, msg: Bool) -> None:
+        """force_controller/enabled: the guard re-arms after a trip only while the controller is disabled."""
+        name = itf.CONTROLLER_ENABLED.name
+        self._decide(self.arm.on_enabled(bool(msg.data), self.count_publishers(self._topic[name]),
+                                         self._lookup[name], time.monotonic(), self.gate.clear))
+
+    def watch_graph(self) -> None:
+        """Who publishes the command and the safety topics: foreign publishers and a vanished supervisor trip."""
+        now = time.monotonic()
+        name = itf.COMMAND.name
+        trip = self.gate.poll(self.count_publishers(self._topic[name]), self._lookup[name], now)
+        if trip is not None:
+            self._decide(self.arm.note_trip(trip))
+        counts = {t: self.count_publishers(self._topic[t])
+                  for t in (itf.SAFETY_TRIPPED.name, itf.SAFETY_STATUS.name, itf.CONTROLLER_ENABLED.name)}
+        self._decide(self.arm.poll(counts, self._lookup, now, self.gate.clear))
 
     def _advance(self, u: float) -> None:
         self.plant.step(u)
         self.k += 1
         self.publish_sample(self.k * self.ts_ns)
 
-    def on_command(self, msg: JointState) -> None:
+    def on_command_with_info(self, msg: JointState, info: dict) -> None:
+        """stage/command with its message info (SingleThreadedExecutor): the sequence number is checked too."""
+        self.on_command(msg, info.get('publication_sequence_number'))
+
+    def on_command(self, msg: JointState, seq: int | None = None) -> None:
+        """stage/command: applied only if the gate admits it (the one commander, channel, shape, stamp)."""
         ns = stamp_ns(msg.header.stamp)
-        u = float(msg.position[0]) if msg.position else 0.0
         if self.mode == 'lockstep':
-            if not self.started or self.paused or ns != self.k * self.ts_ns:
-                self.stale += 1          # a duplicate of an answered sample, or before start
+            if not self.started or self.paused:
+                self.stale += 1          # before start, or paused after a reset
                 return
-            self.guard.command(u, self._guard_time())
+            newest: int | None = self.k * self.ts_ns     # lockstep: the answer to the current sample, exactly
+        else:
+            newest = self.last_sample_ns if self.last_sample_ns >= 0 else None
+        name = itf.COMMAND.name
+        v = self.gate.admit(self.count_publishers(self._topic[name]), self._lookup[name], time.monotonic(),
+                            msg.name, msg.position, ns, newest, seq)
+        if v.trip is not None:
+            self.get_logger().error(f'stage/command: {v.trip} (publishers: '
+                                    f'{", ".join(sorted(self.gate.watch.foreign)) or "?"}); holding 0 V')
+            self._decide(self.arm.note_trip(v.trip))
+        if not v.applied:
+            # Counted by reason; no command: the guard's watchdog gives 0 V. Lockstep still advances on a refused
+            # answer to the current sample, with what the guard gives without it (0 V or the retract once tripped):
+            # a foreign writer on the topic then does not stop sim time (2 s lockstep timeouts per sample).
+            if self.mode == 'lockstep' and ns == self.k * self.ts_ns:
+                self._advance(self._guarded())
+            return
+        if self.mode == 'lockstep':
+            self.guard.command(v.voltage_v, self._guard_time())
             self._advance(self._guarded())
         else:
-            self.guard.command(u, time.monotonic())
-            self.u_latest, self.u_stamp_ns = u, ns
+            self.guard.command(v.voltage_v, time.monotonic())
+            self.u_latest, self.u_stamp_ns = v.voltage_v, ns
 
     def on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.go = True
@@ -309,7 +400,9 @@ class MembraneSimNode(Node):
         level = DiagnosticStatus.OK
         msg = 'paused (reset)' if self.paused else ('running' if self.started else 'waiting for the controller')
         if self.guard.tripped is not None:
-            level, msg = DiagnosticStatus.ERROR, f'safety trip: {self.guard.tripped.describe()}'
+            level, msg = DiagnosticStatus.ERROR, f'safety trip: {self.guard.tripped.describe()}; {self.arm.describe()}'
+        elif not self.arm.armed:
+            level, msg = DiagnosticStatus.WARN, self.arm.describe()
         elif self.timeouts:
             level, msg = DiagnosticStatus.ERROR, f'{self.timeouts} lockstep timeouts'
         elif self.mode == 'realtime' and (gaps or self.misses):
@@ -319,7 +412,8 @@ class MembraneSimNode(Node):
             'rate_hz': rate, 'gaps_over_1.5_periods': gaps, 'late_commands': self.misses,
             'lockstep_timeouts': self.timeouts, 'stale_commands': self.stale, 'overruns': self.overruns,
             'seed': self.seed, 'resets': self.resets,
-            **{f'guard_{k}': v for k, v in self.guard.counters.items()}})
+            **{f'guard_{k}': v for k, v in self.guard.counters.items()},
+            **self.gate.counters(), **self.arm.values()})
 
 
 def main(args: list[str] | None = None) -> int:

@@ -23,16 +23,30 @@ the safety parameters under ``safety.``, whose defaults are config/safety.yaml's
 (the supervisor's file), so that both enforce the same limits.
 
 Safety: ``safety/tripped`` true trips the driver's guard (0 V; a retract when
-``safety/status`` names a retracting reason); false releases it; a
-``safety/tripped`` publisher that disappears counts as a trip. ``force/wrench``
-feeds the guard's own force limit (a trip and retract on the first sample over
-it, without the supervisor's DDS delay). The
-``safety/estop`` service is served here too: ``#24`` to the controller at once.
+``safety/status`` names a retracting reason). ``force/wrench`` feeds the guard's
+own force limit (a trip and retract on the first sample over it, without the
+supervisor's DDS delay) and gives the newest force stamp that commands are
+checked against. The ``safety/estop`` service is served here too: ``#24`` to
+the controller at once.
+
+The same gate as membrane_sim's (:mod:`ear_force_safety.command_gate`): a
+command is applied only from the one commander (``commander``; another
+publisher on ``stage/command`` trips), on channel ``voltage_v`` with one value,
+stamped no later than the newest force sample and at most
+``command_max_age_s`` before it. The guard is held at 0 V until the
+supervisor's cleared state has been seen, and after any trip until the one
+supervisor says ``safety/tripped: false`` and ``safety/status: OK`` with the
+controller disabled; a foreign publisher on those topics, or a supervisor that
+vanishes, is a trip. Then, with ``require_operator`` (the default here), it
+stays at 0 V until :meth:`UsmDriverNode.operator_rearm`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import threading
+import time
+from collections.abc import Callable
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -45,7 +59,24 @@ from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError, Schema, find_config, load_ros_params
-from ear_force_common.ros import Diagnostics, check_parameters, declare_schema, guarded, qos, read_schema, run_nodes
+from ear_force_common.ros import (
+    Diagnostics,
+    check_parameters,
+    declare_schema,
+    guarded,
+    qos,
+    read_schema,
+    run_nodes,
+    stamp_ns,
+)
+from ear_force_safety.command_gate import (
+    GATE_SCHEMA,
+    HOLD_REASON,
+    ArmState,
+    CommandGate,
+    Decision,
+    sequence_numbers_available,
+)
 from ear_force_safety.core import SAFETY_SCHEMA
 from ear_force_safety.node import retract_reason
 
@@ -61,8 +92,6 @@ def safety_schema() -> Schema:
 
     Without the file (an installed package run elsewhere) the schema's own defaults stand.
     """
-    import dataclasses
-
     try:
         path = find_config(SAFETY_FILE)
     except ParamError:
@@ -70,6 +99,11 @@ def safety_schema() -> Schema:
     values = SAFETY_SCHEMA.resolve(load_ros_params(path, SAFETY_NODE), strict=False)   # a bad value raises
     return Schema(SAFETY_SCHEMA.name, tuple(dataclasses.replace(s, default=values[s.name])
                                             for s in SAFETY_SCHEMA.specs))
+
+
+GATE = Schema(GATE_SCHEMA.name, tuple(dataclasses.replace(s, default=True) if s.name == 'require_operator' else s
+                                      for s in GATE_SCHEMA.specs))
+"""The command gate's parameters; on the hardware a trip also needs the operator's re-arm by default."""
 GCS_RATE_NOTE = ('gcs backend: polled over GCS (POS? round trip ~1.65 ms wire time at 115200 baud, doubled by '
                  'errcheck): below 1 kHz, published at the rate reached')
 
@@ -111,21 +145,32 @@ class UsmDriverNode(LifecycleNode):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.p = read_schema(self, DRIVER_SCHEMA)
         self.safety = read_schema(self, self.safety_schema, SAFETY_PREFIX)
+        declare_schema(self, GATE)
+        g = read_schema(self, GATE)
+        ns, period = self.get_namespace(), g['graph_check_period_s']
+        self.gate = CommandGate(g['commander'], ns, int(round(g['command_max_age_s'] * 1e9)), period)
+        self.arm = ArmState(g['supervisor'], g['commander'], ns, g['require_supervisor'], g['require_operator'],
+                            period)
+        topics = (itf.COMMAND, itf.SAFETY_TRIPPED, itf.SAFETY_STATUS, itf.CONTROLLER_ENABLED)
+        self._topic = {t.name: self.resolve_topic_name(t.name) for t in topics}
+        self._lookup: dict[str, Callable[[], list]] = {
+            t.name: (lambda name=self._topic[t.name]: self.get_publishers_info_by_topic(name)) for t in topics}
+        self.newest_force_ns: int | None = None
         self.driver: Driver | None = None
         self.fault: str | None = None
         self.faults = 0
-        self.supervisor_tripped = False
-        self.supervisor_seen = False
-        self.supervisor_lost = 0
         self._fault_pending = threading.Event()
         self._js = JointState(name=[itf.STAGE_JOINT], position=[0.0], velocity=[0.0])
         self.pub_joint = self.create_publisher(JointState, itf.JOINT_STATES.name, qos(itf.JOINT_STATES))
-        self.create_subscription(JointState, itf.COMMAND.name, guarded(self, self.on_command), qos(itf.COMMAND))
+        on_command = self.on_command_with_info if sequence_numbers_available() else self.on_command
+        self.create_subscription(JointState, itf.COMMAND.name, guarded(self, on_command), qos(itf.COMMAND))
         self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.on_wrench), qos(itf.WRENCH))
         self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
                                  qos(itf.SAFETY_TRIPPED))
         self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, guarded(self, self.on_safety_status),
                                  qos(itf.SAFETY_STATUS))
+        self.create_subscription(Bool, itf.CONTROLLER_ENABLED.name, guarded(self, self.on_enabled),
+                                 qos(itf.CONTROLLER_ENABLED))
         self.create_service(Trigger, itf.SRV_SAFETY_ESTOP, guarded(self, self.on_estop))
         self.diag = Diagnostics(self, hardware_id=f'PI C-867 ({self.p["backend"]})')
         self.create_timer(1.0, guarded(self, self.report))
@@ -168,8 +213,8 @@ class UsmDriverNode(LifecycleNode):
             self.fault = f'activate failed: {exc}'
             self.get_logger().error(self.fault)
             return TransitionCallbackReturn.ERROR
-        if self.supervisor_tripped:
-            self.driver.trip('external')
+        if not self.arm.armed:                    # activate() cleared the guard: the arm state holds it again (0 V)
+            self.driver.trip(HOLD_REASON if self.arm.state == 'waiting' else 'external')
         self.get_logger().info('active: accepting commands on ' + itf.COMMAND.name)
         return super().on_activate(state)
 
@@ -220,8 +265,8 @@ class UsmDriverNode(LifecycleNode):
         self._fault_pending.set()
 
     def watch_fault(self) -> None:
-        """Take a faulted driver through ErrorProcessing; treat a vanished supervisor as a trip."""
-        self.watch_supervisor()
+        """Take a faulted driver through ErrorProcessing; check the graph (foreign publishers, the supervisor)."""
+        self.watch_graph()
         if not self._fault_pending.is_set():
             return
         self._fault_pending.clear()
@@ -241,50 +286,111 @@ class UsmDriverNode(LifecycleNode):
         js.position[0], js.velocity[0] = sample.position_m, sample.velocity_m_per_s
         self.pub_joint.publish(js)
 
-    def on_command(self, msg: JointState) -> None:
+    def on_command_with_info(self, msg: JointState, info: dict) -> None:
+        """stage/command with its message info (SingleThreadedExecutor): the sequence number is checked too."""
+        self.on_command(msg, info.get('publication_sequence_number'))
+
+    def on_command(self, msg: JointState, seq: int | None = None) -> None:
+        """stage/command: to the driver only if the gate admits it (the one commander, channel, shape, stamp)."""
+        name = itf.COMMAND.name
+        v = self.gate.admit(self.count_publishers(self._topic[name]), self._lookup[name], time.monotonic(),
+                            msg.name, msg.position, stamp_ns(msg.header.stamp), self.newest_force_ns, seq)
+        if v.trip is not None:
+            self.get_logger().error(f'stage/command: {v.trip} (publishers: '
+                                    f'{", ".join(sorted(self.gate.watch.foreign)) or "?"}); holding 0 V')
+            self._decide(self.arm.note_trip(v.trip))
+        driver = self.driver
+        if v.applied and driver is not None:
+            driver.command(v.voltage_v)
+
+    def _decide(self, d: Decision) -> None:
+        """Apply the arm state's decision to the driver's guard: a trip (0 V, or a retract), or a re-arm."""
         driver = self.driver
         if driver is None:
-            return
-        driver.command(float(msg.position[0]) if msg.position else float('nan'))
+            return                                # on_activate applies the arm state
+        if d.trip is not None:
+            first = driver.guard.tripped is None
+            driver.trip(d.trip)
+            if first:
+                self.get_logger().warning(f'guard tripped ({d.trip}): holding 0 V / retracting; '
+                                          f'{self.arm.describe()}')
+        if d.rearm:
+            driver.reset_trip()
+            self.get_logger().info('guard armed: commands from the controller pass')
+
+    def operator_rearm(self) -> tuple[bool, str]:
+        """The operator's re-arm after a trip (require_operator): accepted only while every re-arm condition holds.
+
+        Returns:
+            (re-armed, why): the reason names what still blocks it when refused.
+        """
+        self._sync_guard()
+        d, why = self.arm.operator_rearm(self.gate.clear)
+        self._decide(d)
+        if d.rearm:
+            self.get_logger().warning(why)
+        else:
+            self.get_logger().error(why)
+        return d.rearm, why
 
     def on_tripped(self, msg: Bool) -> None:
-        was, self.supervisor_tripped = self.supervisor_tripped, bool(msg.data)
-        if self.driver is None or was == self.supervisor_tripped:
-            return
-        if self.supervisor_tripped:
-            self.driver.trip('external')
-            self.get_logger().warning('safety/tripped: holding 0 V / retracting')
-        else:
-            self.driver.reset_trip()
-            self.get_logger().info('safety/tripped cleared: commands pass again')
+        """safety/tripped: true holds 0 V (or retracts); false may re-arm (ArmState)."""
+        self._sync_guard()
+        name = itf.SAFETY_TRIPPED.name
+        self._decide(self.arm.on_tripped(bool(msg.data), self.count_publishers(self._topic[name]),
+                                         self._lookup[name], time.monotonic(), self.gate.clear))
 
-    def watch_supervisor(self) -> None:
-        """A safety/tripped publisher that was there and is gone counts as a trip (nobody watches otherwise).
+    def on_enabled(self, msg: Bool) -> None:
+        """force_controller/enabled: the guard re-arms after a trip only while the controller is disabled."""
+        self._sync_guard()
+        name = itf.CONTROLLER_ENABLED.name
+        self._decide(self.arm.on_enabled(bool(msg.data), self.count_publishers(self._topic[name]),
+                                         self._lookup[name], time.monotonic(), self.gate.clear))
 
-        When it comes back, its latched state decides: false releases the guard.
-        """
-        n = self.count_publishers(itf.SAFETY_TRIPPED.name)
-        if n and not self.supervisor_seen:
-            self.supervisor_seen = True
-        elif not n and self.supervisor_seen:
-            self.supervisor_seen = False
-            self.supervisor_lost += 1
-            self.supervisor_tripped = True
-            if self.driver is not None:
-                self.driver.trip('external')
-            self.get_logger().error('safety/tripped has no publisher any more (the supervisor is gone): '
-                                    'tripped, holding 0 V')
+    def _sync_guard(self) -> None:
+        """A trip the guard found itself (force limit, non-finite inputs) needs a re-arm too."""
+        driver = self.driver
+        tripped = driver.guard.tripped if driver is not None else None
+        self.arm.sync(tripped.reason if tripped is not None else None)
+
+    def watch_graph(self) -> None:
+        """Who publishes the command and the safety topics: foreign publishers and a vanished supervisor trip."""
+        self._sync_guard()
+        now = time.monotonic()
+        name = itf.COMMAND.name
+        trip = self.gate.poll(self.count_publishers(self._topic[name]), self._lookup[name], now)
+        if trip is not None:
+            self._decide(self.arm.note_trip(trip))
+        counts = {t: self.count_publishers(self._topic[t])
+                  for t in (itf.SAFETY_TRIPPED.name, itf.SAFETY_STATUS.name, itf.CONTROLLER_ENABLED.name)}
+        lost = self.arm.counters['supervisor_lost']
+        self._decide(self.arm.poll(counts, self._lookup, now, self.gate.clear))
+        if self.arm.counters['supervisor_lost'] > lost:
+            self.get_logger().error('safety/tripped has no publisher any more, or another one (the supervisor is '
+                                    'gone): tripped, holding 0 V')
+
+    @property
+    def supervisor_lost(self) -> int:
+        """How often the supervisor vanished (or was replaced by another writer)."""
+        return self.arm.counters['supervisor_lost']
 
     def on_wrench(self, msg: WrenchStamped) -> None:
-        """The measured force: the guard checks the force limit on every sample with it."""
+        """The measured force: the guard checks the force limit on every sample; its stamp bounds the commands'."""
+        ns = stamp_ns(msg.header.stamp)
+        if self.newest_force_ns is None or ns > self.newest_force_ns:
+            self.newest_force_ns = ns
         if self.driver is not None:
             self.driver.force(msg.wrench.force.z)
 
     def on_safety_status(self, msg: DiagnosticStatus) -> None:
-        """A retracting trip reason on safety/status (key 'reason') starts the guard's retract."""
+        """A retracting trip reason on safety/status (key 'reason') starts the guard's retract; OK may re-arm."""
+        self._sync_guard()
         reason = retract_reason(msg)
-        if self.driver is not None and reason is not None:
-            self.driver.trip(reason)
+        if reason is not None:
+            self._decide(self.arm.note_trip(reason))
+        name = itf.SAFETY_STATUS.name
+        self._decide(self.arm.on_status(msg.level == DiagnosticStatus.OK, self.count_publishers(self._topic[name]),
+                                        self._lookup[name], time.monotonic(), self.gate.clear))
 
     def on_estop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if self.driver is None:
@@ -302,9 +408,9 @@ class UsmDriverNode(LifecycleNode):
     def report(self) -> None:
         driver = self.driver
         values: dict[str, Any] = {'backend': self.p['backend'], 'faults': self.faults,
-                                  'supervisor': 'seen' if self.supervisor_seen else 'not seen',
                                   'supervisor_lost': self.supervisor_lost,
-                                  'lifecycle': self._state_machine.current_state[1]}
+                                  'lifecycle': self._state_machine.current_state[1],
+                                  **self.gate.counters(), **self.arm.values()}
         if driver is None:
             level = DiagnosticStatus.ERROR if self.fault else DiagnosticStatus.WARN
             self.diag.publish(level, f'fault: {self.fault}' if self.fault else 'unconfigured', values)
@@ -324,7 +430,7 @@ class UsmDriverNode(LifecycleNode):
             level, message = DiagnosticStatus.ERROR, f'fault: {driver.fault}'
         elif g.tripped or driver.estopped:
             reason = g.tripped.reason if g.tripped else 'estop'
-            level, message = DiagnosticStatus.ERROR, f'{driver.state}: tripped ({reason})'
+            level, message = DiagnosticStatus.ERROR, f'{driver.state}: tripped ({reason}); {self.arm.describe()}'
         self.diag.publish(level, message, values)
 
 
