@@ -68,13 +68,13 @@ def all_profiles(tmp: Path) -> dict[str, tuple[Profile, list[float]]]:
     return {
         'scurve': (sc, [a, b, 5.0]),
         'sine': (sine, [0.0, 4.0]),
-        'step': (Step(0.3, 1.0, 3.0, initial_n=0.1), [1.0, 3.0]),
+        'step': (Step(0.3, 1.0, 3.0, initial_n=0.1, ramp_rate_n_per_s=0.5), [1.0, 1.4, 3.0]),
         'ramp': (Ramp(0.05, 0.25, 0.5, 2.0, 3.0), [0.5, 2.0, 3.0]),
         'ramp_down': (Ramp(0.3, 0.1, 0.0, 1.0, 2.0), [0.0, 1.0, 2.0]),
-        'hold': (Hold(0.15, 2.0), [2.0]),
+        'hold': (Hold(0.15, 2.0), [0.0, 1.5, 2.0]),
         'csv_linear': (CsvProfile(lin), [0.5, 1.0, 2.0, 3.0, 4.0]),
         'csv_cubic': (CsvProfile(cub), [0.0, 3.0]),  # C1 at interior rows
-        'sequence': (Sequence([sc, sine, Hold(0.1, 1.0)]), [a, b, 5.0, 9.0, 10.0]),
+        'sequence': (Sequence([sc, sine, Hold(0.1, 1.0)]), [a, b, 5.0, 9.0, 10.0]),  # the hold ramps 9-10 s
     }
 
 
@@ -177,15 +177,20 @@ def test_sine_never_negative_and_bounded() -> None:
 # --- step, ramp, hold -----------------------------------------------------------------------------
 
 
-def test_step_jump_and_zero_derivative() -> None:
-    s = Step(0.3, 1.0, 3.0, initial_n=0.1)
+def test_step_ramps_at_its_rate_instead_of_jumping() -> None:
+    s = Step(0.3, 1.0, 3.0, initial_n=0.1, ramp_rate_n_per_s=0.5)
+    assert s.ramp_time_s == pytest.approx(0.4)
     assert s.evaluate(0.999999) == (0.1, 0.0)
-    assert s.evaluate(1.0) == (0.3, 0.0)
+    assert s.evaluate(1.0) == (0.1, 0.5)                    # the ramp starts at at_s (right-hand derivative)
+    assert s.evaluate(1.2) == pytest.approx((0.2, 0.5))
+    assert s.evaluate(1.4 + 1e-9) == (0.3, 0.0)            # the level, exactly, once the ramp is done
     assert s.evaluate(2.0) == (0.3, 0.0)
     assert s.evaluate(-1.0) == (0.1, 0.0)
     assert s.evaluate(10.0) == (0.3, 0.0)
-    _, df = s.sample(np.linspace(-1, 5, 1001))
-    assert np.all(df == 0.0)
+    down = Step(0.0, 1.0, 3.0, initial_n=0.2, ramp_rate_n_per_s=0.5)
+    assert down.evaluate(1.2) == pytest.approx((0.1, -0.5))
+    f, df = down.sample(np.linspace(-1, 5, 1001))
+    assert f.min() == 0.0 and set(np.unique(df)) == {-0.5, 0.0}
 
 
 def test_ramp_values_and_slope() -> None:
@@ -200,11 +205,15 @@ def test_ramp_values_and_slope() -> None:
 
 
 def test_hold() -> None:
-    h = Hold(0.15, 2.0)
-    assert h.evaluate(-3.0) == (0.15, 0.0)
-    assert h.evaluate(1.0) == (0.15, 0.0)
+    h = Hold(0.15, 2.0)                                     # ramps from 0 N at the default 0.1 N/s
+    assert h.ramp_time_s == pytest.approx(1.5)
+    assert h.evaluate(-3.0) == (0.0, 0.0)
+    assert h.evaluate(0.5) == pytest.approx((0.05, 0.1))
+    assert h.evaluate(1.5) == (0.15, 0.0)
+    assert h.evaluate(1.9) == (0.15, 0.0)
     assert h.evaluate(5.0) == (0.15, 0.0)
     assert h.duration_s == 2.0
+    assert Hold(0.15, 2.0, ramp_rate_n_per_s=1.0, initial_n=0.15).evaluate(0.0) == (0.15, 0.0)
 
 
 # --- properties shared by every profile -----------------------------------------------------------
@@ -458,7 +467,7 @@ def test_csv_missing_file(tmp_path: Path) -> None:
 def test_sequence_timing() -> None:
     sc = SCurve(duration_s=2.0)
     sine = RaisedCosineSine(frequency_hz=0.5, duration_s=4.0)
-    hold = Hold(0.1, 1.5)
+    hold = Hold(0.1, 1.5, ramp_rate_n_per_s=1.0)          # 0 -> 0.1 N in 0.1 s
     seq = Sequence([sc, sine, hold])
     assert seq.duration_s == 7.5
     assert seq.starts_s == (0.0, 2.0, 6.0)
@@ -477,8 +486,8 @@ def test_sequence_timing() -> None:
 
 
 def test_sequence_of_sequences() -> None:
-    inner = Sequence([Hold(0.1, 1.0), Hold(0.2, 1.0)])
-    outer = Sequence([inner, Hold(0.3, 1.0)])
+    inner = Sequence([Hold(0.1, 1.0, 1.0), Hold(0.2, 1.0, 1.0, initial_n=0.1)])
+    outer = Sequence([inner, Hold(0.3, 1.0, 1.0, initial_n=0.2)])
     assert outer.duration_s == 3.0
     assert [outer.evaluate(t)[0] for t in (0.5, 1.5, 2.5, 3.5)] == [0.1, 0.2, 0.3, 0.3]
 
@@ -511,6 +520,8 @@ def test_schema_defaults_build_every_kind_like_the_constructors() -> None:
         p = make_profile({'profile': kind})
         assert p.kind == kind
         described = {k: v for k, v in p.describe().items() if k != 'kind'}
+        if kind == 'hold':
+            assert described.pop('initial_n') == 0.0          # not a parameter: the current desired force
         assert described == {
             k.split('.', 1)[1]: v for k, v in PROFILE_SCHEMA.defaults().items() if k.startswith(kind + '.')
         }

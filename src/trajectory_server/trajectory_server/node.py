@@ -9,6 +9,13 @@ and ``trajectory_server/stop`` (std_srvs/Trigger); the latched
 profile's t = 0 (``running: scurve @ 1765671234000000000``). Before a start and after a stop the
 desired force is 0 N; after the profile ends its final value is held.
 
+Limits (read-only ``limits.max_force_n``, ``limits.max_rate_n_per_s``, see
+:data:`trajectory_server.profiles.LIMITS_SCHEMA`; the force limit derives from
+``ear_force_safety.core.SAFETY_SCHEMA``): a profile whose desired force or rate
+would exceed them is refused with a one-line reason, at construction (ParamError),
+when its parameters are set (the profile is built from the new values and
+checked before they are accepted) and at ``start``.
+
 Timing (parameter ``sync``): ``clock`` (lockstep) answers every ``/clock``
 message t_k with the desired force for t_k and for the next sample t_k+1, so
 the desired value is already at the controller when sample k+1's sensor data
@@ -44,7 +51,7 @@ from ear_force_common.ros import (
     stamp_ns,
 )
 
-from .profiles import PROFILE_SCHEMA, Profile, make_profile
+from .profiles import LIMITS_SCHEMA, PROFILE_SCHEMA, Profile, ProfileError, check_limits, make_profile
 
 
 class TrajectoryServerNode(Node):
@@ -62,8 +69,15 @@ class TrajectoryServerNode(Node):
             read_only=True, description='clock sync: answer /clock only once this many readers are matched to '
             'force/desired (lockstep re-sends the first sample until then)')).value)
         declare_schema(self, PROFILE_SCHEMA, read_only=False)
+        declare_schema(self, LIMITS_SCHEMA)                                       # read-only
         self.add_on_set_parameters_callback(self.validate_parameters)
-        self.profile: Profile = make_profile(read_schema(self, PROFILE_SCHEMA))   # fail early on bad params
+        try:                                                                      # fail early on bad params
+            self.limits = read_schema(self, LIMITS_SCHEMA)
+            self.profile: Profile = make_profile(read_schema(self, PROFILE_SCHEMA))
+            self.peak = check_limits(self.profile, self.limits)
+        except ParamError as exc:
+            self.destroy_node()
+            raise ParamError(f'trajectory_server: {exc}') from None
         self.status = 'idle'
         self.start_k: int | None = None
         self.start_ns = 0
@@ -86,9 +100,27 @@ class TrajectoryServerNode(Node):
         self._set_status('idle')
 
     def validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        if self.status == 'running' and any(p.name in PROFILE_SCHEMA for p in params):
+        """Each value in its schema range; then the profile built from the new values within the limits."""
+        if not any(p.name in PROFILE_SCHEMA for p in params):
+            return check_parameters(params, {'': LIMITS_SCHEMA})
+        if self.status == 'running':
             return SetParametersResult(successful=False, reason='cannot change the profile while it runs; stop first')
-        return check_parameters(params, {'': PROFILE_SCHEMA})
+        result = check_parameters(params, {'': PROFILE_SCHEMA})
+        if not result.successful:
+            return result
+        values = {name: self.get_parameter(name).value for name in PROFILE_SCHEMA.names()}
+        values.update({p.name: p.value for p in params if p.name in PROFILE_SCHEMA})
+        try:
+            profile = make_profile(values)
+        except ProfileError:
+            # Values that do not fit together yet (end_s before start_s while a caller sets them one by
+            # one, a CSV file still to be written): accepted here, refused by start if they still do not.
+            return result
+        try:
+            check_limits(profile, self.limits)
+        except ProfileError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return result
 
     def _set_status(self, status: str) -> None:
         self.status = status
@@ -101,10 +133,12 @@ class TrajectoryServerNode(Node):
             response.success, response.message = False, 'already running'
             return response
         try:
-            self.profile = make_profile(read_schema(self, PROFILE_SCHEMA))
+            profile = make_profile(read_schema(self, PROFILE_SCHEMA))
+            self.peak = check_limits(profile, self.limits)
         except ParamError as exc:
             response.success, response.message = False, str(exc)
             return response
+        self.profile = profile
         self.pending_start = True
         response.success = True
         response.message = f'starting {self.profile.describe()["kind"]} ({self.profile.duration_s:g} s)'
@@ -157,7 +191,8 @@ class TrajectoryServerNode(Node):
         self.diag.publish(DiagnosticStatus.OK, self.status, {
             'status': self.status, 'profile': self.profile.describe().get('kind', '?'),
             'duration_s': self.profile.duration_s, 'rate_hz': rate, 'gaps_over_1.5_periods': misses,
-            'samples': self.samples, 'sync': self.sync})
+            'samples': self.samples, 'sync': self.sync, 'peak_force_n': self.peak[0],
+            'peak_rate_n_per_s': self.peak[1], **self.limits})
 
 
 def main(args: list[str] | None = None) -> int:

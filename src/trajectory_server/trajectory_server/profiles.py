@@ -17,6 +17,15 @@ Time conventions, shared by every profile:
 
 The paper's profiles are the S-curve, eqs. (51)-(52) (with eq. (52)
 corrected, see :class:`SCurve`), and the raised-cosine sine, eq. (53).
+:class:`Step` and :class:`Hold` do not jump: they ramp to their level at
+``ramp_rate_n_per_s`` (default :data:`DEFAULT_RAMP_RATE_N_PER_S`, chosen from a
+measurement, see there).
+
+Limits: :meth:`Profile.peak` gives a profile's largest desired force and rate
+as the 1 kHz graph samples it, and :func:`check_limits` refuses a profile over
+:data:`LIMITS_SCHEMA` (``limits.max_force_n``: the safety force limit of
+:data:`ear_force_safety.core.SAFETY_SCHEMA` minus :data:`FORCE_MARGIN_N`;
+``limits.max_rate_n_per_s``), so the desired force can never ask for a trip.
 
 :data:`PROFILE_SCHEMA` and :func:`make_profile` build a profile from dotted
 parameters (``profile: scurve``, ``scurve.amplitude_n: 0.2``, ...), so the ROS
@@ -38,9 +47,15 @@ from typing import Any, ClassVar
 import numpy as np
 import numpy.typing as npt
 
+from ear_force_common.interfaces import SAMPLE_TIME_NS
 from ear_force_common.params import ParamError, ParamSpec, Schema
+from ear_force_safety.core import SAFETY_SCHEMA
 
 __all__ = [
+    'DEFAULT_MAX_RATE_N_PER_S',
+    'DEFAULT_RAMP_RATE_N_PER_S',
+    'FORCE_MARGIN_N',
+    'LIMITS_SCHEMA',
     'PROFILE_KINDS',
     'PROFILE_SCHEMA',
     'CsvProfile',
@@ -52,6 +67,7 @@ __all__ = [
     'SCurve',
     'Sequence',
     'Step',
+    'check_limits',
     'make_profile',
 ]
 
@@ -63,6 +79,54 @@ CSV_RATE = 'force_rate_n_per_s'
 
 CSV_NEGATIVE_TOL_N = 1e-12
 """How far below 0 N a CSV profile's cubic interpolant may dip (rounding) before it is rejected."""
+
+SAMPLE_TIME_S = SAMPLE_TIME_NS * 1e-9
+"""The graph's sample time [s]: :meth:`Profile.peak` samples there, a jump counts as its size over one sample."""
+
+DEFAULT_RAMP_RATE_N_PER_S = 0.1
+"""Default ramp rate [N/s] of :class:`Step` and :class:`Hold`: 0.2 N in 2 s.
+
+Measured with ``force_analysis.runner.run_batch`` on the default plant
+(config/membrane_sim.yaml), each law at its Table I defaults, 200 seeds: the
+peak measured force over all runs, and how many runs exceed the 0.30 N trip.
+The step is the default one (0 -> 0.2 N at 0.6 s), the hold ramps from rest at
+``t = 0``; "jump" is the old profile without a ramp::
+
+    0.2 N              jump            1 N/s           0.25 N/s   0.2 N/s   0.15 N/s   0.1 N/s
+    hold, MF-ITSMFC    0.280           0.236           -          0.203     -          0.203
+    step, MF-ITSMFC    0.421 (82 trip) 0.462 (67 trip) 0.301 (1)  0.281     0.258      0.229
+
+PI-DOB, MB-ITSMFC and AITSMFC peak at 0.199, 0.206 and 0.206 N on both, at any
+of these rates and with the jump: only MF-ITSMFC overshoots. While the desired
+force is 0 N out of contact, its law (50) drifts the stage back (up to 1.2 mm in
+the 0.6 s before the step), and the faster the desired force then rises, the
+harder the stage meets the membrane; the paper's S-curve (mean rate 0.2 N/s)
+peaks at 0.281 N for this law. 0.1 N/s keeps the worst default case at 0.229 N,
+0.07 N under the trip and under ``limits.max_force_n``. (The same drift makes
+MF-ITSMFC approach at up to 12-13 mm/s, over the safety velocity limit, on the
+S-curve and the step at any of these rates: a property of the law, not of the
+ramp; see force_analysis.safety_screen.)
+"""
+
+FORCE_MARGIN_N = 0.05
+"""Margin [N] between the safety force limit and the largest desired force a profile may ask for.
+
+The simulated laws overshoot a ramped 0.2 N by at most 0.03 N (0.229 N, see
+:data:`DEFAULT_RAMP_RATE_N_PER_S`); the margin covers that overshoot plus the
+sensor noise (0.6 mN rms) with room to spare.
+"""
+
+DEFAULT_MAX_RATE_N_PER_S = 1.0
+"""Default ``limits.max_rate_n_per_s`` [N/s].
+
+The paper's fastest profile, the 1 Hz sine (53) at 0.2 N, changes at up to
+pi A f_s = 0.63 N/s; 1 N/s admits it with 60 % to spare and refuses anything
+close to a jump (0.2 N in one sample is 200 N/s). At the limits themselves
+(0.25 N, 1 N/s) a hold from rest, a step and a 1 Hz sine peak at 0.249, 0.257
+and 0.256 N with PI-DOB, MB-ITSMFC and AITSMFC (200 seeds, no trip). The limits
+are a cap, not a guarantee: MF-ITSMFC trips 67 of 200 steps ramped at 1 N/s
+after 0.6 s at 0 N (see :data:`DEFAULT_RAMP_RATE_N_PER_S`).
+"""
 
 
 class ProfileError(ParamError):
@@ -222,6 +286,42 @@ class Profile(ABC):
             f[inside], df[inside] = self._values(flat[inside])
         return f.reshape(arr.shape), df.reshape(arr.shape)
 
+    def peak(self, start_n: float | None = 0.0) -> tuple[float, float]:
+        """The largest desired force and rate the graph would publish, sampled at its sample time.
+
+        The profile is sampled at ``t_k = k t_s`` (:data:`SAMPLE_TIME_S`), ``k = 0 ..``
+        up to :attr:`duration_s`, as the trajectory_server node and the offline runner
+        do. The rate is the larger of the analytic derivative and the change between
+        two samples over ``t_s``, so a jump (a sequence's items that do not meet, a
+        profile that does not start at ``start_n``) counts as its size over one
+        sample. Kinds with a closed form override this with the same result.
+
+        Args:
+            start_n: the desired force before the profile starts [N] (the node
+                publishes 0 N before a start); the jump from it to the value at
+                ``t = 0`` counts as a rate. None: no jump is counted.
+
+        Returns:
+            ``(max |f_d| [N], max |df_d/dt| [N/s])``.
+
+        """
+        ts = SAMPLE_TIME_S
+        n = int(round(self.duration_s / ts)) + 1
+        peak_f, peak_rate = 0.0, 0.0
+        prev = None if start_n is None else float(start_n)
+        chunk = 1_000_000                              # bounded memory for long profiles
+        for k0 in range(0, n, chunk):
+            f, df = self.sample(np.arange(k0, min(n, k0 + chunk)) * ts)
+            peak_f = max(peak_f, float(np.max(np.abs(f))))
+            steps = np.abs(np.diff(f)) if prev is None else np.abs(np.diff(f, prepend=prev))
+            peak_rate = max(peak_rate, float(np.max(np.abs(df))), float(np.max(steps, initial=0.0)) / ts)
+            prev = float(f[-1])
+        return peak_f, peak_rate
+
+    def _start_jump_rate(self, start_n: float | None) -> float:
+        """The rate [N/s] of the jump from ``start_n`` onto the value at ``t = 0``, over one sample."""
+        return 0.0 if start_n is None else abs(self._initial - float(start_n)) / SAMPLE_TIME_S
+
     def __repr__(self) -> str:
         """Class name and parameters."""
         args = ', '.join(f'{k}={v!r}' for k, v in self.describe().items() if k != 'kind')
@@ -369,18 +469,69 @@ class RaisedCosineSine(Profile):
         return self._half * (1.0 - np.cos(phase)), self._half_omega * np.sin(phase)
 
 
-class Step(Profile):
-    """Force step from ``initial_n`` to ``level_n`` at ``at_s``.
+class _RampTo:
+    """A linear ramp from ``initial_n`` (at ``t0``) to ``level_n`` at ``rate`` [N/s], then ``level_n``.
 
-    The derivative is 0 everywhere: the jump itself has no finite derivative,
-    so none is reported (a controller sees the step in ``f_d`` only). At
-    ``t = at_s`` the value is already ``level_n``.
+    Shared by :class:`Step` and :class:`Hold`. Values between the two ends are
+    clipped to them, so rounding never overshoots the target or dips below 0 N.
+    """
+
+    def __init__(self, initial_n: float, level_n: float, t0: float, rate: float) -> None:
+        self.initial_n, self.level_n, self.t0 = initial_n, level_n, t0
+        self.slope = rate if level_n >= initial_n else -rate
+        self.time_s = abs(level_n - initial_n) / rate
+        self.lo, self.hi = min(initial_n, level_n), max(initial_n, level_n)
+
+    def value(self, t: float) -> tuple[float, float]:
+        dt = t - self.t0
+        if dt < 0.0:
+            return self.initial_n, 0.0
+        if dt < self.time_s:
+            return min(max(self.initial_n + self.slope * dt, self.lo), self.hi), self.slope
+        return self.level_n, 0.0
+
+    def values(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        dt = t - self.t0
+        on = (dt >= 0.0) & (dt < self.time_s)
+        f = np.where(dt < 0.0, self.initial_n, self.level_n)
+        f[on] = np.clip(self.initial_n + self.slope * dt[on], self.lo, self.hi)
+        return f, np.where(on, self.slope, 0.0)
+
+    def peak(self) -> tuple[float, float]:
+        """Closed form of :meth:`Profile.peak` (the start jump is added by the caller)."""
+        return self.hi, (abs(self.slope) if self.time_s > 0.0 else 0.0)
+
+
+_RAMP_RATE_RANGE = (0.0, 1000.0)
+"""Allowed ramp rates [N/s]: > 0 (a ramp ends), up to 1000 N/s (1 N per sample, a step offline; the
+trajectory_server node refuses anything over ``limits.max_rate_n_per_s``)."""
+
+
+def _ramp_rate(name: str, value: Any) -> float:
+    v = _positive(name, value, 'N/s', 'a ramp that never ends is no ramp')
+    if v > _RAMP_RATE_RANGE[1]:
+        raise ProfileError(f'{name} = {v!r} must be at most {_RAMP_RATE_RANGE[1]:g} [N/s]')
+    return v
+
+
+class Step(Profile):
+    """Force step from ``initial_n`` to ``level_n`` at ``at_s``, ramped at ``ramp_rate_n_per_s``.
+
+    The force does not jump: from ``at_s`` it ramps linearly at
+    ``ramp_rate_n_per_s`` until it reaches ``level_n`` (after
+    ``|level_n - initial_n| / ramp_rate_n_per_s``), then holds it. The
+    derivative is ``+-ramp_rate_n_per_s`` during the ramp, 0 elsewhere (the
+    right-hand derivative at both kinks). A jump made the sim's MF-ITSMFC peak
+    at 0.42 N (the trip is at 0.30 N); the default rate and its measurement:
+    :data:`DEFAULT_RAMP_RATE_N_PER_S`.
 
     Args:
         level_n: force after the step [N], >= 0.
-        at_s: time of the step [s], >= 0 and < ``duration_s``.
-        duration_s: length of the experiment [s], > ``at_s``.
+        at_s: time the ramp starts [s], >= 0 and < ``duration_s``.
+        duration_s: length of the experiment [s], > ``at_s``, and the ramp must
+            finish within it.
         initial_n: force before the step [N], >= 0.
+        ramp_rate_n_per_s: ramp rate [N/s], > 0 and <= 1000.
 
     Raises:
         ProfileError: a parameter is not finite or out of range.
@@ -389,20 +540,31 @@ class Step(Profile):
 
     kind = 'step'
 
-    def __init__(self, level_n: float, at_s: float, duration_s: float, initial_n: float = 0.0) -> None:
+    def __init__(self, level_n: float, at_s: float, duration_s: float, initial_n: float = 0.0,
+                 ramp_rate_n_per_s: float = DEFAULT_RAMP_RATE_N_PER_S) -> None:
         """Check the parameters; see the class docstring."""
         self.level_n = _non_negative('step.level_n', level_n, 'N', _PUSH)
         self.at_s = _non_negative('step.at_s', at_s, 's', 'the profile starts at t = 0')
         self._duration_s = _positive('step.duration_s', duration_s, 's', 'length of the experiment')
         _greater('step.duration_s', self._duration_s, 'step.at_s', self.at_s)
         self.initial_n = _non_negative('step.initial_n', initial_n, 'N', _PUSH)
+        self.ramp_rate_n_per_s = _ramp_rate('step.ramp_rate_n_per_s', ramp_rate_n_per_s)
+        self._ramp = _RampTo(self.initial_n, self.level_n, self.at_s, self.ramp_rate_n_per_s)
+        _not_less('step.duration_s', self._duration_s, 'step.at_s + the ramp time', self.at_s + self._ramp.time_s,
+                  f'the ramp from {self.initial_n:g} N to {self.level_n:g} N at {self.ramp_rate_n_per_s:g} N/s '
+                  'must finish within the experiment')
         super().__init__()
+
+    @property
+    def ramp_time_s(self) -> float:
+        """How long the ramp from ``initial_n`` to ``level_n`` takes [s]."""
+        return self._ramp.time_s
 
     def describe(self) -> dict[str, Any]:
         """Kind and parameters.
 
         Returns:
-            ``kind``, ``level_n``, ``at_s``, ``duration_s``, ``initial_n``.
+            ``kind``, ``level_n``, ``at_s``, ``duration_s``, ``initial_n``, ``ramp_rate_n_per_s``.
 
         """
         return {
@@ -411,13 +573,19 @@ class Step(Profile):
             'at_s': self.at_s,
             'duration_s': self._duration_s,
             'initial_n': self.initial_n,
+            'ramp_rate_n_per_s': self.ramp_rate_n_per_s,
         }
 
+    def peak(self, start_n: float | None = 0.0) -> tuple[float, float]:
+        """Closed form of :meth:`Profile.peak`: ``max(initial_n, level_n)`` and the ramp rate (or the start jump)."""
+        f, rate = self._ramp.peak()
+        return f, max(rate, self._start_jump_rate(start_n))
+
     def _value(self, t: float) -> tuple[float, float]:
-        return (self.initial_n if t < self.at_s else self.level_n), 0.0
+        return self._ramp.value(t)
 
     def _values(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
-        return np.where(t < self.at_s, self.initial_n, self.level_n), np.zeros_like(t)
+        return self._ramp.values(t)
 
 
 class Ramp(Profile):
@@ -460,6 +628,10 @@ class Ramp(Profile):
         """Slope of the ramp [N/s]."""
         return self._slope
 
+    def peak(self, start_n: float | None = 0.0) -> tuple[float, float]:
+        """Closed form of :meth:`Profile.peak`: the larger end force and ``|slope|`` (or the start jump)."""
+        return max(self.start_n, self.end_n), max(abs(self._slope), self._start_jump_rate(start_n))
+
     def describe(self) -> dict[str, Any]:
         """Kind and parameters.
 
@@ -491,11 +663,20 @@ class Ramp(Profile):
 
 
 class Hold(Profile):
-    """Constant force.
+    """Constant force, reached by a ramp from ``initial_n`` at ``ramp_rate_n_per_s`` from ``t = 0``.
+
+    The ramp starts from the current desired force: 0 N by default (the
+    trajectory_server publishes 0 N before a start); in a ``sequence`` built by
+    :func:`make_profile`, the previous item's final force. A hold that jumped
+    to 0.2 N overshot to 0.20-0.29 N on the real-time graph and tripped on its
+    own (issue 13); the default rate and its measurement:
+    :data:`DEFAULT_RAMP_RATE_N_PER_S`.
 
     Args:
         level_n: force [N], >= 0.
-        duration_s: length of the experiment [s], > 0.
+        duration_s: length of the experiment [s], > 0, at least the ramp time.
+        ramp_rate_n_per_s: ramp rate [N/s], > 0 and <= 1000.
+        initial_n: force the ramp starts from [N], >= 0.
 
     Raises:
         ProfileError: a parameter is not finite or out of range.
@@ -504,26 +685,44 @@ class Hold(Profile):
 
     kind = 'hold'
 
-    def __init__(self, level_n: float, duration_s: float) -> None:
+    def __init__(self, level_n: float, duration_s: float, ramp_rate_n_per_s: float = DEFAULT_RAMP_RATE_N_PER_S,
+                 initial_n: float = 0.0) -> None:
         """Check the parameters; see the class docstring."""
         self.level_n = _non_negative('hold.level_n', level_n, 'N', _PUSH)
         self._duration_s = _positive('hold.duration_s', duration_s, 's', 'length of the experiment')
+        self.ramp_rate_n_per_s = _ramp_rate('hold.ramp_rate_n_per_s', ramp_rate_n_per_s)
+        self.initial_n = _non_negative('hold initial force', initial_n, 'N', _PUSH)
+        self._ramp = _RampTo(self.initial_n, self.level_n, 0.0, self.ramp_rate_n_per_s)
+        _not_less('hold.duration_s', self._duration_s, 'the ramp time', self._ramp.time_s,
+                  f'the ramp from {self.initial_n:g} N to {self.level_n:g} N at {self.ramp_rate_n_per_s:g} N/s '
+                  'must finish within the experiment')
         super().__init__()
+
+    @property
+    def ramp_time_s(self) -> float:
+        """How long the ramp from ``initial_n`` to ``level_n`` takes [s]."""
+        return self._ramp.time_s
 
     def describe(self) -> dict[str, Any]:
         """Kind and parameters.
 
         Returns:
-            ``kind``, ``level_n``, ``duration_s``.
+            ``kind``, ``level_n``, ``duration_s``, ``ramp_rate_n_per_s``, ``initial_n``.
 
         """
-        return {'kind': self.kind, 'level_n': self.level_n, 'duration_s': self._duration_s}
+        return {'kind': self.kind, 'level_n': self.level_n, 'duration_s': self._duration_s,
+                'ramp_rate_n_per_s': self.ramp_rate_n_per_s, 'initial_n': self.initial_n}
+
+    def peak(self, start_n: float | None = 0.0) -> tuple[float, float]:
+        """Closed form of :meth:`Profile.peak`: ``max(initial_n, level_n)`` and the ramp rate (or the start jump)."""
+        f, rate = self._ramp.peak()
+        return f, max(rate, self._start_jump_rate(start_n))
 
     def _value(self, t: float) -> tuple[float, float]:
-        return self.level_n, 0.0
+        return self._ramp.value(t)
 
     def _values(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
-        return np.full_like(t, self.level_n), np.zeros_like(t)
+        return self._ramp.values(t)
 
 
 class CsvProfile(Profile):
@@ -875,6 +1074,16 @@ PROFILE_SCHEMA = Schema(
             live=_LIVE,
         ),
         ParamSpec('step.initial_n', 0.0, 'N', 'step force before the step', lo=0.0, live=_LIVE),
+        ParamSpec(
+            'step.ramp_rate_n_per_s',
+            DEFAULT_RAMP_RATE_N_PER_S,
+            'N/s',
+            'step: rate of the ramp from step.initial_n to step.level_n (no jump)',
+            lo=_RAMP_RATE_RANGE[0],
+            hi=_RAMP_RATE_RANGE[1],
+            lo_open=True,
+            live=_LIVE,
+        ),
         ParamSpec('ramp.start_n', 0.0, 'N', 'ramp force before and at ramp.start_s', lo=0.0, live=_LIVE),
         ParamSpec('ramp.end_n', 0.2, 'N', 'ramp force at and after ramp.end_s', lo=0.0, live=_LIVE),
         ParamSpec('ramp.start_s', 0.6, 's', 'ramp start time', lo=0.0, live=_LIVE),
@@ -890,6 +1099,17 @@ PROFILE_SCHEMA = Schema(
         ),
         ParamSpec('hold.level_n', 0.2, 'N', 'constant force', lo=0.0, live=_LIVE),
         ParamSpec('hold.duration_s', 5.0, 's', 'hold experiment length', lo=0.0, lo_open=True, live=_LIVE),
+        ParamSpec(
+            'hold.ramp_rate_n_per_s',
+            DEFAULT_RAMP_RATE_N_PER_S,
+            'N/s',
+            'hold: rate of the ramp from the current desired force (0 N, or the previous item of a '
+            'sequence) to hold.level_n (no jump)',
+            lo=_RAMP_RATE_RANGE[0],
+            hi=_RAMP_RATE_RANGE[1],
+            lo_open=True,
+            live=_LIVE,
+        ),
         ParamSpec(
             'csv.path',
             '',
@@ -911,19 +1131,21 @@ PROFILE_SCHEMA = Schema(
 """Every profile parameter, dotted by kind (``scurve.amplitude_n``), plus the ``profile`` kind."""
 
 
-def _build(kind: str, v: Mapping[str, Any]) -> Profile:
+def _build(kind: str, v: Mapping[str, Any], current_n: float = 0.0) -> Profile:
+    """The profile of ``kind`` from resolved values; a hold ramps from ``current_n``."""
     if kind == 'scurve':
         return SCurve(v['scurve.amplitude_n'], v['scurve.start_s'], v['scurve.end_s'], v['scurve.duration_s'])
     if kind == 'sine':
         return RaisedCosineSine(v['sine.amplitude_n'], v['sine.frequency_hz'], v['sine.duration_s'])
     if kind == 'step':
-        return Step(v['step.level_n'], v['step.at_s'], v['step.duration_s'], v['step.initial_n'])
+        return Step(v['step.level_n'], v['step.at_s'], v['step.duration_s'], v['step.initial_n'],
+                    v['step.ramp_rate_n_per_s'])
     if kind == 'ramp':
         return Ramp(
             v['ramp.start_n'], v['ramp.end_n'], v['ramp.start_s'], v['ramp.end_s'], v['ramp.duration_s']
         )
     if kind == 'hold':
-        return Hold(v['hold.level_n'], v['hold.duration_s'])
+        return Hold(v['hold.level_n'], v['hold.duration_s'], v['hold.ramp_rate_n_per_s'], current_n)
     if kind == 'csv':
         if not v['csv.path']:
             raise ProfileError(f"csv.path = '' must name a CSV file with columns {CSV_TIME},{CSV_FORCE}")
@@ -940,7 +1162,10 @@ def _build(kind: str, v: Mapping[str, Any]) -> Profile:
         for k in kinds:
             if k not in PROFILE_KINDS or k == 'sequence':
                 raise ProfileError(f'sequence.items = {text!r} holds {k!r}; allowed kinds: {allowed}')
-        return Sequence([_build(k, v) for k in kinds])
+        items: list[Profile] = []
+        for k in kinds:                  # a hold ramps from where the previous item ended
+            items.append(_build(k, v, items[-1].final_n if items else 0.0))
+        return Sequence(items)
     raise ProfileError(f'profile = {kind!r} is unknown; allowed: {", ".join(PROFILE_KINDS)}')
 
 
@@ -974,3 +1199,93 @@ def make_profile(params: Mapping[str, Any]) -> Profile:
             raise ParamError(f'{name!r} is not a profile parameter; known in {group}: {known}')
     values = PROFILE_SCHEMA.resolve(params, strict=False)
     return _build(values['profile'], values)
+
+
+_FORCE_LIMIT_N: float = SAFETY_SCHEMA['force_limit_n'].default
+
+LIMITS_SCHEMA = Schema(
+    'trajectory_server.limits',
+    (
+        ParamSpec(
+            'limits.max_force_n',
+            round(_FORCE_LIMIT_N - FORCE_MARGIN_N, 12),
+            'N',
+            f'refuse a profile whose desired force peaks above this; at most the safety force_limit_n '
+            f'({_FORCE_LIMIT_N:g} N, ear_force_safety.core.SAFETY_SCHEMA) minus a {FORCE_MARGIN_N:g} N margin',
+            lo=0.0,
+            hi=round(_FORCE_LIMIT_N - FORCE_MARGIN_N, 12),
+            lo_open=True,
+            live=False,
+        ),
+        ParamSpec(
+            'limits.max_rate_n_per_s',
+            DEFAULT_MAX_RATE_N_PER_S,
+            'N/s',
+            'refuse a profile whose desired force changes faster than this (a jump counts as its size over '
+            'one 1 ms sample); the paper\'s 1 Hz sine peaks at 0.63 N/s',
+            lo=0.0,
+            hi=10.0,
+            lo_open=True,
+            live=False,
+        ),
+    ),
+)
+"""The trajectory_server's desired-force limits: read-only, they may be lowered at start, never raised.
+
+``limits.max_force_n`` defaults to (and cannot exceed) the safety force limit of
+:data:`ear_force_safety.core.SAFETY_SCHEMA` (= config/safety.yaml) minus
+:data:`FORCE_MARGIN_N`: a lab that changes the force limit changes it there, and
+this follows. ``limits.max_rate_n_per_s``: :data:`DEFAULT_MAX_RATE_N_PER_S`.
+"""
+
+_RATE_TOL = 1e-9
+"""Relative tolerance of the limit checks: a ramp sampled at exactly the limit may compute 1e-13 above it."""
+
+_RATE_HINTS = {
+    'scurve': 'lower scurve.amplitude_n or widen scurve.end_s - scurve.start_s (peak rate 2 A/(b - a))',
+    'sine': 'lower sine.amplitude_n or sine.frequency_hz (peak rate pi A f_s)',
+    'step': 'lower step.ramp_rate_n_per_s',
+    'hold': 'lower hold.ramp_rate_n_per_s',
+    'ramp': 'widen ramp.end_s - ramp.start_s',
+    'csv': 'make the steepest segment of the file gentler',
+    'sequence': 'make the steepest item, or the jump between two items, gentler',
+}
+
+
+def check_limits(profile: Profile, limits: Mapping[str, Any] | None = None) -> tuple[float, float]:
+    """Refuse a profile whose desired force or rate would exceed the limits; returns its peaks.
+
+    The peaks are :meth:`Profile.peak` from 0 N (the desired force before a
+    start), so a profile that starts above 0 N counts that jump as a rate.
+
+    Args:
+        profile: the profile to check.
+        limits: ``limits.max_force_n`` and ``limits.max_rate_n_per_s`` (missing:
+            the :data:`LIMITS_SCHEMA` defaults; other names are ignored).
+
+    Returns:
+        ``(peak force [N], peak rate [N/s])``.
+
+    Raises:
+        ParamError: a limit out of its range.
+        ProfileError: the profile exceeds a limit; one line with the value, the
+            limit and what to change.
+
+    """
+    lim = LIMITS_SCHEMA.resolve(limits or {}, strict=False)
+    max_f, max_rate = lim['limits.max_force_n'], lim['limits.max_rate_n_per_s']
+    peak_f, peak_rate = profile.peak(0.0)
+    kind = profile.kind
+    if peak_f > max_f * (1.0 + _RATE_TOL):
+        raise ProfileError(
+            f'{kind} profile refused: its desired force peaks at {peak_f:.4g} N, above limits.max_force_n = '
+            f'{max_f:g} N (the safety force limit {_FORCE_LIMIT_N:g} N minus a {FORCE_MARGIN_N:g} N margin)')
+    if peak_rate > max_rate * (1.0 + _RATE_TOL):
+        first = profile.evaluate(0.0)[0]
+        why = (f'it starts at {first:.4g} N, a jump from 0 N (the desired force before a start) within one '
+               f'{SAMPLE_TIME_S * 1e3:g} ms sample' if first / SAMPLE_TIME_S > max_rate * (1.0 + _RATE_TOL)
+               else _RATE_HINTS.get(kind, 'make it gentler'))
+        raise ProfileError(
+            f'{kind} profile refused: its desired force changes at up to {peak_rate:.4g} N/s, above '
+            f'limits.max_rate_n_per_s = {max_rate:g} N/s; {why}')
+    return peak_f, peak_rate

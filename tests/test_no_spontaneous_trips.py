@@ -1,0 +1,97 @@
+"""Zero spontaneous trips with the defaults: 200 seeds of each paper profile and of the default hold, offline,
+with the safety layer's own cores (Supervisor and CommandGuard, config/safety.yaml) run over every sample.
+
+The law is the default of config/force_controller.yaml (AITSMFC). The four laws are screened by
+``python -m force_analysis.safety_screen --seeds 200`` (not in CI: about 4 x the cost of this file).
+The guard changing nothing and no trip means the graph with the cores in its loop would have made the
+same runs (force_analysis.safety_screen's docstring), which the tests assert as ``transparent``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ear_force_safety.core import SAFETY_SCHEMA
+from force_analysis.safety_screen import (
+    DEFAULT_PROFILES,
+    ScreenError,
+    ScreenResult,
+    default_law,
+    profile_by_name,
+    screen_matrix,
+    screen_trace,
+)
+
+SEEDS = list(range(200))
+TS = 0.001
+
+
+JOBS = 2
+"""Two worker processes (the CI machine has 2 cores): about 60 s of CPU in about half the wall time."""
+
+
+@pytest.fixture(scope='module')
+def screens() -> dict[str, ScreenResult]:
+    """The default law on every default profile, 200 seeds each, one vectorised batch per profile."""
+    law, _ = default_law()
+    return {r.label: r for r in screen_matrix([law], DEFAULT_PROFILES, SEEDS, jobs=JOBS)}
+
+
+def test_the_screen_covers_the_paper_profiles_and_the_default_hold() -> None:
+    assert DEFAULT_PROFILES == ('scurve', 'sine_0.2hz', 'sine_0.5hz', 'sine_1hz', 'hold')
+    assert profile_by_name('hold').describe()['ramp_rate_n_per_s'] == 0.1
+    assert default_law()[0] == 'aitsmfc'                        # config/force_controller.yaml's law
+    with pytest.raises(ScreenError, match="profile 'square' is unknown; allowed: scurve, "):
+        profile_by_name('square')
+
+
+@pytest.mark.parametrize('name', DEFAULT_PROFILES)
+def test_no_spontaneous_trip_and_a_transparent_guard_over_200_seeds(name: str, screens: dict) -> None:
+    result = screens[name]
+    print(result.line())
+    assert result.law == 'aitsmfc' and result.profile == profile_by_name(name).describe()
+    assert [r.seed for r in result.runs] == SEEDS
+    assert not result.tripped, [f'seed {r.seed}: {r.trip.describe()}' for r in result.tripped]
+    assert not result.changed, [(r.seed, r.guard_changes, r.first_change_s) for r in result.changed]
+    assert result.transparent
+    n = int(round(profile_by_name(name).duration_s / TS)) + 1
+    assert all(r.samples == n for r in result.runs)                # every sample of every run was screened
+    assert 0.19 < result.peak_force_n < SAFETY_SCHEMA['force_limit_n'].default - 0.05
+
+
+# -- the screen itself can see a trip and a changed command ---------------------------------------------
+
+def _trace(n: int = 200) -> tuple[np.ndarray, ...]:
+    t = np.arange(n) * TS
+    return t, np.full(n, 0.1), np.full(n, 0.0005), np.full(n, 0.5)
+
+
+def test_a_quiet_trace_is_transparent() -> None:
+    r = screen_trace(*_trace(), seed=7)
+    assert r.transparent and r.trip is None and r.samples == 200 and r.seed == 7
+    assert r.guard_changes == {'clamped': 0, 'position_blocked': 0, 'velocity_blocked': 0, 'stale_outputs': 0,
+                               'retract_outputs': 0, 'changed': 0}
+
+
+def test_the_screen_reports_the_first_trip_and_stops_there() -> None:
+    t, f, x, u = _trace()
+    f[120:] = 0.31                                                # over the 0.30 N force limit from sample 120
+    r = screen_trace(t, f, x, u)
+    assert r.supervisor_trip.reason == 'force_limit' and r.supervisor_trip.time_s == pytest.approx(0.12)
+    assert r.guard_trip.reason == 'force_limit' and r.trip.reason == 'force_limit'
+    assert r.samples == 121 and r.peak_force_n == pytest.approx(0.31)
+    assert not r.transparent and r.guard_changes['retract_outputs'] == 1 and r.guard_changes['changed'] == 1
+
+
+def test_the_screen_sees_a_clamped_and_a_velocity_blocked_command() -> None:
+    t, f, x, u = _trace()
+    u[50] = 6.0                                                   # over the 5 V clamp
+    r = screen_trace(t, f, x, u)
+    assert r.trip is None and r.guard_changes['clamped'] == 1 and r.guard_changes['changed'] == 1
+    assert r.first_change_s == pytest.approx(0.05) and not r.transparent
+    t, f, x, u = _trace()
+    x[80:] = 0.0005 + 1.5e-5                                      # one encoder jump: 15 mm/s, over 10 mm/s
+    r = screen_trace(t, f, x, u)
+    assert r.trip.reason == 'velocity_limit' and r.trip.time_s == pytest.approx(0.08)
+    assert r.guard_changes['velocity_blocked'] == 1
