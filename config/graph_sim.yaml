@@ -36,6 +36,8 @@ modes:
     # Likewise the sim's own guard holds the last command for up to 0.1 s (5 ms on hardware): with 0 V
     # after 5 ms a stalled controller's law winds up and overshoots (MBITSMFC hit 0.30 N after a 53 ms
     # stall in a loaded real-time run).
-    membrane_sim: {mode: realtime, use_sim_time: false, safety.command_timeout_s: 0.1}
+    # And it applies a command answering a force sample up to 50 ms old (5 ms on hardware), for the same
+    # stalls; an older one is refused (counted in its diagnostics) and the hold above applies.
+    membrane_sim: {mode: realtime, use_sim_time: false, safety.command_timeout_s: 0.1, command_max_age_s: 0.05}
     trajectory_server: {sync: timer, autostart: false, use_sim_time: false}
     force_controller: {sync: latest, use_sim_time: false}

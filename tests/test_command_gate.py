@@ -561,3 +561,12 @@ def test_membrane_sim_in_lockstep_trips_on_a_foreign_commander_and_sim_time_goes
     finally:
         executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown(context=ctx)
+
+
+def test_every_actuator_side_reason_is_a_known_trip_reason() -> None:
+    """safety/status readers and the docs list REASONS: the gate's trips and hold are among them."""
+    from ear_force_safety.command_gate import HOLD_REASON, TRIP_REASONS
+    from ear_force_safety.core import REASONS, RETRACT_REASONS
+
+    assert {*TRIP_REASONS, HOLD_REASON} <= set(REASONS)
+    assert not {*TRIP_REASONS, HOLD_REASON} & RETRACT_REASONS     # a foreign publisher holds 0 V, never retracts

@@ -27,7 +27,10 @@ SHARED_MACHINE = ['--set', 'force_sensor.stale_timeout_s=0.5', '--set', 'safety_
                   '--set', 'usm_driver.safety.command_timeout_s=0.1',
                   # The command gate's freshness bound (5 ms on the bench) for the same stalls: a command stamped
                   # up to 50 ms before the newest force sample still counts here.
-                  '--set', 'usm_driver.command_max_age_s=0.05']
+                  '--set', 'usm_driver.command_max_age_s=0.05',
+                  # And the controller's: it steps on samples up to 0.5 s old (50 ms on the bench); the GCS poll
+                  # loop of the fake C-867 stalls for hundreds of ms on a loaded machine.
+                  '--set', 'force_controller.inputs.max_age_s=0.5']
 
 
 @pytest.fixture

@@ -21,6 +21,7 @@ setup(
     entry_points={
         'console_scripts': [
             'safety_supervisor = ear_force_safety.node:main',
+            'operator = ear_force_safety.operator:main',
         ],
     },
 )

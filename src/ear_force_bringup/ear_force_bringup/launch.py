@@ -37,8 +37,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
-from std_srvs.srv import SetBool, Trigger
+from std_msgs.msg import Bool, String
+from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError, load_ros_params
@@ -89,7 +89,9 @@ class Monitor(Node):
         self.start_client = self.create_client(Trigger, itf.SRV_TRAJ_START)
         self.sim_start_client = self.create_client(Trigger, itf.SRV_SIM_START)
         self.ctrl_reset_client = self.create_client(Trigger, itf.SRV_CTRL_RESET)
-        self.enable_client = self.create_client(SetBool, itf.SRV_ENABLE)
+        self.armed: bool | None = None
+        """The actuator guard's latched stage/armed (None: not heard yet)."""
+        self.create_subscription(Bool, itf.GUARD_ARMED.name, self.on_armed, qos(itf.GUARD_ARMED))
         self.first_wall: float | None = None
         self.latest_ns = -1
         self.start_ns = 0
@@ -154,6 +156,9 @@ class Monitor(Node):
         if msg.level == DiagnosticStatus.ERROR:
             self.safety = msg.message or 'tripped'
             self.get_logger().error(f'safety trip: {self.safety}')
+
+    def on_armed(self, msg: Bool) -> None:
+        self.armed = bool(msg.data)
 
     def on_recorder(self, msg: String) -> None:
         self.recorder = msg.data.split(':', 1)[0]

@@ -137,6 +137,32 @@ class Session:
             raise RuntimeError(f'{name} failed: {future.result().message}')
         return future.result().message
 
+    def recover(self) -> None:
+        """After a trip: the operator's reset, (hardware) the driver's re-arm, the guard armed, then enable.
+
+        The guard re-arms only while the controller is disabled (it disabled itself on the trip), so
+        the enable waits for stage/armed; the re-arm is retried while the supervisor's cleared state is
+        still on its way to the driver.
+        """
+        mon = self.monitor
+        operator_call(self.executor, mon, operator.reset, self.graph)
+        deadline = time.monotonic() + WAIT_S
+        if not self.sim:
+            while True:
+                ok, why = operator.rearm(self.executor, mon)
+                if ok:
+                    break
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f'usm_driver re-arm refused: {why}')
+                self._spin(0.05)
+        while not mon.armed:
+            self._spin(0.02)
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'the stage guard did not re-arm within {WAIT_S:g} s after the reset '
+                                   '(see membrane_sim/usm_driver diagnostics: arm_state)')
+        operator_call(self.executor, mon, operator.enable, self.graph)
+        mon.safety = ''
+
     def _set(self, node: str, values: dict[str, Any]) -> None:
         for name, value in values.items():
             why = _set_remote(self.executor, self.monitor, node, name, value)
@@ -153,11 +179,7 @@ class Session:
         mon = self.monitor
         assert mon is not None
         if mon.safety:                                 # an earlier cell tripped: start this one clean
-            operator_call(self.executor, mon, operator.reset, self.graph)      # the controller disabled itself
-            if not self.sim:                           # hardware: the driver's guard needs the second step
-                operator_call(self.executor, mon, lambda ex, node: operator.rearm(ex, node), self.graph)
-            operator_call(self.executor, mon, operator.enable, self.graph)
-            mon.safety = ''
+            self.recover()
         ctrl_files = self.files_of('force_controller')
         schema = law_schema(law)
         from_files = schema.resolve(law_params_from_ros(ctrl_files, law))

@@ -102,9 +102,14 @@ CONTROLLER_ENABLED = Topic(
     'whether the controller drives the stage (false: it commands 0 V); published at start and on every change; '
     'the drivers re-arm a tripped guard only while this is false; latched')
 
+GUARD_ARMED = Topic(
+    'stage/armed', 'std_msgs/msg/Bool', LATCHED, None, 'membrane_sim | usm_driver',
+    "whether the actuator's guard passes the controller's commands (false: 0 V or a retract, before the "
+    "supervisor's first cleared state and after any trip until it re-arms); on every change; latched")
+
 TOPICS: tuple[Topic, ...] = (JOINT_STATES, WRENCH, DESIRED, COMMAND, CONTROLLER_STATE, CONTROLLER_LAW,
-                             CONTROLLER_ENABLED, TRAJECTORY_STATUS, DIAGNOSTICS_TOPIC, CLOCK_TOPIC, SAFETY_TRIPPED,
-                             SAFETY_STATUS)
+                             CONTROLLER_ENABLED, GUARD_ARMED, TRAJECTORY_STATUS, DIAGNOSTICS_TOPIC, CLOCK_TOPIC,
+                             SAFETY_TRIPPED, SAFETY_STATUS)
 
 COMMANDER_NODE = 'force_controller'
 """The one node allowed to publish stage/command (the actuator side trips on any other publisher)."""

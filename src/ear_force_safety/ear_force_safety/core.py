@@ -83,8 +83,10 @@ RETRACT_REASONS = frozenset({'force_limit', 'position_max', 'estop'})
 
 REASONS = ('force_limit', 'force_low', 'position_max', 'position_min', 'velocity_limit', 'force_stale',
            'position_stale', 'command_stale', 'nonfinite_force', 'nonfinite_position', 'nonfinite_command',
-           'estop', 'external')
-"""Every trip reason, as it appears in ``Trip.reason`` and on safety/status."""
+           'estop', 'external', 'foreign_commander', 'command_sequence', 'foreign_supervisor', 'supervisor_lost',
+           'no_supervisor')
+"""Every trip reason, as it appears in ``Trip.reason`` and on safety/status; the last five are the actuator side's
+(:mod:`ear_force_safety.command_gate`: a foreign publisher, a lost supervisor, none seen yet)."""
 
 STREAMS = ('force', 'position', 'command')
 
@@ -113,7 +115,10 @@ class Trip:
 
 
 def _finite(*values: float | None) -> bool:
-    return all(v is None or math.isfinite(v) for v in values)
+    for v in values:                 # a loop, not all(generator): this runs several times per sample
+        if v is not None and not math.isfinite(v):
+            return False
+    return True
 
 
 def resolve(params: Mapping[str, Any] | None) -> dict[str, Any]:

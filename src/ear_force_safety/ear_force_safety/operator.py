@@ -91,9 +91,10 @@ class TokenParameter:
 
     @staticmethod
     def verdict(params: Sequence[Parameter], name: str) -> bool | None:
-        """What ``params`` (after the pre-set callback) presented on ``name``: None, True or False."""
+        """What ``params`` (after the pre-set callback) presented on ``name``: None (nothing, or the empty default
+        at declaration), True (the current token) or False (anything else)."""
         for p in params:
-            if p.name == name:
+            if p.name == name and p.value != '':          # '' is the declared default: nothing presented
                 return p.value == ACCEPTED
         return None
 
@@ -118,22 +119,25 @@ def present(executor: Any, node: Node, target: str, token_param: str, extra: dic
         token = read_token()
     except TokenError as exc:
         return False, str(exc)
-    client = AsyncParameterClient(node, target)
-    try:
-        if not client.wait_for_services(timeout_sec=timeout_s):
-            return False, f'{target} has no parameter services'
-        params = [Parameter(token_param, value=token)] + [Parameter(k, value=v) for k, v in (extra or {}).items()]
-        future = client.set_parameters_atomically(params)
-        deadline = time.monotonic() + timeout_s
-        while not future.done() and time.monotonic() < deadline:
-            executor.spin_until_future_complete(future, timeout_sec=0.05)
-        if not future.done():
-            return False, f'{target}: no answer within {timeout_s:g} s'
-        result = future.result().result
-        # rclpy keeps the reason of a refusal only; the node's log and status say what an accepted one did.
-        return bool(result.successful), result.reason if not result.successful else f'{target}: {token_param} accepted'
-    finally:
-        client.destroy()
+    key = (id(node), target)
+    client = _CLIENTS.get(key)
+    if client is None:                  # one client per node and target (rclpy 7 cannot destroy one)
+        client = _CLIENTS[key] = AsyncParameterClient(node, target)
+    if not client.wait_for_services(timeout_sec=timeout_s):
+        return False, f'{target} has no parameter services'
+    params = [Parameter(token_param, value=token)] + [Parameter(k, value=v) for k, v in (extra or {}).items()]
+    future = client.set_parameters_atomically(params)
+    deadline = time.monotonic() + timeout_s
+    while not future.done() and time.monotonic() < deadline:
+        executor.spin_until_future_complete(future, timeout_sec=0.05)
+    if not future.done():
+        return False, f'{target}: no answer within {timeout_s:g} s'
+    result = future.result().result
+    # rclpy keeps the reason of a refusal only; the node's log and status say what an accepted one did.
+    return bool(result.successful), result.reason if not result.successful else f'{target}: {token_param} accepted'
+
+
+_CLIENTS: dict[tuple[int, str], Any] = {}
 
 
 def reset(executor: Any, node: Node) -> tuple[bool, str]:

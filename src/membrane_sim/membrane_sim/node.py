@@ -136,6 +136,9 @@ class MembraneSimNode(Node):
         self._sample: tuple[Clock, JointState, WrenchStamped] = (Clock(), js, w)
 
         self.pub_joint = self.create_publisher(JointState, itf.JOINT_STATES.name, qos(itf.JOINT_STATES))
+        self.pub_armed = self.create_publisher(Bool, itf.GUARD_ARMED.name, qos(itf.GUARD_ARMED))
+        self._armed_published = False
+        self.pub_armed.publish(Bool(data=False))
         self.pub_wrench = self.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
         self.pub_clock = (self.create_publisher(Clock, itf.CLOCK_TOPIC.name, qos(itf.CLOCK_TOPIC))
                           if self.mode == 'lockstep' else None)
@@ -262,6 +265,14 @@ class MembraneSimNode(Node):
         if d.rearm:
             self.guard.reset()
             self.get_logger().info('guard armed: commands from the controller pass')
+        self._publish_armed()
+
+    def _publish_armed(self) -> None:
+        """stage/armed (latched) on every change: whether the guard passes the controller's commands."""
+        armed = self.arm.armed and self.guard.tripped is None
+        if armed != self._armed_published:
+            self._armed_published = armed
+            self.pub_armed.publish(Bool(data=armed))
 
     def on_tripped(self, msg: Bool) -> None:
         """safety/tripped: true holds 0 V (or retracts, see on_safety_status); false may re-arm (ArmState)."""

@@ -79,6 +79,7 @@ from ear_force_safety.command_gate import (
 )
 from ear_force_safety.core import SAFETY_SCHEMA
 from ear_force_safety.node import retract_reason
+from ear_force_safety.operator import TokenParameter
 
 from .driver import DRIVER_SCHEMA, Driver, DriverError, Sample
 from .gcs import GcsBackend, GcsController
@@ -121,7 +122,8 @@ def make_backend(p: dict[str, Any], nidaqmx_module: Any = None) -> Any:
         raise ParamError(f'position_sign = {p["position_sign"]} must be +1 or -1')
     if p['backend'] == 'gcs':
         return GcsBackend(ctl, p['gcs.mode'], zero_mm=None if p['zero_at_configure'] else p['gcs.zero_mm'],
-                          sign=p['position_sign'], mov_gain_mm_s_per_v=p['gcs.mov_gain_mm_s_per_v'])
+                          sign=p['position_sign'], mov_gain_mm_s_per_v=p['gcs.mov_gain_mm_s_per_v'],
+                          errcheck_period_s=p['gcs.errcheck_period_s'])
     from .daq import DaqBackend
 
     return DaqBackend(ctl, p['daq.device'], p['daq.ao_channel'], p['daq.counter'], p['daq.rate_hz'],
@@ -143,6 +145,8 @@ class UsmDriverNode(LifecycleNode):
         declare_schema(self, DRIVER_SCHEMA)
         declare_schema(self, self.safety_schema, SAFETY_PREFIX)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.token = TokenParameter(self, {'rearm_token': 'the second step after a safety reset: re-arm the '
+                                                         "driver's guard (refused while a re-arm condition fails)"})
         self.p = read_schema(self, DRIVER_SCHEMA)
         self.safety = read_schema(self, self.safety_schema, SAFETY_PREFIX)
         declare_schema(self, GATE)
@@ -162,6 +166,9 @@ class UsmDriverNode(LifecycleNode):
         self._fault_pending = threading.Event()
         self._js = JointState(name=[itf.STAGE_JOINT], position=[0.0], velocity=[0.0])
         self.pub_joint = self.create_publisher(JointState, itf.JOINT_STATES.name, qos(itf.JOINT_STATES))
+        self.pub_armed = self.create_publisher(Bool, itf.GUARD_ARMED.name, qos(itf.GUARD_ARMED))
+        self._armed_published = False
+        self.pub_armed.publish(Bool(data=False))
         on_command = self.on_command_with_info if sequence_numbers_available() else self.on_command
         self.create_subscription(JointState, itf.COMMAND.name, guarded(self, on_command), qos(itf.COMMAND))
         self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.on_wrench), qos(itf.WRENCH))
@@ -182,6 +189,13 @@ class UsmDriverNode(LifecycleNode):
                 raise ValueError(f'usm_driver: autostart: {self.fault}')
 
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
+        token = TokenParameter.verdict(params, 'rearm_token')
+        if token is False:
+            return TokenParameter.refused('rearm_token', 'rearm')
+        if token:
+            ok, why = self.operator_rearm()
+            if not ok:
+                return SetParametersResult(successful=False, reason=why)
         return check_parameters(params, {'': DRIVER_SCHEMA, SAFETY_PREFIX: self.safety_schema})
 
     # -- lifecycle ----------------------------------------------------------------------------
@@ -307,6 +321,7 @@ class UsmDriverNode(LifecycleNode):
         """Apply the arm state's decision to the driver's guard: a trip (0 V, or a retract), or a re-arm."""
         driver = self.driver
         if driver is None:
+            self._publish_armed()
             return                                # on_activate applies the arm state
         if d.trip is not None:
             first = driver.guard.tripped is None
@@ -317,6 +332,15 @@ class UsmDriverNode(LifecycleNode):
         if d.rearm:
             driver.reset_trip()
             self.get_logger().info('guard armed: commands from the controller pass')
+        self._publish_armed()
+
+    def _publish_armed(self) -> None:
+        """stage/armed (latched) on every change: whether the guard passes the controller's commands."""
+        driver = self.driver
+        armed = driver is not None and self.arm.armed and driver.guard.tripped is None and not driver.estopped
+        if armed != self._armed_published:
+            self._armed_published = armed
+            self.pub_armed.publish(Bool(data=armed))
 
     def operator_rearm(self) -> tuple[bool, str]:
         """The operator's re-arm after a trip (require_operator): accepted only while every re-arm condition holds.
