@@ -40,4 +40,6 @@ modes:
     # stalls; an older one is refused (counted in its diagnostics) and the hold above applies.
     membrane_sim: {mode: realtime, use_sim_time: false, safety.command_timeout_s: 0.1, command_max_age_s: 0.05}
     trajectory_server: {sync: timer, autostart: false, use_sim_time: false}
-    force_controller: {sync: latest, use_sim_time: false}
+    # The controller steps on samples up to 0.1 s old (50 ms by default), the same allowance as the sim's
+    # command hold; an older backlog after a stall is still dropped, never stepped.
+    force_controller: {sync: latest, use_sim_time: false, inputs.max_age_s: 0.1}

@@ -37,7 +37,7 @@ from typing import Any
 
 import rclpy
 from rclpy.task import Future
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import load_ros_params
@@ -96,8 +96,9 @@ class Session:
         self.sim = any(e.node == 'membrane_sim' for e in self.spec.nodes)
         if self.mode == 'lockstep' and not self.sim:
             raise RuntimeError(f'graph {self.spec.profile}: lockstep needs membrane_sim')
-        for name in ((itf.SRV_SIM_RESET,) if self.sim else ()) + (itf.SRV_CTRL_RESET,):
+        for name in ((itf.SRV_SIM_RESET,) if self.sim else ()) + (itf.SRV_CTRL_RESET, itf.SRV_TRAJ_STOP):
             self.clients[name] = self.monitor.create_client(Trigger, name)
+        self.clients[itf.SRV_ENABLE] = self.monitor.create_client(SetBool, itf.SRV_ENABLE)
         self.graph.start()
         deadline = time.monotonic() + WAIT_S
         while not (self.monitor.matched() and all(c.service_is_ready() for c in self.clients.values())
@@ -127,7 +128,7 @@ class Session:
 
     def _trigger(self, name: str) -> str:
         client = self.clients[name]
-        future = client.call_async(Trigger.Request())
+        future = client.call_async(Trigger.Request())  # (enable is SetBool: see _disable and operator)
         deadline = time.monotonic() + 10.0
         while not future.done() and time.monotonic() < deadline:
             self.executor.spin_until_future_complete(future, timeout_sec=0.05)
@@ -222,6 +223,10 @@ class Session:
                 raise RuntimeError(f'the recorder did not start within {WAIT_S:g} s')
         # Plant and law from scratch right before the start: in real time nothing waits, and a law left
         # running on an idle plant while the recorder starts drifts (AITSMFC backed off 0.46 mm in 2 s).
+        # Disabled (0 V) first: a law still holding the last cell's state must never drive the fresh plant
+        # (in real time PI+DOB's observer read the position jump of the reset as a disturbance and drove the
+        # stage at 12-17 mm/s into a velocity trip before the law reset below).
+        self._disable()
         if self.sim:                                   # hardware: the stage stays where it is
             self._trigger(itf.SRV_SIM_RESET)
         operator_call(self.executor, mon, operator.enable, self.graph)   # hardware starts disabled; needs the token
@@ -257,8 +262,23 @@ class Session:
         return {'wall_s': time.monotonic() - t0, 'samples': len(mon.force), 'start_ns': mon.start_ns}
 
 
+    def _disable(self) -> None:
+        """force_controller/enable false: 0 V (anyone may disable; no token needed)."""
+        client = self.clients[itf.SRV_ENABLE]
+        future = client.call_async(SetBool.Request(data=False))
+        deadline = time.monotonic() + 10.0
+        while not future.done() and time.monotonic() < deadline:
+            self.executor.spin_until_future_complete(future, timeout_sec=0.05)
+        if not future.done() or not future.result().success:
+            raise RuntimeError(f'{itf.SRV_ENABLE}(false): no answer within 10 s')
+
     def _stop_cell(self) -> dict[str, int]:
-        """Lockstep: pause at once (the bag ends with the profile); then stop the cell's recorder."""
+        """Lockstep: pause at once (the bag ends with the profile); then stop the cell's recorder.
+
+        After a trip the profile is stopped too (trajectory_server/stop), so the next cell can set its own.
+        """
+        if self.monitor is not None and self.monitor.safety and self.monitor.status == 'running':
+            self._trigger(itf.SRV_TRAJ_STOP)
         if self.mode == 'lockstep':
             self._trigger(itf.SRV_SIM_RESET)
         self._spin(0.3)                                 # let the recorder take the last messages

@@ -284,7 +284,9 @@ class ForceControllerNode(Node):
             self._try_step()
             return
         if reason in ANSWERED and ns > self.last_step_ns:
-            self._hold(ns)
+            # Answered (lockstep time goes on) but not used up: the stamp may still be the sensor's own
+            # good sample behind a foreign faulty one (which would else make it a 'duplicate'/'past').
+            self._hold(ns, consume=False)
         self._refused('force')
 
     def _refused(self, stream: str) -> None:
@@ -319,9 +321,14 @@ class ForceControllerNode(Node):
             return
         self._step(force[0], force[1], joint[1], desired)
 
-    def _hold(self, ns: int) -> None:
-        """Answer the sample stamped ``ns`` with the last command, without stepping the law."""
-        self.last_step_ns = ns
+    def _hold(self, ns: int, consume: bool = True) -> None:
+        """Answer the sample stamped ``ns`` with the last command, without stepping the law.
+
+        ``consume``: the stamp counts as answered (later samples must be newer); False for a faulty force
+        sample, which may come from another publisher than the sensor's.
+        """
+        if consume:
+            self.last_step_ns = ns
         self.held += 1
         cmd = self.cmd_msg
         cmd.header.stamp.sec, cmd.header.stamp.nanosec = divmod(ns, 1_000_000_000)
