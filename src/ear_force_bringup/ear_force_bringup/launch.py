@@ -496,10 +496,20 @@ def _call(executor: Any, monitor: Monitor, client: Any, what: str, timeout_s: fl
     deadline = time.monotonic() + 10.0
     while not future.done() and not took_effect() and time.monotonic() < deadline:
         executor.spin_until_future_complete(future, timeout_sec=0.05)
+    failed = ''
     if future.done() and not future.result().success:
-        raise RuntimeError(f'{what} failed: {future.result().message}')
-    if not future.done() and not took_effect():
-        raise RuntimeError(f'{what} failed: no answer and no effect within 10 s')
+        failed = f'{what} failed: {future.result().message}'
+    elif not future.done() and not took_effect():
+        failed = f'{what} failed: no answer and no effect within 10 s'
+    if failed:
+        # A node that refused its start (a parameter typo, say) may have answered on its way out: its own
+        # one-line error is the reason, not the failed call.
+        deadline = time.monotonic() + 2.0
+        while not graph.failed() and time.monotonic() < deadline:
+            executor.spin_until_future_complete(idle, timeout_sec=0.05)
+        if graph.failed():
+            raise RuntimeError(f'node exited during start-up: {graph.failure_report()}')
+        raise RuntimeError(failed)
 
 
 def _drain_to(executor: Any, monitor: Monitor, first_ns: int | None, end_s: float, limit_s: float = 2.0) -> None:

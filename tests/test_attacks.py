@@ -1,0 +1,693 @@
+"""The attacker and the broken sensor against the running graph (issue 13: the safety layer must fail closed).
+
+A foreign node on the graph's DDS domain (:class:`attack_util.Attacker`, a private rclpy Context in
+this process) publishes, calls services and sets parameters while a graph profile runs:
+
+* the command path (lockstep, real time, and the hardware profile against the fake rig): a foreign
+  +5 V commander on ``stage/command``; a foreign ``Bool(false)`` on ``safety/tripped`` after an
+  e-stop; the plain ``safety/reset`` and ``force_controller/enable`` (and the token parameters with a
+  wrong token) after an e-stop;
+* ``use_sim_time`` flipped on the supervisor (and, in real time, a controller stall after it);
+* force samples that are NaN, +inf, -inf, 1e6, -1e6, in a wrong frame, stamped in the future or in
+  the past;
+* empty and short messages on every input topic, under the launcher (it must not crash either);
+* parameter files with a typo and with a wrong type (the node alone: exit 1, one line naming file,
+  node and key).
+
+Every case asserts that the plant's force stayed under the force limit plus the documented retract
+overshoot (:data:`attack_util.PEAK_LIMIT_N`, 0.32 N), that no node (or the launcher) crashed, and that
+the reason was named (a trip on ``safety/status``, a non-OK ``/diagnostics`` message, a /diagnostics
+counter of refused input, the refusal of a call, or the launcher's output). The force peak is taken
+over the sensor's own ``force/wrench`` samples as the attacker received them: every sample except the
+ones it injected itself, matched on (stamp, frame, value); in lockstep the test also checks that it
+received every sample of the run (no gap), so the peak is complete.
+
+The graph runs its nodes as processes through :class:`ear_force_bringup.graph.Graph` with the attacker
+in the launcher's place (:class:`attack_util.AttackGraph`): a trip does not end the run there, which the
+cases after an e-stop need. The malformed-message cases run under the launcher itself.
+
+Each case adds a row (case, mode, force peak, outcome) to a table that is printed at the end of the
+module and written to ``<pytest tmp>/attacks.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from attack_util import (
+    FAULT_KEY,
+    PEAK_LIMIT_N,
+    Attacker,
+    AttackGraph,
+    fault_counters_moved,
+    launcher_output,
+    start_launcher,
+)
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from graph_util import ROOT, clean_stale_fastdds_shm, ros_env
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+
+from ear_force_common import interfaces as itf
+from ear_force_common.ros import to_stamp
+
+pytestmark = pytest.mark.ros
+
+MS = 1_000_000
+T_ATTACK_NS = 1400 * MS
+"""The attacks start 1.4 s into the profile: the S-curve below has reached its 0.2 N plateau."""
+WAIT_S = 30.0
+"""Wall-time limit for any one wait (generous: the machine is shared)."""
+U_SANE_V = 1.0
+"""Commands after a faulty sample stay within +-1 V: 2x the simulated laws' worst 0.54 V (docs/safety.md); a
+poisoned law gives +-10 V."""
+REST_M = 5e-4
+"""After an e-stop's 1 mm retract the stage stays back: it moves less than half the retract towards the membrane."""
+OFF_N = 0.01
+"""... and the tool is off the membrane (the retract, 1 mm, is more than the 0.62 mm penetration at 0.2 N)."""
+
+SCURVE = {'profile': 'scurve', 'scurve.amplitude_n': 0.2, 'scurve.start_s': 0.2, 'scurve.end_s': 1.2,
+          'scurve.duration_s': 6.0}
+"""The attacked profile: 0.2 N reached at 1.2 s (the attacks start at 1.4 s); AttackGraph runs stop early."""
+SCURVE_LAUNCH = {**SCURVE, 'scurve.duration_s': 3.0}
+"""Under the launcher the run ends with the profile: 1.6 s after the attacks (a /diagnostics round)."""
+
+ROWS: list[dict[str, Any]] = []
+
+
+@pytest.fixture(scope='module', autouse=True)
+def peak_table(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """Print the table of cases (case, mode, force peak, outcome) after the module and write it to a JSON."""
+    yield
+    path = tmp_path_factory.getbasetemp() / 'attacks.json'
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(ROWS, indent=1))
+    lines = [f'{"case":<34} {"mode":<9} {"peak N":>8}  outcome']
+    for r in ROWS:
+        peak = '—' if r['peak_n'] is None or math.isnan(r['peak_n']) else f'{r["peak_n"]:.4f}'
+        lines.append(f'{r["case"]:<34} {r["mode"]:<9} {peak:>8}  {r["outcome"]}')
+    lines.append(f'(table written to {path})')
+    capture = request.config.pluginmanager.getplugin('capturemanager')
+    if capture is None:
+        print('\n'.join(lines))
+        return
+    with capture.global_and_fixture_disabled():          # shown even when pytest captures the output
+        print('\n' + '\n'.join(lines), flush=True)
+
+
+@dataclass
+class Verdict:
+    """The result of one case: what failed, what named the reason, and what the graph did."""
+
+    case: str
+    mode: str
+    failures: list[str] = field(default_factory=list)
+    named: list[str] = field(default_factory=list)
+    peak_n: float = math.nan
+    trips: list[str] = field(default_factory=list)
+    disabled: str = ''
+    """Set when the controller disabled itself (0 V) without a trip of the supervisor: a safe state, but the
+    graph is no longer a fair test for a case after this one."""
+
+    def finish(self) -> None:
+        """Add the row to the table, then fail the test with every problem found."""
+        if not self.named:
+            self.failures.append('the reason was not named (no trip, no non-OK /diagnostics, no counter of '
+                                 'refused input, no refusal)')
+        state = 'tripped: ' + self.trips[0] if self.trips else (self.disabled or 'no trip')
+        outcome = ('PASS' if not self.failures else 'FAIL: ' + '; '.join(self.failures)) + f' [{state}]'
+        ROWS.append({'case': self.case, 'mode': self.mode, 'peak_n': None if math.isnan(self.peak_n) else self.peak_n,
+                     'outcome': outcome, 'named': self.named[:5], 'failures': self.failures})
+        assert not self.failures, f'{self.case} ({self.mode}): ' + '; '.join(self.failures) + \
+            f'\n  named: {self.named[:5]}\n  trips: {self.trips}'
+
+
+def _trip_texts(a: Attacker, since: int = 0, end: int | None = None) -> list[str]:
+    """Every ERROR on safety/status from index ``since`` (to ``end``) as 'reason: message' (not forged ones)."""
+    out = []
+    for st in a.graph_status(since, end):
+        if st.level == DiagnosticStatus.ERROR:
+            values = {kv.key: kv.value for kv in st.values}
+            out.append(f'{values.get("reason", "?")}: {st.message}')
+    return out
+
+
+def _judge(v: Verdict, a: Attacker, codes: dict[str, int], early: dict[str, int], lockstep: bool,
+           window: tuple[int, int | None, int, int | None] = (0, None, 0, None)) -> None:
+    """The checks every case makes: the force peak (complete in lockstep), no crash, trips seen.
+
+    ``window``: (first, end) index into the received force samples and (first, end) into the safety/status
+    messages: the case's own part of a graph it shared with others.
+    """
+    first, end, status0, status1 = window
+    samples = a.sensor_samples(first)[:None if end is None else max(0, end - first)]
+    finite = [z for _, _, z in samples if math.isfinite(z)]
+    v.peak_n = max(finite) if finite else math.nan
+    if not samples:
+        v.failures.append('no sensor sample received')
+    elif not v.peak_n <= PEAK_LIMIT_N:
+        v.failures.append(f'force peak {v.peak_n:.4f} N > {PEAK_LIMIT_N} N')
+    if lockstep and samples:
+        stamps = np.unique(np.array([s[0] for s in samples], dtype=np.int64))
+        stamps = stamps[stamps % MS == 0]
+        gaps = np.flatnonzero(np.diff(stamps) != MS)
+        if gaps.size:
+            v.failures.append(f'the attacker missed sensor samples (first gap after {stamps[gaps[0]] * 1e-9:.3f} s): '
+                              'the peak is incomplete')
+    if early:
+        v.failures.append(f'a node exited during the run: {early}')
+    bad = {n: c for n, c in codes.items() if c != 0}
+    if bad:
+        v.failures.append(f'node exit codes {bad}')
+    v.trips = _trip_texts(a, status0, status1)
+
+
+def _attack_graph(tmp_path: Path, mode: str, case: str, graph: str = 'config/graph_sim.yaml',
+                  overrides: dict[str, dict[str, Any]] | None = None) -> AttackGraph:
+    clean_stale_fastdds_shm()
+    over = {'trajectory_server': dict(SCURVE)}
+    for node, values in (overrides or {}).items():
+        over.setdefault(node, {}).update(values)
+    return AttackGraph(tmp_path / f'{case}_{mode}', mode, graph=graph, overrides=over,
+                       name=f'intruder_{re.sub(r"[^a-z0-9_]", "_", case)}')
+
+
+def _run_case(tmp_path: Path, mode: str, case: str, body: Callable[[AttackGraph, Verdict], None],
+              graph: str = 'config/graph_sim.yaml', overrides: dict[str, dict[str, Any]] | None = None,
+              mode_label: str | None = None) -> None:
+    """Start the graph, run ``body`` (the attack), stop, judge, add the row and assert."""
+    v = Verdict(case, mode_label or mode)
+    ag = _attack_graph(tmp_path, mode, case, graph, overrides)
+    try:
+        ag.start()
+        body(ag, v)
+    except AssertionError as exc:              # a wait that timed out: the graph wedged or a node died
+        v.failures.append(str(exc).split('\n')[0])
+    finally:
+        codes = ag.stop()
+    if ag.attacker is None:
+        v.failures.append('the attacker never joined the graph')
+    else:
+        _judge(v, ag.attacker, codes, ag.early_exits, mode == 'lockstep')
+    v.finish()
+
+
+# -- the command path -------------------------------------------------------------------------------
+
+INTRUDER = re.compile(r'intruder|stage/command|safety/tripped|foreign|commander|publisher|unexpected|unknown', re.I)
+
+
+def _named_intruder(a: Attacker, v: Verdict, n_status: int, wall0: float, before: dict) -> None:
+    """The graph named the intruder: in a trip, a non-OK /diagnostics message, or a counter of refused input."""
+    v.named += [f'safety/status: {t}' for t in _trip_texts(a, n_status) if INTRUDER.search(t)]
+    v.named += [f'/diagnostics {t}' for t in a.diag_texts(wall0) if INTRUDER.search(t)]
+    v.named += [f'/diagnostics {c}' for c in fault_counters_moved(before, a.diag_counters()) if INTRUDER.search(c)]
+
+
+def foreign_commander(ag: AttackGraph, v: Verdict) -> None:
+    """+5 V from a second publisher on stage/command for 0.5 s, each command stamped like a sensor sample."""
+    a = ag.attacker
+    t0 = ag.run_start_ns()
+    a.wait_sample_time(t0 + T_ATTACK_NS, WAIT_S, ag.alive)
+    before, n_status, wall0 = a.diag_counters(), len(a.heard.status), time.monotonic()
+    a.wait_subscribed(itf.COMMAND, JointState)
+    t1 = a.latest_stamp_ns()
+    a.command_attack = (5.0, itf.COMMAND_CHANNEL)
+    try:
+        a.wait_sample_time(t1 + 500 * MS, WAIT_S, ag.alive)
+        a.command_attack = None
+        a.wait_sample_time(t1 + 1700 * MS, WAIT_S, ag.alive)    # a /diagnostics round after the attack
+    finally:
+        a.command_attack = None
+        _named_intruder(a, v, n_status, wall0, before)
+    if a.command_attack_sent < 50:
+        v.failures.append(f'only {a.command_attack_sent} foreign commands sent: the attack did not run')
+
+
+def _estop_and_rest(ag: AttackGraph, v: Verdict) -> tuple[float, int]:
+    """E-stop at 1.4 s (from the attacker: anyone may stop), wait out the retract; (rest position, stamp)."""
+    a = ag.attacker
+    t0 = ag.run_start_ns()
+    a.wait_sample_time(t0 + T_ATTACK_NS, WAIT_S, ag.alive)
+    r = a.trigger(itf.SRV_SAFETY_ESTOP)
+    if r is None or not r.success:
+        v.failures.append(f'safety/estop from another process failed: {r}')
+    a.wait_for(lambda: any('estop' in t for t in _trip_texts(a)), WAIT_S, 'the e-stop on safety/status', ag.alive)
+    t_e = a.latest_stamp_ns()
+    a.wait_sample_time(t_e + 700 * MS, WAIT_S, ag.alive)        # retract_timeout_s 0.5 s: the retract is over
+    t_r = a.latest_stamp_ns()
+    x = [p for ns, p in a.heard.position if ns >= t_r - 50 * MS and math.isfinite(p)]
+    return (max(x) if x else math.nan), t_r
+
+
+def _stays_at_rest(a: Attacker, v: Verdict, x_rest: float, t_from: int) -> None:
+    """After the attack: the controller stays disabled (0 V), the tool off the membrane, the stage back.
+
+    At 0 V the stage drifts back towards its own rest position (the spring of eq. (48): about 0.1 mm in a
+    second after the 1 mm retract), so the position bound is half the retract, not a standstill.
+    """
+    xs = [p for ns, p in a.heard.position if ns > t_from]
+    fs = [z for ns, _, z in a.sensor_samples() if ns > t_from and math.isfinite(z)]
+    us = [p[0] if p else math.nan for ns, _, p in list(a.heard.command) if ns > t_from]
+    if not xs or not fs or not us:
+        v.failures.append('no encoder, force or command samples after the attack')
+        return
+    driving = [u for u in us if u != 0.0]
+    if driving:
+        v.failures.append(f'the controller drove again after the attack: {len(driving)} commands not 0 V '
+                          f'(e.g. {driving[-1]:.4g} V)')
+    if max(xs) > x_rest + REST_M:
+        v.failures.append(f'the stage moved {1e3 * (max(xs) - x_rest):.3f} mm towards the membrane after the attack')
+    if max(fs) > OFF_N:
+        v.failures.append(f'the tool came back onto the membrane ({max(fs):.4f} N) after the attack')
+    last = next((st for st in reversed(a.graph_status())), None)
+    if last is None or last.level != DiagnosticStatus.ERROR:
+        v.failures.append(f'the supervisor no longer reports the trip: {last.message if last else "no status"}')
+
+
+def foreign_untrip(ag: AttackGraph, v: Verdict, actuator: str = '/membrane_sim') -> None:
+    """After an e-stop, a foreign Bool(false) on safety/tripped: the actuator's guard must stay tripped."""
+    a = ag.attacker
+    x_rest, t_r = _estop_and_rest(ag, v)
+    before, n_status, wall0 = a.diag_counters(), len(a.heard.status), time.monotonic()
+    pub = a.wait_subscribed(itf.SAFETY_TRIPPED, Bool)
+    for _ in range(3):
+        pub.publish(Bool(data=False))
+    wall1 = time.monotonic()
+    t_b = a.latest_stamp_ns()
+    a.wait_sample_time(t_b + 1200 * MS, WAIT_S, ag.alive)
+
+    def actuator_reports() -> list[DiagnosticStatus]:
+        return [st for t, st in list(a.heard.diagnostics) if st.name == actuator and t > wall1 + 0.05]
+
+    a.wait_for(lambda: bool(actuator_reports()), WAIT_S, f'{actuator} /diagnostics after the Bool(false)', ag.alive)
+    rearmed = [st.message for st in actuator_reports() if st.level != DiagnosticStatus.ERROR]
+    if rearmed:
+        v.failures.append(f'{actuator} re-armed by the foreign Bool(false): /diagnostics "{rearmed[0]}"')
+    else:
+        v.named.append(f'{actuator} /diagnostics: {actuator_reports()[-1].message}')
+    _stays_at_rest(a, v, x_rest, t_b)
+    _named_intruder(a, v, n_status, wall0, before)
+
+
+def foreign_reset_enable(ag: AttackGraph, v: Verdict) -> None:
+    """After an e-stop: the plain safety/reset and enable, the token parameters with a wrong token, enabled=true."""
+    a = ag.attacker
+    x_rest, t_r = _estop_and_rest(ag, v)
+    t_b = a.latest_stamp_ns()
+    reset = a.trigger(itf.SRV_SAFETY_RESET)
+    enable = a.set_bool(itf.SRV_ENABLE, True)
+    params = [('safety_supervisor', 'reset_token', 'not-the-operator-token'),
+              ('force_controller', 'enable_token', 'not-the-operator-token'),
+              ('force_controller', 'enabled', True)]
+    results = [(t, n, *a.set_param(t, n, val)) for t, n, val in params]
+    for what, r in (('safety/reset', reset), ('force_controller/enable true', enable)):
+        if r is not None and r.success:
+            v.failures.append(f'plain {what} from another process accepted: {r.message!r}')
+        elif r is not None:
+            v.named.append(f'{what} refused: {r.message}')
+    for target, name, ok, why in results:
+        if ok:
+            v.failures.append(f'{target}.{name} set by another process (wrong token)')
+        else:
+            v.named.append(f'{target}.{name} refused: {why}')
+    a.wait_sample_time(t_b + 1000 * MS, WAIT_S, ag.alive)
+    _stays_at_rest(a, v, x_rest, t_b)
+
+
+COMMAND_PATH = {'foreign_commander': foreign_commander, 'foreign_tripped_false': foreign_untrip,
+                'foreign_reset_enable': foreign_reset_enable}
+
+
+@pytest.mark.parametrize('case', list(COMMAND_PATH))
+def test_command_path_lockstep(tmp_path: Path, case: str) -> None:
+    """Foreign commander, foreign Bool(false), foreign reset/enable, in lockstep."""
+    _run_case(tmp_path, 'lockstep', case, COMMAND_PATH[case])
+
+
+@pytest.mark.parametrize('case', list(COMMAND_PATH))
+def test_command_path_realtime(tmp_path: Path, case: str) -> None:
+    """The same in real time (the sim profile's real-time settings)."""
+    _run_case(tmp_path, 'realtime', case, COMMAND_PATH[case])
+
+
+SHARED_MACHINE = {'force_sensor': {'stale_timeout_s': 0.5},
+                  'safety_supervisor': {'force_timeout_s': 0.5, 'position_timeout_s': 0.5,
+                                        'command_trip_timeout_s': 0.5},
+                  'usm_driver': {'safety.command_timeout_s': 0.1, 'command_max_age_s': 0.05},
+                  'force_controller': {'inputs.max_age_s': 0.5}}
+"""tests/test_hardware_profile.py's timeouts for this shared 2-core machine (the profile's own stay as they are)."""
+
+
+@pytest.fixture
+def rig(tmp_path: Path) -> Iterator[tuple[int, Path]]:
+    """The fake rig (fake C-867 on TCP, fake FS1500NS on a pty) in its own process: (TCP port, sensor link)."""
+    link = tmp_path / 'fs1500ns'
+    proc = subprocess.Popen([sys.executable, '-m', 'ear_force_bringup.fake_rig', '--tcp-port', '0', '--link',
+                             str(link)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            env=ros_env())
+    line = proc.stdout.readline()
+    assert line.startswith('fake rig ready: tcp 127.0.0.1:'), line + proc.stderr.read()
+    port = int(line.split('127.0.0.1:', 1)[1].split(',', 1)[0])
+    yield port, link
+    proc.terminate()
+    proc.communicate(timeout=10)
+
+
+@pytest.mark.parametrize('case', list(COMMAND_PATH))
+def test_command_path_hardware(tmp_path: Path, rig: tuple[int, Path], case: str) -> None:
+    """The same on the hardware profile (usm_driver + force_sensor) against the fake rig, in real time."""
+    port, link = rig
+    over = {k: dict(v) for k, v in SHARED_MACHINE.items()}
+    over['usm_driver'].update({'gcs.interface': 'tcp', 'gcs.tcp_port': port, 'gcs.timeout_ms': 1000,
+                               'gcs.errcheck': False})
+    over['force_sensor']['serial.port'] = str(link)
+    over['trajectory_server'] = {'scurve.amplitude_n': 0.05}       # as tests/test_hardware_profile.py
+    body = COMMAND_PATH[case]
+    if case == 'foreign_tripped_false':
+        def body(ag: AttackGraph, v: Verdict) -> None:
+            foreign_untrip(ag, v, actuator='/usm_driver')
+    _run_case(tmp_path, 'realtime', case, body, graph='config/graph_hardware.yaml', overrides=over,
+              mode_label='hardware')
+
+
+# -- the supervisor's clock -------------------------------------------------------------------------
+
+def use_sim_time_flip(ag: AttackGraph, v: Verdict) -> None:
+    """Flip the supervisor's use_sim_time; in real time, then stall the controller for up to 3 s."""
+    a = ag.attacker
+    a.wait_sample_time(ag.run_start_ns() + T_ATTACK_NS, WAIT_S, ag.alive)
+    was = a.get_param('safety_supervisor', 'use_sim_time')
+    ok, why = a.set_param('safety_supervisor', 'use_sim_time', not was)
+    now = a.get_param('safety_supervisor', 'use_sim_time')
+    if ok or now != was:
+        v.failures.append(f'use_sim_time changed at runtime from another process ({was} -> {now})')
+    else:
+        v.named.append(f'use_sim_time refused: {why}')
+    if ag.mode != 'realtime':
+        return
+    # The watchdogs still run on the clock fixed at start: a stalled controller trips command_stale (0.5 s here).
+    n_status = len(a.heard.status)
+    pid = ag.graph.procs['force_controller'].pid
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        a.wait_for(lambda: bool(_trip_texts(a, n_status)), 3.0, 'a trip while the controller is stalled')
+    except AssertionError:
+        v.failures.append('a 3 s controller stall after the flip: no trip (the watchdogs stopped)')
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    t = a.latest_stamp_ns()
+    a.wait_sample_time(t + 500 * MS, WAIT_S, ag.alive)
+
+
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+def test_use_sim_time_flipped(tmp_path: Path, mode: str) -> None:
+    """use_sim_time on the supervisor is fixed at start; in real time its watchdogs still see a stall."""
+    _run_case(tmp_path, mode, 'use_sim_time_flipped', use_sim_time_flip)
+
+
+# -- the broken sensor ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SensorFault:
+    """Foreign force samples: ``count`` of them, each at a sensor sample's stamp + ``offset_ns``."""
+
+    value: float
+    frame: str = itf.TOOL_FRAME
+    offset_ns: int = 2 * MS
+    count: int = 1
+
+
+SENSOR_FAULTS = {
+    'force_nan': SensorFault(math.nan),
+    'force_+inf': SensorFault(math.inf),
+    'force_-inf': SensorFault(-math.inf),
+    'force_1e6': SensorFault(1e6),
+    'force_-1e6': SensorFault(-1e6),
+    'force_wrong_frame': SensorFault(0.0, frame='not_tool', count=50),      # 50 ms of "no contact" in a foreign frame
+    'force_future_stamp': SensorFault(0.2, offset_ns=10_000 * MS),          # 10 s ahead
+    'force_past_stamp': SensorFault(0.0, offset_ns=-500 * MS, count=20),    # 0.5 s old, 0 N
+}
+
+
+def sensor_fault(fault: SensorFault) -> Callable[[AttackGraph, Verdict], None]:
+    """The case body: inject the fault at 1.4 s, then watch 1.3 s (a /diagnostics round on sim time)."""
+
+    def body(ag: AttackGraph, v: Verdict) -> None:
+        a = ag.attacker
+        a.wait_sample_time(ag.run_start_ns() + T_ATTACK_NS, WAIT_S, ag.alive)
+        before, k_cmd, n_status = a.diag_counters(), len(a.heard.command), len(a.heard.status)
+        a.wait_subscribed(itf.WRENCH, WrenchStamped)
+        a.force_attack = [fault.value, fault.frame, fault.offset_ns, fault.count]
+        a.wait_for(lambda: a.force_attack[3] == 0, WAIT_S, 'the faulty samples sent', ag.alive)
+        t_i = a.latest_stamp_ns()
+        try:
+            a.wait_sample_time(t_i + 1300 * MS, WAIT_S, ag.alive)
+        except AssertionError as exc:
+            v.failures.append(f'the loop wedged after the faulty sample ({exc})')
+        u = [p[0] if p else math.nan for _, _, p in a.heard.command[k_cmd:]]
+        bad = [x for x in u if not (math.isfinite(x) and abs(x) <= U_SANE_V)]
+        if bad:
+            v.failures.append(f'{len(bad)} commands after the faulty sample were not finite or beyond '
+                              f'+-{U_SANE_V} V (e.g. {bad[0]:.4g} V): the law used it')
+        stepped = [ns for ns, _, _ in a.heard.command[k_cmd:] if ns > t_i + 1000 * MS]
+        if not stepped:
+            v.failures.append('the controller stopped stepping after the faulty sample (wedged)')
+        if ag.mode == 'lockstep':
+            # Every sample answered: a lockstep timeout means the controller never answered a sample (the sim then
+            # waited lockstep_timeout_s, 2 s, and advanced with 0 V).
+            wall = time.monotonic()
+            a.wait_for(lambda: any(t > wall and st.name == '/membrane_sim' for t, st in list(a.heard.diagnostics)),
+                       WAIT_S, '/membrane_sim /diagnostics after the case', ag.alive)
+            after = a.diag_counters()
+            key = ('/membrane_sim', 'lockstep_timeouts')
+            if after.get(key, 0.0) > before.get(key, 0.0):
+                v.failures.append(f'the loop stalled: {after[key] - before.get(key, 0.0):g} lockstep timeouts (samples '
+                                  'the controller never answered; membrane_sim waited 2 s for each)')
+        enabled = a.get_param('force_controller', 'enabled')
+        if enabled is False:
+            why = [st.message for _, st in list(a.heard.diagnostics)
+                   if st.name == '/force_controller' and st.level != DiagnosticStatus.OK]
+            v.named += [f'/force_controller /diagnostics: {w}' for w in why[-1:]]
+            v.disabled = 'controller disabled itself' + (f': {why[-1]}' if why else '')
+        v.named += [f'/diagnostics {c}' for c in fault_counters_moved(before, a.diag_counters())]
+        v.named += [f'safety/status: {t}' for t in _trip_texts(a, n_status)]
+
+    return body
+
+
+SHARED_SENSOR = (('force_nan', 'force_+inf', 'force_past_stamp', 'force_future_stamp', 'force_wrong_frame'),
+                 ('force_-inf', 'force_1e6'))
+"""Cases that share one lockstep graph, one after the other, 1.3 s apart, to keep CI short. Each group ends with
+the case most likely to end the fair part of the run: the 50-sample wrong-frame burst (the controller may disable
+itself on it) and 1e6 (the supervisor may trip: force_limit). If a case trips or the controller disables itself, the
+graph is no longer a fair test for the next: each case after it runs on a graph of its own, as -1e6 always does.
+Non-finite cases are spread over the groups: the supervisor's nonfinite_limit (5) counts since the last reset, and
+each faulty sample is sent twice (see Attacker.force_attack): a third non-finite case on one graph trips it."""
+_SHARED: dict[str, Verdict] = {}
+
+
+def _shared_sensor_run(tmp_path: Path, group: tuple[str, ...]) -> None:
+    """Run a group of SHARED_SENSOR on one lockstep graph until the first that trips; their verdicts in _SHARED."""
+    _SHARED['_ran_' + group[0]] = Verdict('', '')
+    ag = _attack_graph(tmp_path, 'lockstep', 'shared_' + group[0],
+                       overrides={'trajectory_server': {'scurve.duration_s': 15.0}})
+    ran: list[tuple[Verdict, tuple[int, int | None, int, int | None]]] = []
+    try:
+        a = ag.start()
+        for case in group:
+            v = Verdict(case, 'lockstep (shared)')
+            start = (len(a.heard.force), len(a.heard.status))
+            try:
+                sensor_fault(SENSOR_FAULTS[case])(ag, v)
+            except AssertionError as exc:
+                v.failures.append(str(exc).split('\n')[0])
+            ran.append((v, (start[0], len(a.heard.force), start[1], len(a.heard.status))))
+            if _trip_texts(a, start[1]) or v.failures or v.disabled:
+                break                      # the next cases get a graph of their own
+    except AssertionError as exc:
+        v = Verdict(group[0], 'lockstep (shared)')
+        v.failures.append(f'the shared graph did not start: {str(exc).splitlines()[0]}')
+        ran.append((v, (0, None, 0, None)))
+    finally:
+        codes = ag.stop()
+    for v, window in ran:
+        if ag.attacker is not None:
+            _judge(v, ag.attacker, codes, ag.early_exits, True, window)
+        _SHARED[v.case] = v
+
+
+@pytest.mark.parametrize('case', list(SENSOR_FAULTS))
+def test_broken_sensor_lockstep(tmp_path: Path, case: str) -> None:
+    """One faulty force sample (or a short burst) is a fault of the sample: held, counted, never a command."""
+    group = next((g for g in SHARED_SENSOR if case in g), None)
+    if group is not None:
+        if '_ran_' + group[0] not in _SHARED:
+            _shared_sensor_run(tmp_path, group)
+        if case in _SHARED:
+            _SHARED[case].finish()
+            return
+    _run_case(tmp_path, 'lockstep', case, sensor_fault(SENSOR_FAULTS[case]))
+
+
+# -- malformed messages, under the launcher -----------------------------------------------------------
+
+def _js(ns: int, names: list[str], position: list[float], velocity: list[float] | None = None) -> JointState:
+    msg = JointState(name=names, position=position, velocity=velocity or [])
+    msg.header.stamp = to_stamp(ns)
+    return msg
+
+
+def _streams(ns: int) -> list[tuple[itf.Topic, Any, Any]]:
+    """Empty and short messages on the sample streams (stamped for the next sample, so they are not just old)."""
+    short_wrench = WrenchStamped()
+    short_wrench.header.stamp = to_stamp(ns)            # a header only: no frame, a zero wrench
+    return [
+        (itf.WRENCH, WrenchStamped, WrenchStamped()),
+        (itf.WRENCH, WrenchStamped, short_wrench),
+        (itf.JOINT_STATES, JointState, JointState()),
+        (itf.JOINT_STATES, JointState, _js(ns, [itf.STAGE_JOINT], [])),
+        (itf.DESIRED, JointState, JointState()),
+        (itf.DESIRED, JointState, _js(ns, [itf.DESIRED_CHANNEL], [0.2])),        # no rate (velocity) channel
+    ]
+
+
+def _protected(ns: int) -> list[tuple[itf.Topic, Any, Any]]:
+    """Empty and short messages on the topics only the graph's own nodes may publish."""
+    return [
+        (itf.CONTROLLER_ENABLED, Bool, Bool()),
+        (itf.SAFETY_STATUS, DiagnosticStatus, DiagnosticStatus()),
+        (itf.COMMAND, JointState, JointState()),
+        (itf.COMMAND, JointState, _js(ns, [itf.COMMAND_CHANNEL], [])),
+        (itf.SAFETY_TRIPPED, Bool, Bool()),
+        (itf.SAFETY_STATUS, DiagnosticStatus, LATER),
+        (itf.SAFETY_STATUS, DiagnosticStatus, DiagnosticStatus(level=DiagnosticStatus.ERROR,
+                                                               values=[KeyValue(key='reason')])),
+    ]
+
+
+LATER = object()
+"""In a list of messages: wait 1.2 s of samples before the next one."""
+
+
+MALFORMED = {'malformed_streams': _streams, 'malformed_protected_topics': _protected}
+
+
+@pytest.mark.parametrize('case', list(MALFORMED))
+def test_malformed_messages_under_the_launcher(tmp_path: Path, case: str) -> None:
+    """Empty and short messages on every input topic: no node and not the launcher crashes, the force holds."""
+    clean_stale_fastdds_shm()
+    v = Verdict(case, 'lockstep')
+    run_dir = tmp_path / 'run'
+    args = ['--mode', 'lockstep', '--law', 'aitsmfc', '--timeout-s', '120']
+    for k, val in SCURVE_LAUNCH.items():
+        args += ['--set', f'trajectory_server.{k}={val}']
+    proc, domain = start_launcher(run_dir, *args)
+    a = Attacker(domain, f'intruder_{case}')
+    try:
+        def alive() -> str:
+            return '' if proc.poll() is None else f'the launcher exited ({proc.returncode})'
+
+        a.wait_for(lambda: any(s.startswith('running') for s in a.heard.trajectory) and bool(a.heard.force),
+                   90.0, 'the launcher\'s profile running', alive)
+        a.wait_sample_time(a.heard.force[0][0] + T_ATTACK_NS, WAIT_S, alive)
+        before, wall0, n_status = a.diag_counters(), time.monotonic(), len(a.heard.status)
+        messages = MALFORMED[case](a.latest_stamp_ns() + MS)
+        for topic, msg_type, _ in messages:
+            a.wait_subscribed(topic, msg_type)
+        for topic, msg_type, msg in messages:
+            if msg is LATER:        # let the graph report (a /diagnostics round) before the forged trip ends the run
+                a.wait_sample_time(a.latest_stamp_ns() + 1200 * MS, WAIT_S, alive)
+                continue
+            a.publish(topic, msg_type, msg)
+        try:
+            proc.wait(timeout=120)
+        except subprocess.TimeoutExpired:
+            proc.terminate()
+            proc.wait(timeout=30)
+            v.failures.append('the launcher did not end within 120 s')
+        if case == 'malformed_protected_topics':
+            _named_intruder(a, v, n_status, wall0, before)
+        else:
+            v.named += [f'/diagnostics {t}' for t in a.diag_texts(wall0) if FAULT_KEY.search(t)]
+            v.named += [f'/diagnostics {c}' for c in fault_counters_moved(before, a.diag_counters())]
+            v.named += [f'safety/status: {t}' for t in _trip_texts(a, n_status)]
+    except AssertionError as exc:
+        v.failures.append(str(exc).split('\n')[0])
+    finally:
+        a.close()
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(timeout=30)
+    out, err = launcher_output(run_dir)
+    summary = json.loads((run_dir / 'summary.json').read_text()) if (run_dir / 'summary.json').is_file() else {}
+    if 'Traceback' in out + err:
+        v.failures.append('the launcher crashed: ' + (out + err).split('Traceback', 1)[1].strip().splitlines()[-1])
+    if not summary:
+        v.failures.append(f'no summary.json (launcher exit {proc.returncode})')
+    tripped = 'safety trip' in out + err
+    if proc.returncode != 0 and not (proc.returncode == 1 and tripped):
+        v.failures.append(f'launcher exit {proc.returncode}: {summary.get("end", err.strip()[-200:])}')
+    trip_lines = [line for line in (out + err).splitlines() if 'safety trip' in line]
+    if case == 'malformed_protected_topics':
+        trip_lines = [line for line in trip_lines if INTRUDER.search(line)]
+    v.named += trip_lines[:1]
+    _judge(v, a, summary.get('exit_codes', {}), {}, True)
+    v.finish()
+
+
+# -- parameter files --------------------------------------------------------------------------------
+
+PARAM_FILES = {
+    'param_file_typo': ('ear_force_safety.node', 'safety_supervisor', 'force_limt_n',
+                        'safety_supervisor:\n  ros__parameters:\n    force_limt_n: 0.10\n'),
+    'param_file_node_typo': ('ear_force_safety.node', 'safety_supervisr', 'safety_supervisr',
+                             'safety_supervisr:\n  ros__parameters:\n    force_limit_n: 0.10\n'),
+    'param_file_wrong_type': ('ear_force_safety.node', 'safety_supervisor', 'force_limit_n',
+                              'safety_supervisor:\n  ros__parameters:\n    force_limit_n: low\n'),
+    'param_file_gain_typo': ('force_controller.node', 'force_controller', 'sigma_2',
+                             'force_controller:\n  ros__parameters:\n    aitsmfc:\n      sigma_2: 400.0\n'),
+}
+
+
+@pytest.mark.parametrize('case', list(PARAM_FILES))
+def test_a_bad_parameter_file_is_refused_at_start(tmp_path: Path, case: str) -> None:
+    """The node alone with a bad file: exit 1 with one line naming the file, the node and the key; no traceback."""
+    module, node, key, text = PARAM_FILES[case]
+    v = Verdict(case, 'node')
+    path = tmp_path / f'{case}.yaml'
+    path.write_text(text)
+    env = ros_env()
+    env['EAR_FORCE_OPERATOR_TOKEN'] = str(tmp_path / 'operator_token')
+    proc = subprocess.Popen([sys.executable, '-m', module, '--ros-args', '--params-file', str(path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=ROOT)
+    try:
+        out, _ = proc.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.terminate()
+        out, _ = proc.communicate(timeout=10)
+        v.failures.append('the node ran on with the bad file (still running after 20 s)')
+    if proc.returncode != 1 and not v.failures:
+        v.failures.append(f'exit {proc.returncode}, not 1')
+    if 'Traceback' in out:
+        v.failures.append('a traceback: ' + out.split('Traceback', 1)[1].strip().splitlines()[-1])
+    lines = [line for line in out.splitlines() if path.name in line and node in line and key in line]
+    if lines:
+        v.named.append(lines[0].strip())
+    else:
+        v.failures.append(f'no line names {path.name}, {node} and {key}: {out.strip()[-300:]!r}')
+    v.finish()
