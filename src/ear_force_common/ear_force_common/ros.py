@@ -503,6 +503,33 @@ class Diagnostics:
         self.pub.publish(msg)
 
 
+class Throttled:
+    """Log a recurring message at most once per ``period_s``, cheaply.
+
+    rclpy's own ``throttle_duration_sec`` inspects the caller's frame on every call (measured: 250 us a
+    call with rclpy 7.1.6), so a node refusing a 1 kHz stream through it fell behind its queues and never
+    caught up. Here the check is a clock read; ``text`` may be a callable, formatted only when logged;
+    the messages suppressed meanwhile are counted in the next line.
+    """
+
+    def __init__(self, node: Node, period_s: float = 1.0) -> None:
+        self.logger = node.get_logger()
+        self.period_s = period_s
+        self._next: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+
+    def log(self, level: str, key: str, text: str | Callable[[], str]) -> None:
+        """``level`` is 'warning' or 'error'; ``key`` names the message for its period."""
+        now = time.monotonic()
+        if now < self._next.get(key, 0.0):
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return
+        self._next[key] = now + self.period_s
+        n = self._suppressed.pop(key, 0)
+        line = text() if callable(text) else text
+        getattr(self.logger, level)(line + (f' (and {n} more in the last {self.period_s:g} s)' if n else ''))
+
+
 class RateMeter:
     """Counts events in wall time: achieved rate and deadline misses since the last report."""
 

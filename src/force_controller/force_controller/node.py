@@ -60,6 +60,7 @@ from ear_force_common.params import ParamError
 from ear_force_common.ros import (
     Diagnostics,
     RateMeter,
+    Throttled,
     check_parameters,
     declare_schema,
     guarded,
@@ -145,6 +146,7 @@ class ForceControllerNode(Node):
         self.create_service(Trigger, itf.SRV_CTRL_RESET, guarded(self, self.on_reset))
         self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
                                  qos(itf.SAFETY_TRIPPED))
+        self.throttled = Throttled(self)
         self.diag = Diagnostics(self)
         self.create_timer(1.0, guarded(self, self.report))
         self.pub_law.publish(String(data=self.law.name))
@@ -265,8 +267,7 @@ class ForceControllerNode(Node):
         ns = stamp_ns(msg.header.stamp)
         reason, fd, fd_dot = self.gate.desired(msg.name, msg.position, msg.velocity, ns, self._now_ns())
         if reason is not None:
-            self.get_logger().warning(f'desired force refused ({self.gate.last["desired"]})',
-                                      throttle_duration_sec=1.0)
+            self.throttled.log('warning', 'desired', lambda: f'desired force refused ({self.gate.last["desired"]})')
             return
         d = (ns, fd, fd_dot)
         if self.sync == 'stamp':
@@ -291,7 +292,7 @@ class ForceControllerNode(Node):
 
     def _refused(self, stream: str) -> None:
         """A sample was refused: say so (throttled); disable after ``inputs.fault_limit`` faults in a row."""
-        self.get_logger().warning(f'{stream} sample refused ({self.gate.last[stream]})', throttle_duration_sec=1.0)
+        self.throttled.log('warning', stream, lambda: f'{stream} sample refused ({self.gate.last[stream]})')
         why = self.gate.exhausted
         if why is None or self.input_fault is not None:
             return
@@ -345,8 +346,8 @@ class ForceControllerNode(Node):
         u = self.law.step(m) if self.enabled else 0.0
         compute = time.perf_counter() - t0
         if not self.gate.output(u):       # belt and braces: the inputs are checked, the law should not do this
-            self.get_logger().error(f'{self.law.name}: command {u!r} V at {ns} ns: 0 V and the law reset',
-                                    throttle_duration_sec=1.0)
+            self.throttled.log('error', 'output', f'{self.law.name}: command {u!r} V at {ns} ns: 0 V and the law '
+                               'reset')
             self.law.reset()
             u = 0.0
         self.last_u = float(u)
