@@ -527,7 +527,12 @@ class Throttled:
         self._next[key] = now + self.period_s
         n = self._suppressed.pop(key, 0)
         line = text() if callable(text) else text
-        getattr(self.logger, level)(line + (f' (and {n} more in the last {self.period_s:g} s)' if n else ''))
+        line += f' (and {n} more in the last {self.period_s:g} s)' if n else ''
+        # One call site per severity: rclpy refuses a call site whose severity changes between calls.
+        if level == 'error':
+            self.logger.error(line)
+        else:
+            self.logger.warning(line)
 
 
 class RateMeter:
