@@ -91,3 +91,17 @@ def alive(pid: int) -> bool:
         return Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0] != 'Z'
     except OSError:
         return False
+
+
+def start_fake_rig(tmp_path: Path) -> tuple[int, Path, subprocess.Popen]:
+    """The fake rig (fake C-867 on TCP, fake FS1500NS on a pty) in its own process: (TCP port, sensor link, process).
+
+    The caller terminates the process (a fixture's teardown).
+    """
+    link = tmp_path / 'fs1500ns'
+    proc = subprocess.Popen([sys.executable, '-m', 'ear_force_bringup.fake_rig', '--tcp-port', '0', '--link',
+                             str(link)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            env=ros_env())
+    line = proc.stdout.readline()
+    assert line.startswith('fake rig ready: tcp 127.0.0.1:'), line + proc.stderr.read()
+    return int(line.split('127.0.0.1:', 1)[1].split(',', 1)[0]), link, proc

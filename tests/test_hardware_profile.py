@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from graph_util import ROOT, clean_stale_fastdds_shm, launch, ros_env
+from graph_util import ROOT, clean_stale_fastdds_shm, launch, ros_env, start_fake_rig
 
 from force_analysis.bags import read_run
 
@@ -35,14 +35,8 @@ SHARED_MACHINE = ['--set', 'force_sensor.stale_timeout_s=0.5', '--set', 'safety_
 
 @pytest.fixture
 def rig(tmp_path: Path):
-    """The fake rig in its own process: (TCP port, sensor path)."""
-    link = tmp_path / 'fs1500ns'
-    proc = subprocess.Popen([sys.executable, '-m', 'ear_force_bringup.fake_rig', '--tcp-port', '0', '--link',
-                             str(link)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
-                            env=ros_env())
-    line = proc.stdout.readline()
-    assert line.startswith('fake rig ready: tcp 127.0.0.1:'), line + proc.stderr.read()
-    port = int(line.split('127.0.0.1:', 1)[1].split(',', 1)[0])
+    """The fake rig in its own process: (TCP port, sensor path, process)."""
+    port, link, proc = start_fake_rig(tmp_path)
     yield port, link, proc
     proc.terminate()
     proc.communicate(timeout=10)

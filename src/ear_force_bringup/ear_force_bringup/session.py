@@ -281,6 +281,10 @@ class Session:
             self._trigger(itf.SRV_TRAJ_STOP)
         if self.mode == 'lockstep':
             self._trigger(itf.SRV_SIM_RESET)
+        # An idle graph stands at 0 V: a law left enabled between cells, out of contact with 0 N desired,
+        # winds the stage back (the 30 min real-time soak tripped position_min at -5 mm and velocity_limit
+        # between cells). The next cell enables it again with the operator token.
+        self._disable()
         self._spin(0.3)                                 # let the recorder take the last messages
         codes = self.recorder.stop() if self.recorder is not None else {}
         self.recorder = None
