@@ -4,8 +4,9 @@ Usage::
 
     python -m ear_force_bringup.benchmark [--seconds 10] [--out docs/benchmarks-graph.md]
 
-Runs the launcher for every combination and prints (and with ``--out`` writes)
-a Markdown table: in real time the share of controller steps on time (gap
+First the machine's floor (a bare Python 1 kHz loop on absolute deadlines, with the default
+scheduler and with SCHED_FIFO + a frozen gc), then the launcher for every combination; prints
+(and with ``--out`` writes) a Markdown table: in real time the share of controller steps on time (gap
 <= 1.5 ms), sensor-to-command latency p50/p99, CPU of the whole graph; in
 lockstep the steps per wall second. A benchmark, not a test: it asserts
 nothing, its numbers depend on the machine and its load.
@@ -38,6 +39,48 @@ def _run(mode: str, compose: bool, executor: str, seconds: float, extra: list[st
         return out
 
 
+FLOOR_LOOP = r"""
+import gc, json, os, sys, time
+seconds, rt = float(sys.argv[1]), sys.argv[2] == 'rt'
+note = ''
+if rt:
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+        gc.collect(); gc.freeze(); gc.disable()
+    except (PermissionError, OSError) as exc:
+        note = f'SCHED_FIFO refused ({exc}); rtprio in /etc/security/limits.d'
+period = 1_000_000
+n = int(seconds * 1000)
+wake, gaps = [], []
+deadline = time.monotonic_ns() + period
+last = None
+for _ in range(n):
+    delay = deadline - time.monotonic_ns()
+    if delay > 0:
+        time.sleep(delay * 1e-9)
+    now = time.monotonic_ns()
+    wake.append(now - deadline)
+    if last is not None:
+        gaps.append(now - last)
+    last = now
+    deadline += period
+wake.sort()
+on_time = sum(g <= 1_500_000 for g in gaps) / len(gaps)
+print(json.dumps({'on_time_fraction': on_time, 'wake_p50_ms': wake[len(wake) // 2] * 1e-6,
+                  'wake_p99_ms': wake[int(len(wake) * 0.99)] * 1e-6, 'wake_max_ms': wake[-1] * 1e-6,
+                  'gaps': sum(g > 1_500_000 for g in gaps), 'note': note}))
+"""
+"""The machine's floor: a bare Python loop on absolute 1 ms deadlines (no ROS), in its own process;
+``rt``: SCHED_FIFO priority 50 and the garbage collector frozen, as a real-time node would."""
+
+
+def floor(seconds: float, rt: bool) -> dict:
+    """Run :data:`FLOOR_LOOP` for ``seconds``; its on-time share and wake-up lateness."""
+    proc = subprocess.run([sys.executable, '-c', FLOOR_LOOP, str(seconds), 'rt' if rt else 'default'],
+                          capture_output=True, text=True, timeout=seconds + 60)
+    return json.loads(proc.stdout) if proc.returncode == 0 else {'error': proc.stderr[-300:]}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='graph_benchmark', description=__doc__.split('\n')[0])
     ap.add_argument('--seconds', type=float, default=10.0, help='S-curve length per run')
@@ -49,11 +92,21 @@ def main(argv: list[str] | None = None) -> int:
             '| mode | layout | executor | steps on time (gap <= 1.5 ms) | gaps > 1.5 ms | latency p50 / p99 / max [ms] '
             '| graph CPU [% of a core] | steps per wall s | exit |', '|---|---|---|---|---|---|---|---|---|']
     extra = ['--set', f'membrane_sim.realtime_clock={args.realtime_clock}']
+    for rt in (False, True):                  # the floor first: every graph row reads against it
+        f = floor(args.seconds, rt)
+        label = 'SCHED_FIFO 50, gc frozen' if rt else 'default scheduler'
+        if 'error' in f:
+            rows.append(f'| floor | bare 1 kHz loop, {label} | — | failed: {f["error"][-100:]!r} | | | | | |')
+        else:
+            rows.append(f'| floor | bare 1 kHz loop, {label}{" (" + f["note"] + ")" if f["note"] else ""} | — | '
+                        f'{100 * f["on_time_fraction"]:.2f} % | {f["gaps"]} | wake-up {f["wake_p50_ms"]:.3f} / '
+                        f'{f["wake_p99_ms"]:.3f} / {f["wake_max_ms"]:.1f} | — | — | 0 |')
+        print(rows[-1], flush=True)
     for mode in ('realtime', 'lockstep'):
         for compose in (True, False):
             for executor in ('events', 'single'):
                 s = _run(mode, compose, executor, args.seconds, extra)
-                layout = 'one process' if compose else '3 processes'
+                layout = 'one process' if compose else 'one process per node'
                 if 'error' in s:
                     rows.append(f'| {mode} | {layout} | {executor} | failed: {s["error"][-120:]!r} | | | | | |')
                     print(rows[-1], flush=True)
