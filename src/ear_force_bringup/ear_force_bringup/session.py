@@ -126,9 +126,10 @@ class Session:
             raise KeyboardInterrupt
         self.executor.spin_until_future_complete(Future(), timeout_sec=seconds)
 
-    def _trigger(self, name: str) -> str:
+    def _trigger(self, name: str, request: Any = None) -> str:
+        """Call a graph service (std_srvs/Trigger, or ``request``) and insist on success; returns its message."""
         client = self.clients[name]
-        future = client.call_async(Trigger.Request())  # (enable is SetBool: see _disable and operator)
+        future = client.call_async(request if request is not None else Trigger.Request())
         deadline = time.monotonic() + 10.0
         while not future.done() and time.monotonic() < deadline:
             self.executor.spin_until_future_complete(future, timeout_sec=0.05)
@@ -264,13 +265,7 @@ class Session:
 
     def _disable(self) -> None:
         """force_controller/enable false: 0 V (anyone may disable; no token needed)."""
-        client = self.clients[itf.SRV_ENABLE]
-        future = client.call_async(SetBool.Request(data=False))
-        deadline = time.monotonic() + 10.0
-        while not future.done() and time.monotonic() < deadline:
-            self.executor.spin_until_future_complete(future, timeout_sec=0.05)
-        if not future.done() or not future.result().success:
-            raise RuntimeError(f'{itf.SRV_ENABLE}(false): no answer within 10 s')
+        self._trigger(itf.SRV_ENABLE, SetBool.Request(data=False))
 
     def _stop_cell(self) -> dict[str, int]:
         """Lockstep: pause at once (the bag ends with the profile); then stop the cell's recorder.

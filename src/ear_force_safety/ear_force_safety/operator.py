@@ -34,7 +34,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -158,11 +158,7 @@ def rearm(executor: Any, node: Node, driver: str = 'usm_driver') -> tuple[bool, 
 def main(argv: list[str] | None = None) -> int:
     """The operator console: ``python -m ear_force_safety.operator reset|enable|rearm|disable|estop|status``."""
     import rclpy
-    from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.executors import SingleThreadedExecutor
-    from std_srvs.srv import SetBool, Trigger
-
-    from ear_force_common.ros import qos
 
     ap = argparse.ArgumentParser(prog=CONSOLE, description=__doc__.split('\n\n')[0])
     ap.add_argument('action', choices=('reset', 'enable', 'rearm', 'disable', 'estop', 'status'))
@@ -174,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        ok, why = _act(args, node, executor, SetBool, Trigger, DiagnosticStatus, qos)
+        ok, why = _act(args, node, executor)
     finally:
         executor.remove_node(node)
         node.destroy_node()
@@ -183,8 +179,13 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if ok else 1
 
 
-def _act(args: argparse.Namespace, node: Node, executor: Any, SetBool: Any, Trigger: Any, DiagnosticStatus: Any,
-         qos: Callable[..., Any]) -> tuple[bool, str]:
+def _act(args: argparse.Namespace, node: Node, executor: Any) -> tuple[bool, str]:
+    """One console action; (success, what the graph answered)."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from std_srvs.srv import SetBool, Trigger
+
+    from ear_force_common.ros import qos
+
     if args.action == 'reset':
         return reset(executor, node)
     if args.action == 'enable':
