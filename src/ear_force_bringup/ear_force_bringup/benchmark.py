@@ -105,7 +105,9 @@ def main(argv: list[str] | None = None) -> int:
     for mode in ('realtime', 'lockstep'):
         for compose in (True, False):
             for executor in ('events', 'single'):
-                s = _run(mode, compose, executor, args.seconds, extra)
+                # realtime_clock is a real-time parameter: membrane_sim in lockstep does not declare it, and a
+                # node refuses an override it does not declare (one line, exit 1).
+                s = _run(mode, compose, executor, args.seconds, extra if mode == 'realtime' else [])
                 layout = 'one process' if compose else 'one process per node'
                 if 'error' in s:
                     rows.append(f'| {mode} | {layout} | {executor} | failed: {s["error"][-120:]!r} | | | | | |')
