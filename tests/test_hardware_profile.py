@@ -26,8 +26,10 @@ SHARED_MACHINE = ['--set', 'force_sensor.stale_timeout_s=0.5', '--set', 'safety_
                   '--set', 'safety_supervisor.command_trip_timeout_s=0.5',
                   '--set', 'usm_driver.safety.command_timeout_s=0.1',
                   # The command gate's freshness bound (5 ms on the bench) for the same stalls: a command stamped
-                  # up to 50 ms before the newest force sample still counts here.
-                  '--set', 'usm_driver.command_max_age_s=0.05',
+                  # up to 0.5 s before the newest force sample still counts here. force_sensor delivers the fake
+                  # sensor's frames in bursts on a loaded machine (sensor-to-command latency p50 180 ms seen), and
+                  # at 50 ms the early commands of a burst were refused: the tool never reached the membrane.
+                  '--set', 'usm_driver.command_max_age_s=0.5',
                   # And the controller's: it steps on samples up to 0.5 s old (50 ms on the bench); the GCS poll
                   # loop of the fake C-867 stalls for hundreds of ms on a loaded machine.
                   '--set', 'force_controller.inputs.max_age_s=0.5']

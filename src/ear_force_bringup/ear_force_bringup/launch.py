@@ -380,6 +380,15 @@ def run(args: argparse.Namespace) -> int:
             # The law from scratch and enabled right at the start: whatever it did to an idle plant while
             # the graph came up (a law with 0 N desired and no contact drifts) is gone. The hardware
             # profile starts the controller disabled, so nothing moves before this point.
+            # The actuator's guard passes commands only once it has seen the supervisor's cleared state
+            # (stage/armed); a profile started before that ran against 0 V (seen once on the hardware profile).
+            while not monitor.armed:
+                executor.spin_until_future_complete(idle, timeout_sec=0.05)
+                if graph.failed():
+                    raise RuntimeError(f'node exited during start-up: {graph.failure_report()}')
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f'the stage guard did not arm within {args.startup_timeout_s:g} s (see '
+                                       'membrane_sim/usm_driver diagnostics: arm_state)')
             operator_call(executor, monitor, operator.enable, graph)
             _call(executor, monitor, monitor.ctrl_reset_client, 'force_controller/reset', args.startup_timeout_s,
                   ready, graph, took_effect=lambda: False)     # after enable: fresh, not a handover from 0 V
