@@ -83,8 +83,9 @@ OFF_N = 0.01
 SCURVE = {'profile': 'scurve', 'scurve.amplitude_n': 0.2, 'scurve.start_s': 0.2, 'scurve.end_s': 1.2,
           'scurve.duration_s': 6.0}
 """The attacked profile: 0.2 N reached at 1.2 s (the attacks start at 1.4 s); AttackGraph runs stop early."""
-SCURVE_LAUNCH = {**SCURVE, 'scurve.duration_s': 3.0}
-"""Under the launcher the run ends with the profile: 1.6 s after the attacks (a /diagnostics round)."""
+SCURVE_LAUNCH = {**SCURVE, 'scurve.duration_s': 4.0}
+"""Under the launcher the run ends with the profile: 2.6 s after the attacks (two /diagnostics rounds; with one,
+a fresh-clone CI run once ended before the round that named the refused input)."""
 
 ROWS: list[dict[str, Any]] = []
 
@@ -645,11 +646,11 @@ def test_malformed_messages_under_the_launcher(tmp_path: Path, case: str) -> Non
 
         a.wait_for(lambda: any(s.startswith('running') for s in a.heard.trajectory) and bool(a.heard.force),
                    90.0, 'the launcher\'s profile running', alive)
+        for topic, msg_type, _ in MALFORMED[case](0):     # matched before the attack time: discovery takes wall
+            a.wait_subscribed(topic, msg_type)            # time, and the 3 s profile may end while it runs
         a.wait_sample_time(a.heard.force[0][0] + T_ATTACK_NS, WAIT_S, alive)
         before, wall0, n_status = a.diag_counters(), time.monotonic(), len(a.heard.status)
         messages = MALFORMED[case](a.latest_stamp_ns() + MS)
-        for topic, msg_type, _ in messages:
-            a.wait_subscribed(topic, msg_type)
         for topic, msg_type, msg in messages:
             if msg is LATER:        # let the graph report (a /diagnostics round) before the forged trip ends the run
                 a.wait_sample_time(a.latest_stamp_ns() + 1200 * MS, WAIT_S, alive)
