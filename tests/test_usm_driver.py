@@ -210,6 +210,28 @@ def test_gcs_backend_poll_rate(kind: str, errcheck: bool) -> None:
         assert rate < 400.0          # SMO + POS? alone are > 2.6 ms of wire time: it cannot reach 1 kHz
 
 
+def test_a_fake_controller_that_lost_power_drives_nothing_even_with_a_command_in_flight() -> None:
+    """power_off is one step: a command waiting for the lock when the power goes is dropped (no last SMO)."""
+    fake = FakeC867()
+    fake.execute('SVO 1 0')
+    fake.execute('SMO 1 3000')
+    assert fake.smo == 3000
+    started, done = threading.Event(), threading.Event()
+    with fake.lock:                              # a command past the first check, waiting for the lock
+        t = threading.Thread(target=lambda: (started.set(), fake.execute('SMO 1 3000'), done.set()))
+        t.start()
+        started.wait(5.0)
+        fake.stage.advance(fake.smo, fake.servo, fake.target_mm)
+        fake.smo, fake.servo, fake.silent = 0, False, True     # what power_off does under the lock
+    t.join(5.0)
+    assert done.is_set() and fake.smo == 0
+    fake.silent = False
+    fake.execute('SMO 1 2000')
+    fake.power_off()
+    assert fake.smo == 0 and fake.servo is False
+    assert fake.execute('SMO 1 3000') == b'' and fake.smo == 0
+
+
 def test_gcs_backend_refuses_other_controllers() -> None:
     fake = FakeC867()
     with TcpTransport(fake).start() as t:

@@ -91,9 +91,7 @@ def main(argv: list[str] | None = None) -> int:
                 if fault == 'sensor stalled':
                     sensor.stall()
                 else:
-                    with fake.lock:                       # power lost: the drive stops with the link
-                        fake.stage.advance(fake.smo, fake.servo, fake.target_mm)
-                        fake.smo, fake.servo = 0, False
+                    fake.power_off()                      # power lost: the drive stops with the link
                     tcp.close()
                 print(f'fault: {fault} at {time.monotonic():.6f}', flush=True)
     finally:

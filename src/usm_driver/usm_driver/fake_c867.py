@@ -167,6 +167,18 @@ class FakeC867:
             self.error = int(code)
             return len(self.log)
 
+    def power_off(self) -> None:
+        """The controller loses power: the drive stops (0 V, servo off) and no command is executed any more.
+
+        One step under the lock: a command already past :meth:`execute`'s first check when the power
+        goes waits for the lock and is then dropped, so no last SMO can drive the stage on (seen: the
+        fake rig zeroed the drive, then a command in flight set it again, and the stage ran into the
+        membrane at 0.18 V).
+        """
+        with self.lock:
+            self.stage.advance(self.smo, self.servo, self.target_mm)
+            self.smo, self.servo, self.silent = 0, False, True
+
     # -- parsing ------------------------------------------------------------------------------
     def feed(self, buffer: bytearray) -> bytes:
         """Consume complete commands from ``buffer`` (in place); returns the answers to send."""
@@ -202,6 +214,8 @@ class FakeC867:
         name = parts[0].upper() if not line.startswith('#') else line
         args = parts[1:] if not line.startswith('#') else []
         with self.lock:
+            if self.silent:          # silenced while this command waited for the lock (power_off)
+                return b''
             self.log.append(line)
             self.counts[name] = self.counts.get(name, 0) + 1
             self.stage.advance(self.smo, self.servo, self.target_mm)
