@@ -86,9 +86,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--seconds', type=float, default=10.0, help='S-curve length per run')
     ap.add_argument('--out', default=None)
     ap.add_argument('--realtime-clock', default='timer', choices=('timer', 'thread'))
+    ap.add_argument('--only', action='append', default=None, metavar='MODE:LAYOUT:EXECUTOR',
+                    help='run only these graph rows, e.g. realtime:nodes:events or lockstep:one:single '
+                    '(repeatable; the floor rows always run)')
+    ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
+                    help='passed to the launcher for every graph row (e.g. force_controller.realtime.priority=0)')
     args = ap.parse_args(argv)
+    only = None if args.only is None else {tuple(o.split(':')) for o in args.only}
     rows = [f'{time.strftime("%Y-%m-%d")}, {os.cpu_count()} cores, AITSMFC on a {args.seconds:g} s S-curve, '
-            f'membrane_sim realtime_clock = {args.realtime_clock}.', '',
+            f'membrane_sim realtime_clock = {args.realtime_clock}'
+            + (f', {" ".join(args.set)}' if args.set else '') + '.', '',
             '| mode | layout | executor | steps on time (gap <= 1.5 ms) | gaps > 1.5 ms | latency p50 / p99 / max [ms] '
             '| graph CPU [% of a core] | steps per wall s | exit |', '|---|---|---|---|---|---|---|---|---|']
     extra = ['--set', f'membrane_sim.realtime_clock={args.realtime_clock}']
@@ -107,7 +114,10 @@ def main(argv: list[str] | None = None) -> int:
             for executor in ('events', 'single'):
                 # realtime_clock is a real-time parameter: membrane_sim in lockstep does not declare it, and a
                 # node refuses an override it does not declare (one line, exit 1).
-                s = _run(mode, compose, executor, args.seconds, extra if mode == 'realtime' else [])
+                if only is not None and (mode, 'one' if compose else 'nodes', executor) not in only:
+                    continue
+                sets = [a for kv in args.set for a in ('--set', kv)]
+                s = _run(mode, compose, executor, args.seconds, (extra if mode == 'realtime' else []) + sets)
                 layout = 'one process' if compose else 'one process per node'
                 if 'error' in s:
                     rows.append(f'| {mode} | {layout} | {executor} | failed: {s["error"][-120:]!r} | | | | | |')
@@ -120,7 +130,8 @@ def main(argv: list[str] | None = None) -> int:
                        if t else '—')
                 cpu = f'{s.get("cpu_percent_graph", float("nan")):.0f}'
                 rows.append(f'| {mode} | {layout} | {executor} | {on_time} | {gaps} | {lat} | {cpu} | '
-                            f'{s.get("steps_per_wall_s", 0):.0f} | {s["exit"]} |')
+                            f'{s.get("steps_per_wall_s", 0):.0f} | {s["exit"]}'
+                            + (f' ({str(s.get("end", ""))[:90]})' if s['exit'] else '') + ' |')
                 print(rows[-1], flush=True)
     text = '\n'.join(rows) + '\n'
     if args.out:

@@ -93,6 +93,11 @@ class Monitor(Node):
         """The actuator guard's latched stage/armed (None: not heard yet)."""
         self.create_subscription(Bool, itf.GUARD_ARMED.name, self.on_armed, qos(itf.GUARD_ARMED))
         self.first_wall: float | None = None
+        self.status_wall: dict[str, float] = {}
+        """The wall time each trajectory_server status was first heard: the profile's window is running -> end."""
+        self.window_force = 0
+        self.window_command = 0
+        """Force samples (clock ticks) and commands (controller steps) heard while the profile ran."""
         self.latest_ns = -1
         self.start_ns = 0
         self.lockstep = use_sim_time
@@ -121,6 +126,8 @@ class Monitor(Node):
             self.first_wall = time.monotonic()
         self.force[ns] = f_n
         self.latest_ns = max(self.latest_ns, ns)
+        if self.status == 'running':
+            self.window_force += 1
 
     def on_desired(self, msg: JointState) -> None:
         value = self._first(msg)
@@ -151,6 +158,8 @@ class Monitor(Node):
             self._skip('command')
             return
         self.command[stamp_ns(msg.header.stamp)] = value
+        if self.status == 'running':
+            self.window_command += 1
 
     def on_safety(self, msg: DiagnosticStatus) -> None:
         if msg.level == DiagnosticStatus.ERROR:
@@ -165,6 +174,7 @@ class Monitor(Node):
 
     def on_status(self, msg: String) -> None:
         self.status = msg.data.split(':', 1)[0]
+        self.status_wall.setdefault(self.status, time.monotonic())
         if ' @ ' in msg.data:
             try:
                 self.start_ns = int(msg.data.rsplit(' @ ', 1)[1])
@@ -183,6 +193,18 @@ class Monitor(Node):
                 'gaps_over_1.5ms': int(np.sum(per > 1.5e-3)),
                 'latency_p50_ms': float(np.median(lat) * 1e3), 'latency_p99_ms': float(np.percentile(lat, 99) * 1e3),
                 'latency_max_ms': float(lat.max() * 1e3)}
+
+    def window(self) -> dict[str, float]:
+        """The profile's window (running -> finished or stopped, or now): wall time, ticks, steps, steps/wall s."""
+        t0 = self.status_wall.get('running')
+        if t0 is None:
+            return {}
+        t1 = min((self.status_wall[s] for s in ('finished', 'stopped') if s in self.status_wall),
+                 default=time.monotonic())
+        wall = max(t1 - t0, 1e-9)
+        return {'profile_wall_s': wall, 'ticks': self.window_force, 'steps': self.window_command,
+                'ticks_stepped_fraction': self.window_command / self.window_force if self.window_force else math.nan,
+                'steps_per_wall_s': self.window_command / wall}
 
     def matched(self) -> bool:
         """Every reader of the launcher has found its publisher (so nothing from the start is missed)."""
@@ -452,6 +474,7 @@ def run(args: argparse.Namespace) -> int:
     executor.remove_node(monitor)
     trace = monitor.trace()
     monitor_timing = monitor.timing()
+    window = monitor.window()
     seen = {'force': monitor.force, 'desired': monitor.desired, 'position': monitor.position,
             'command': monitor.command}
     received = {k: {'count': len(v), 'first_s': min(v, default=0) * 1e-9, 'last_s': max(v, default=0) * 1e-9}
@@ -474,6 +497,14 @@ def run(args: argparse.Namespace) -> int:
         summary['cpu_percent'] = {n: 100.0 * (cpu_end.get(n, 0.0) - cpu_start.get(n, 0.0)) / span for n in cpu_start}
         summary['cpu_percent_graph'] = sum(summary['cpu_percent'].values())
     summary['timing'] = monitor_timing
+    if window:
+        # Counted over the profile's window (running -> end), not from the first sample: the idle time
+        # before the start is no part of the loop's speed. samples_per_wall_s keeps the old measure.
+        summary['samples_per_wall_s'] = summary.get('steps_per_wall_s')
+        summary['steps_per_wall_s'] = window['steps_per_wall_s']
+        summary['profile_window'] = window
+        if monitor_timing:
+            monitor_timing['ticks_stepped_fraction'] = window['ticks_stepped_fraction']
     summary['received'] = received
     (run_dir / 'summary.json').write_text(json.dumps(summary, indent=1))
     _print_summary(summary)
@@ -635,7 +666,9 @@ def _print_summary(s: dict[str, Any]) -> None:
     tm = s.get('timing') or {}
     if tm:
         print(f'         steps on time (<= 1.5 ms) {100 * tm["on_time_fraction"]:.2f} %, sensor-to-command latency '
-              f'p50 {tm["latency_p50_ms"]:.3f} ms, p99 {tm["latency_p99_ms"]:.3f} ms', flush=True)
+              f'p50 {tm["latency_p50_ms"]:.3f} ms, p99 {tm["latency_p99_ms"]:.3f} ms, '
+              f'{tm.get("gaps_over_1.5ms", 0)} late ticks, {100 * tm.get("ticks_stepped_fraction", math.nan):.2f} % '
+              'of the clock\'s ticks stepped', flush=True)
     if 'cpu_percent_graph' in s:
         print(f'         graph CPU {s["cpu_percent_graph"]:.0f} % of one core', flush=True)
 

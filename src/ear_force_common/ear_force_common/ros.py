@@ -49,6 +49,8 @@ from rclpy.task import Future
 
 from .interfaces import DIAGNOSTICS_TOPIC, QosSpec, Topic
 from .params import ParamError, Schema, read_param_file
+from .realtime import REALTIME_SCHEMA, RealtimeSettings
+from .realtime import apply as realtime_apply
 
 EXECUTORS = ('events', 'single')
 
@@ -682,6 +684,32 @@ def handle_sigterm() -> None:
     signal.signal(signal.SIGINT, _stop_requested)
 
 
+def declare_realtime(node: Node) -> None:
+    """Declare the ``realtime.*`` parameters (:data:`~ear_force_common.realtime.REALTIME_SCHEMA`) on a 1 kHz node."""
+    declare_schema(node, REALTIME_SCHEMA)
+
+
+def apply_realtime(nodes: Sequence[Node]) -> dict[str, Any]:
+    """Apply the ``realtime.*`` settings of the real-time nodes among ``nodes`` to this process.
+
+    Nodes on sim time (lockstep) and nodes without the parameters ask for nothing. Several nodes in
+    one process (composed) get the strongest request of them. What was applied is kept on every
+    node as ``node.realtime`` (for its /diagnostics) and logged once; a refusal is one warning.
+    """
+    want = RealtimeSettings()
+    for node in nodes:
+        if node.has_parameter(REALTIME_SCHEMA.names()[0]) and not node.get_parameter('use_sim_time').value:
+            want = want.merge(RealtimeSettings.from_params(read_schema(node, REALTIME_SCHEMA)))
+    if not want.any or not nodes:
+        return {}
+    logger = nodes[0].get_logger()
+    got = realtime_apply(want, logger.warning)
+    for node in nodes:
+        node.realtime = got
+    logger.info('real time: ' + ', '.join(f'{k} {v}' for k, v in got.items()))
+    return got
+
+
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
               executor_kind: str | None = None) -> int:
     """``main()`` body: init, build the nodes, check them, spin, destroy, shut down; returns the exit status.
@@ -711,6 +739,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
             except (ParamError, InvalidParameterTypeException, InvalidParameterValueException):
                 held.discard = True      # a configuration that never runs: its start-up log would only mislead
                 raise
+        apply_realtime(nodes)
         ok = spin(nodes, executor_kind)
     except (KeyboardInterrupt, ExternalShutdownException):
         ok = not FAILURE.failed

@@ -33,7 +33,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
-from ear_force_common.ros import Diagnostics, declare_schema, guarded, qos, read_schema, run_nodes
+from ear_force_common.ros import Diagnostics, declare_realtime, declare_schema, guarded, qos, read_schema, run_nodes
 
 from .core import NODE_SCHEMA, RETRACT_REASONS, SAFETY_SCHEMA, Supervisor, Trip, resolve
 from .operator import CONSOLE, TokenParameter
@@ -62,6 +62,7 @@ class SafetySupervisorNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('safety_supervisor', **kwargs)
+        declare_realtime(self)
         declare_schema(self, SAFETY_SCHEMA)
         declare_schema(self, NODE_SCHEMA)
         self.params = resolve(read_schema(self, SAFETY_SCHEMA))

@@ -57,11 +57,13 @@ from std_srvs.srv import SetBool, Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError
+from ear_force_common.realtime import LoopStats
 from ear_force_common.ros import (
     Diagnostics,
     RateMeter,
     Throttled,
     check_parameters,
+    declare_realtime,
     declare_schema,
     guarded,
     qos,
@@ -84,6 +86,7 @@ class ForceControllerNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('force_controller', **kwargs)
+        declare_realtime(self)
         self.declare_parameter('law', 'aitsmfc', ParameterDescriptor(
             description='active force law', additional_constraints='allowed: ' + ', '.join(LAW_NAMES)))
         self.declare_parameter('enabled', True, ParameterDescriptor(description='false: command 0 V'))
@@ -124,6 +127,11 @@ class ForceControllerNode(Node):
         self.last_step_wall: float | None = None
         self.meas = Measurement(0.0, 0.0, 0.0, 0.0, 0.0)
         self.rate = RateMeter(itf.SAMPLE_TIME_NS * 1e-9)
+        self.loop = LoopStats(1.5 * itf.SAMPLE_TIME_NS * 1e-9)
+        self.realtime_loop = not self.get_parameter('use_sim_time').value
+        """Timing is only meaningful on the wall clock: on sim time a step's period is the graph's speed."""
+        self.realtime: dict[str, Any] = {}
+        """What run_nodes applied of the realtime.* settings (SCHED_FIFO, mlockall, ...)."""
         self.max_compute_s = 0.0
         self.last_u = 0.0
         """The last command published: what a faulty sample is answered with."""
@@ -367,6 +375,8 @@ class ForceControllerNode(Node):
             float(st.get('lambda_hat', NAN)), float(st.get('m_hat', NAN)), float(st.get('b_hat', NAN)),
             float(st.get('k_hat', NAN)), float(u), 1.0 if self.enabled else 0.0, period, compute, lateness]
         self.pub_state.publish(state)
+        if self.realtime_loop:
+            self.loop.step(period, lateness)
 
     def report(self) -> None:
         rate, misses = self.rate.report()
@@ -382,8 +392,20 @@ class ForceControllerNode(Node):
                                   'max_compute_s': self.max_compute_s, 'sync': self.sync, 'held': self.held,
                                   'input_fault': self.input_fault or ''}
         values.update({'inputs.' + k: n for k, n in self.gate.counts.items()})
+        if self.realtime_loop:
+            loop = self.loop.report()
+            values.update(loop)
+            values.update({'realtime.' + k: v for k, v in self.realtime.items()})
+            if loop['loop.steps'] and loop['loop.on_time_fraction'] < ON_TIME_WARN and level == DiagnosticStatus.OK:
+                level = DiagnosticStatus.WARN
+                msg += (f'; loop degraded: {100 * loop["loop.on_time_fraction"]:.1f} % of steps on time, '
+                        f'latency p99 {loop["loop.latency_p99_ms"]:.2f} ms')
         self.diag.publish(level, msg, values)
         self.max_compute_s = 0.0
+
+
+ON_TIME_WARN = 0.995
+"""Below this share of steps on time in a /diagnostics window the controller reports WARN (a degraded loop)."""
 
 
 def main(args: list[str] | None = None) -> int:

@@ -41,7 +41,16 @@ from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError, find_config
-from ear_force_common.ros import FAILURE, Diagnostics, declare_schema, guarded, qos, read_schema, run_nodes
+from ear_force_common.ros import (
+    FAILURE,
+    Diagnostics,
+    declare_realtime,
+    declare_schema,
+    guarded,
+    qos,
+    read_schema,
+    run_nodes,
+)
 
 from .calibration import Calibration, CalibrationError
 from .daq_backend import DaqBackend
@@ -76,6 +85,7 @@ class ForceSensorNode(LifecycleNode):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('force_sensor', **kwargs)
+        declare_realtime(self)
         declare_schema(self, SCHEMA, read_only=False)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.pub = self.create_lifecycle_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))

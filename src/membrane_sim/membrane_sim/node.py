@@ -68,7 +68,17 @@ from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import find_config
-from ear_force_common.ros import Diagnostics, RateMeter, declare_schema, guarded, qos, read_schema, run_nodes, stamp_ns
+from ear_force_common.ros import (
+    Diagnostics,
+    RateMeter,
+    declare_realtime,
+    declare_schema,
+    guarded,
+    qos,
+    read_schema,
+    run_nodes,
+    stamp_ns,
+)
 from ear_force_safety.command_gate import GATE_SCHEMA, ArmState, CommandGate, Decision, sequence_numbers_available
 from ear_force_safety.core import SAFETY_SCHEMA, CommandGuard
 from ear_force_safety.node import retract_reason
@@ -89,6 +99,7 @@ class MembraneSimNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('membrane_sim', **kwargs)
+        declare_realtime(self)
         ro = ParameterDescriptor(read_only=True)
         self.mode = self.declare_parameter(
             'mode', 'lockstep', ParameterDescriptor(read_only=True, description='lockstep | realtime')).value

@@ -43,6 +43,7 @@ from ear_force_common.ros import (
     Diagnostics,
     RateMeter,
     check_parameters,
+    declare_realtime,
     declare_schema,
     guarded,
     qos,
@@ -59,6 +60,7 @@ class TrajectoryServerNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('trajectory_server', **kwargs)
+        declare_realtime(self)
         ro = ParameterDescriptor(read_only=True)
         self.sync = self.declare_parameter('sync', 'timer', ro).value
         if self.sync not in ('clock', 'timer'):

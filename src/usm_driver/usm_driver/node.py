@@ -62,6 +62,7 @@ from ear_force_common.params import ParamError, Schema, find_config, load_ros_pa
 from ear_force_common.ros import (
     Diagnostics,
     check_parameters,
+    declare_realtime,
     declare_schema,
     guarded,
     qos,
@@ -140,6 +141,7 @@ class UsmDriverNode(LifecycleNode):
 
     def __init__(self, nidaqmx_module: Any = None, **kwargs: Any) -> None:
         super().__init__('usm_driver', **kwargs)
+        declare_realtime(self)
         self.nidaqmx_module = nidaqmx_module
         self.safety_schema = safety_schema()
         declare_schema(self, DRIVER_SCHEMA)

@@ -1,0 +1,188 @@
+"""Real-time settings of a 1 kHz process: SCHED_FIFO, locked memory, CPU affinity, a frozen gc.
+
+What ros2_control's controller_manager does for its update loop (``thread_priority``,
+``lock_memory``, ``cpu_affinity``), for the Python processes of this graph:
+
+* ``realtime.priority``: every thread of the process, and every thread it starts later, runs
+  under ``SCHED_FIFO`` at this priority (1-98; 0 leaves the default scheduler). The DDS
+  receive threads are included on purpose: a force sample reaches the controller's callback
+  through them, so a FIFO executor behind a time-shared receive thread would still wait.
+* ``realtime.lock_memory``: ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault in the loop.
+* ``realtime.cpu_affinity``: pin the process to one CPU (-1: any CPU).
+* ``realtime.freeze_gc``: ``gc.freeze()`` once the nodes are built: the start-up objects (rclpy,
+  numpy, the messages) move to a permanent generation that no collection walks again, so a
+  full collection in the loop costs microseconds, not milliseconds. The collector stays on: a
+  reference cycle made per message would otherwise grow the process without bound.
+
+Only in real time: a lockstep process never idles (it answers the next sample at once), and a
+FIFO process that never idles starves every time-shared process on the machine (the recorder).
+Where the OS refuses a setting (no ``rtprio`` or ``memlock`` limit for the user), one warning
+names the limit and the ``/etc/security/limits.d`` line that grants it, and the process runs on
+with what it got. Plain Python (no rclpy): a node hands in its parameters and its logger.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import gc
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from ear_force_common.params import ParamSpec, Schema
+
+LIMITS_FILE = '/etc/security/limits.d/99-ear-force.conf'
+"""Where docs/benchmarks.md tells a lab to grant the limits (any file in limits.d will do)."""
+LIMITS_LINES = {'rtprio': '@realtime - rtprio 98', 'memlock': '@realtime - memlock unlimited'}
+"""The limits.d lines (for members of the group ``realtime``; log in again after adding them)."""
+
+REALTIME_SCHEMA = Schema('realtime', (
+    ParamSpec('realtime.priority', 50, '-', 'SCHED_FIFO priority of every thread of this process in real '
+              'time (1-98; 0: the default scheduler); never in lockstep', lo=0, hi=98, live=False, per_run=False),
+    ParamSpec('realtime.lock_memory', True, '-', 'mlockall(MCL_CURRENT | MCL_FUTURE) in real time: no page '
+              'fault in the loop', live=False),
+    ParamSpec('realtime.cpu_affinity', -1, '-', 'pin this process to one CPU in real time (-1: any CPU)',
+              lo=-1, hi=1023, live=False, per_run=False),
+    ParamSpec('realtime.freeze_gc', True, '-', "gc.freeze() once the nodes are built, in real time (the start-up "
+              "objects are never walked again; the collector stays on)", live=False),
+))
+"""The real-time parameters of every node that runs a 1 kHz loop (see the module docstring)."""
+
+
+@dataclass(frozen=True)
+class RealtimeSettings:
+    """What a process asks for; :meth:`from_params` reads it from ``realtime.*`` values."""
+
+    priority: int = 0
+    lock_memory: bool = False
+    cpu_affinity: int = -1
+    freeze_gc: bool = False
+
+    @classmethod
+    def from_params(cls, values: dict[str, Any]) -> RealtimeSettings:
+        """From a ``{'realtime.priority': ..., ...}`` mapping (missing keys: off)."""
+        return cls(int(values.get('realtime.priority', 0)), bool(values.get('realtime.lock_memory', False)),
+                   int(values.get('realtime.cpu_affinity', -1)), bool(values.get('realtime.freeze_gc', False)))
+
+    def merge(self, other: RealtimeSettings) -> RealtimeSettings:
+        """The stronger of two requests (several nodes in one process: the process gets the most asked)."""
+        return RealtimeSettings(max(self.priority, other.priority), self.lock_memory or other.lock_memory,
+                                self.cpu_affinity if self.cpu_affinity >= 0 else other.cpu_affinity,
+                                self.freeze_gc or other.freeze_gc)
+
+    @property
+    def any(self) -> bool:
+        """Whether anything is asked for."""
+        return self.priority > 0 or self.lock_memory or self.cpu_affinity >= 0 or self.freeze_gc
+
+
+MCL_CURRENT, MCL_FUTURE = 1, 2
+
+
+def _mlockall() -> None:
+    libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True)
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+        err = ctypes.get_errno()
+        raise OSError(err, os.strerror(err))
+
+
+def _threads() -> list[int]:
+    """Thread ids of this process (Linux: /proc/self/task); just this thread where that is unreadable."""
+    try:
+        return [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        return [0]
+
+
+@dataclass
+class System:
+    """The OS calls :func:`apply` makes (replaced in the tests, to play a lab PC that refuses them)."""
+
+    set_fifo: Callable[[int, int], None] = lambda tid, prio: os.sched_setscheduler(
+        tid, os.SCHED_FIFO, os.sched_param(prio))
+    threads: Callable[[], list[int]] = _threads
+    mlockall: Callable[[], None] = _mlockall
+    set_affinity: Callable[[int], None] = lambda cpu: os.sched_setaffinity(0, {cpu})
+    freeze_gc: Callable[[], None] = lambda: (gc.collect(), gc.freeze())
+
+
+def apply(settings: RealtimeSettings, warn: Callable[[str], None], system: System | None = None) -> dict[str, Any]:
+    """Apply ``settings`` to this process; one ``warn`` line per refused setting, then go on.
+
+    Returns:
+        What was applied, for /diagnostics and the launcher: ``{'sched': 'fifo 50' | 'other',
+        'memory_locked': bool, 'cpu': int, 'gc_frozen': bool}``.
+    """
+    sys_ = system or System()
+    got: dict[str, Any] = {'sched': 'other', 'memory_locked': False, 'cpu': -1, 'gc_frozen': False}
+    if settings.priority > 0:
+        try:
+            for tid in sys_.threads():
+                try:
+                    sys_.set_fifo(tid, settings.priority)
+                except ProcessLookupError:
+                    pass                      # a thread that ended since the listing
+            got['sched'] = f'fifo {settings.priority}'
+        except (PermissionError, OSError) as exc:
+            warn(f'realtime.priority {settings.priority}: SCHED_FIFO refused ({exc.strerror or exc}); running on '
+                 f'the default scheduler. Grant it with the line "{LIMITS_LINES["rtprio"]}" in {LIMITS_FILE} '
+                 '(docs/benchmarks.md)')
+    if settings.lock_memory:
+        try:
+            sys_.mlockall()
+            got['memory_locked'] = True
+        except OSError as exc:
+            warn(f'realtime.lock_memory: mlockall refused ({exc.strerror or exc}); memory may page. Grant it with '
+                 f'the line "{LIMITS_LINES["memlock"]}" in {LIMITS_FILE} (docs/benchmarks.md)')
+    if settings.cpu_affinity >= 0:
+        try:
+            sys_.set_affinity(settings.cpu_affinity)
+            got['cpu'] = settings.cpu_affinity
+        except OSError as exc:
+            warn(f'realtime.cpu_affinity {settings.cpu_affinity}: refused ({exc.strerror or exc}); running on any '
+                 f'CPU (this machine has {os.cpu_count()})')
+    if settings.freeze_gc:
+        sys_.freeze_gc()
+        got['gc_frozen'] = True
+    return got
+
+
+class LoopStats:
+    """Per-step timing of a 1 kHz loop, reported per window (/diagnostics) and in total.
+
+    ``step(period_s, latency_s)`` once a step: the wall time since the previous step (NaN for the
+    first) and from the sample's stamp to the command. A step is on time when its period is at most
+    ``limit_s`` (1.5 periods, as the benchmark counts). Plain Python; the window's latencies are a
+    list cleared at every :meth:`report` (1000 floats a second).
+    """
+
+    def __init__(self, limit_s: float = 1.5e-3) -> None:
+        self.limit_s = limit_s
+        self._lat: list[float] = []
+        self._steps = self._late = 0
+        self.total_steps = self.total_late = 0
+
+    def step(self, period_s: float, latency_s: float) -> None:
+        """Record one step."""
+        self._steps += 1
+        if period_s > self.limit_s:              # NaN (the first step) compares False: not late
+            self._late += 1
+        self._lat.append(latency_s)
+
+    def report(self) -> dict[str, float]:
+        """The window since the previous report: steps, late ticks, on-time share, latency p50/p99/max [ms]."""
+        lat = sorted(x for x in self._lat if x == x)
+        n, late = self._steps, self._late
+        self.total_steps += n
+        self.total_late += late
+        self._lat, self._steps, self._late = [], 0, 0
+
+        def pct(q: float) -> float:
+            return lat[min(len(lat) - 1, int(q * len(lat)))] * 1e3 if lat else float('nan')
+
+        return {'loop.steps': n, 'loop.late_ticks': late, 'loop.late_ticks_total': self.total_late,
+                'loop.on_time_fraction': (n - late) / n if n else float('nan'),
+                'loop.latency_p50_ms': pct(0.5), 'loop.latency_p99_ms': pct(0.99),
+                'loop.latency_max_ms': lat[-1] * 1e3 if lat else float('nan')}

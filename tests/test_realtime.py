@@ -1,0 +1,121 @@
+"""The real-time settings (ear_force_common.realtime): applied where allowed, one warning where refused."""
+
+from __future__ import annotations
+
+import errno
+import json
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+
+from ear_force_common.params import ParamError
+from ear_force_common.realtime import LIMITS_FILE, REALTIME_SCHEMA, LoopStats, RealtimeSettings, System, apply
+
+
+def _refuse(*_: object) -> None:
+    raise PermissionError(errno.EPERM, os.strerror(errno.EPERM))
+
+
+def _refuse_mem() -> None:
+    raise OSError(errno.ENOMEM, os.strerror(errno.ENOMEM))
+
+
+class Recorder(System):
+    """A system that records the calls and refuses what it is told to."""
+
+    def __init__(self, refuse: set[str]) -> None:
+        self.calls: list[tuple] = []
+        super().__init__(
+            set_fifo=_refuse if 'fifo' in refuse else lambda tid, prio: self.calls.append(('fifo', tid, prio)),
+            threads=lambda: [11, 12, 13],
+            mlockall=_refuse_mem if 'memlock' in refuse else lambda: self.calls.append(('mlockall',)),
+            set_affinity=_refuse if 'cpu' in refuse else lambda cpu: self.calls.append(('cpu', cpu)),
+            freeze_gc=lambda: self.calls.append(('gc',)))
+
+
+ALL = RealtimeSettings(priority=50, lock_memory=True, cpu_affinity=1, freeze_gc=True)
+
+
+def test_every_setting_is_applied_to_every_thread() -> None:
+    sys_, warnings = Recorder(set()), []
+    got = apply(ALL, warnings.append, sys_)
+    assert warnings == []
+    assert [c for c in sys_.calls if c[0] == 'fifo'] == [('fifo', 11, 50), ('fifo', 12, 50), ('fifo', 13, 50)]
+    assert ('mlockall',) in sys_.calls and ('cpu', 1) in sys_.calls and ('gc',) in sys_.calls
+    assert got == {'sched': 'fifo 50', 'memory_locked': True, 'cpu': 1, 'gc_frozen': True}
+
+
+@pytest.mark.parametrize('refused, limit', [('fifo', 'rtprio'), ('memlock', 'memlock')])
+def test_a_refused_limit_is_one_warning_naming_the_limits_line_and_the_rest_goes_on(refused: str, limit: str) -> None:
+    sys_, warnings = Recorder({refused}), []
+    got = apply(ALL, warnings.append, sys_)
+    assert len(warnings) == 1
+    assert limit in warnings[0] and LIMITS_FILE in warnings[0] and '\n' not in warnings[0]
+    assert ('gc',) in sys_.calls and ('cpu', 1) in sys_.calls      # the other settings still applied
+    assert got['sched'] == ('other' if refused == 'fifo' else 'fifo 50')
+    assert got['memory_locked'] is (refused != 'memlock')
+
+
+def test_nothing_asked_nothing_done() -> None:
+    sys_, warnings = Recorder(set()), []
+    assert apply(RealtimeSettings(), warnings.append, sys_) == {'sched': 'other', 'memory_locked': False,
+                                                                 'cpu': -1, 'gc_frozen': False}
+    assert sys_.calls == [] and warnings == []
+
+
+def test_composed_nodes_get_the_strongest_request() -> None:
+    a = RealtimeSettings(priority=20, cpu_affinity=-1)
+    b = RealtimeSettings(priority=60, lock_memory=True, cpu_affinity=0)
+    assert a.merge(b) == RealtimeSettings(priority=60, lock_memory=True, cpu_affinity=0, freeze_gc=False)
+    assert not RealtimeSettings().any and a.any
+
+
+@pytest.mark.parametrize('name, value', [('realtime.priority', 99), ('realtime.priority', -1),
+                                         ('realtime.priority', 2.5), ('realtime.cpu_affinity', -2),
+                                         ('realtime.lock_memory', 'yes')])
+def test_out_of_range_settings_are_refused_by_the_schema(name: str, value: object) -> None:
+    with pytest.raises(ParamError):
+        REALTIME_SCHEMA[name].check(value)
+
+
+def test_loop_stats_count_late_ticks_and_latency_per_window() -> None:
+    st = LoopStats(1.5e-3)
+    st.step(math.nan, 2e-4)                       # the first step has no period: not late
+    for _ in range(98):
+        st.step(1e-3, 2e-4)
+    st.step(3e-3, 4e-3)                           # one late tick, one slow answer
+    r = st.report()
+    assert r['loop.steps'] == 100 and r['loop.late_ticks'] == 1
+    assert r['loop.on_time_fraction'] == pytest.approx(0.99)
+    assert r['loop.latency_p50_ms'] == pytest.approx(0.2) and r['loop.latency_max_ms'] == pytest.approx(4.0)
+    r2 = st.report()                              # a new window
+    assert r2['loop.steps'] == 0 and math.isnan(r2['loop.on_time_fraction'])
+    assert r2['loop.late_ticks_total'] == 1
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO needs root or an rtprio line in limits.d')
+def test_fifo_really_applies_here_to_threads_started_before_and_after() -> None:
+    """On this machine (root) SCHED_FIFO is granted: the threads alive at the call and those started later."""
+    code = r"""
+import os, threading, json
+from ear_force_common.realtime import RealtimeSettings, apply
+ev = threading.Event()
+t = threading.Thread(target=ev.wait); t.start()
+before = t.native_id
+got = apply(RealtimeSettings(priority=10), print)
+res = {}
+def later(): res['later'] = os.sched_getscheduler(0)
+t2 = threading.Thread(target=later); t2.start(); t2.join()
+res['main'] = os.sched_getscheduler(0); res['before'] = os.sched_getscheduler(before)
+ev.set(); t.join()
+print(json.dumps({**res, 'sched': got['sched']}))
+"""
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    if res['sched'] == 'other':
+        pytest.fail(f'SCHED_FIFO refused on this machine: {out.stdout}')
+    assert res['main'] == res['before'] == res['later'] == os.SCHED_FIFO
