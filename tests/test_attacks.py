@@ -388,7 +388,9 @@ SHARED_MACHINE = {'force_sensor': {'stale_timeout_s': 2.0},
                   'safety_supervisor': {'force_timeout_s': 2.0, 'position_timeout_s': 2.0,
                                         'command_trip_timeout_s': 2.0},
                   'usm_driver': {'safety.command_timeout_s': 0.1, 'command_max_age_s': 0.5},
-                  'force_controller': {'inputs.max_age_s': 0.5}}
+                  'force_controller': {'inputs.max_age_s': 0.5}, 'trajectory_server': {}}
+for _node in SHARED_MACHINE.values():
+    _node['realtime.priority'] = 0    # the fake rig shares the cores: see tests/test_hardware_profile.py
 """Timeouts for this shared 2-core machine (the profile's own stay as they are): tests/test_hardware_profile.py's,
 with the stale-stream ones at 2 s, not 0.5 s: the attacker listens to four 1 kHz streams through a
 SingleThreadedExecutor (about a core), and on 2 cores the fake FS1500NS stream then stalled for 0.5 s now and
@@ -418,7 +420,7 @@ def test_command_path_hardware(tmp_path: Path, rig: tuple[int, Path], case: str)
     over['usm_driver'].update({'gcs.interface': 'tcp', 'gcs.tcp_port': port, 'gcs.timeout_ms': 1000,
                                'gcs.errcheck': False})
     over['force_sensor']['serial.port'] = str(link)
-    over['trajectory_server'] = {'scurve.amplitude_n': 0.05}       # as tests/test_hardware_profile.py
+    over['trajectory_server']['scurve.amplitude_n'] = 0.05          # as tests/test_hardware_profile.py
     body = COMMAND_PATH[case]
     if case == 'foreign_tripped_false':
         def body(ag: AttackGraph, v: Verdict) -> None:

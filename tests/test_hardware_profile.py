@@ -32,7 +32,13 @@ SHARED_MACHINE = ['--set', 'force_sensor.stale_timeout_s=0.5', '--set', 'safety_
                   '--set', 'usm_driver.command_max_age_s=0.5',
                   # And the controller's: it steps on samples up to 0.5 s old (50 ms on the bench); the GCS poll
                   # loop of the fake C-867 stalls for hundreds of ms on a loaded machine.
-                  '--set', 'force_controller.inputs.max_age_s=0.5']
+                  '--set', 'force_controller.inputs.max_age_s=0.5',
+                  # The fake rig is hardware played on the same 2 cores: a SCHED_FIFO graph (and monitor) above it
+                  # starve it (seen: no sensor frame for 2 s, 18.8 s to come up). On the lab PC the rig is not on
+                  # the CPU; here the graph, the recorder and the launcher's monitor stay time-shared.
+                  '--monitor-priority', '0',
+                  *[a for n in ('force_sensor', 'usm_driver', 'force_controller', 'trajectory_server',
+                                'safety_supervisor', 'recorder') for a in ('--set', f'{n}.realtime.priority=0')]]
 
 
 @pytest.fixture

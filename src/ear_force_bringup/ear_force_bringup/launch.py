@@ -42,7 +42,9 @@ from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError, load_ros_params
-from ear_force_common.ros import STOP, handle_sigterm, qos, stamp_ns
+from ear_force_common.realtime import LOOP_PRIORITY, OBSERVER_PRIORITY, RealtimeSettings
+from ear_force_common.realtime import apply as realtime_apply
+from ear_force_common.ros import STOP, BoundedExecutor, handle_sigterm, qos, stamp_ns
 from ear_force_safety import operator
 from ear_force_safety.token import TOKEN_ENV, token_path
 from force_analysis.traces import align, paper_case, stats_window
@@ -375,8 +377,16 @@ def run(args: argparse.Namespace) -> int:
     monitor = Monitor(use_sim_time=(args.mode == 'lockstep'))
     from rclpy.experimental import EventsExecutor
 
-    executor = EventsExecutor()
+    executor = BoundedExecutor(EventsExecutor(), monitor)
     executor.add_node(monitor)
+    if args.mode == 'realtime' and args.monitor_priority > 0:
+        # The monitor keeps up with the 1 kHz streams above every time-shared process, below the loop
+        # (its nodes start on the default scheduler: SCHED_RESET_ON_FORK, and set their own).
+        got = realtime_apply(RealtimeSettings(priority=args.monitor_priority),
+                             lambda why: print(f'[launch] warning: {why}', file=sys.stderr, flush=True))
+        if got['sched'] != 'other':
+            print(f'[launch] monitor at SCHED_FIFO {args.monitor_priority} (the graph\'s 1 kHz nodes ask for '
+                  f'{LOOP_PRIORITY})', flush=True)
     status, reason = 1, ''
     t_wall0 = time.monotonic()
     cpu_start: dict[str, float] = {}
@@ -680,6 +690,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--mode', choices=MODES, default='lockstep')
     ap.add_argument('--law', help='force_controller law (pi, mb_itsmfc, mf_itsmfc, aitsmfc)')
     ap.add_argument('--seed', type=int, help='membrane_sim noise seed')
+    ap.add_argument('--monitor-priority', type=int, default=OBSERVER_PRIORITY, choices=range(0, 99), metavar='0-98',
+                    help=f'SCHED_FIFO priority of the launcher\'s monitor in real time (default {OBSERVER_PRIORITY}, '
+                    f'under the 1 kHz nodes\' {LOOP_PRIORITY}; 0: the default scheduler, for a graph run with '
+                    'realtime.priority 0)')
     ap.add_argument('--set', action='append', metavar='NODE.PARAM=VALUE', help='a parameter override')
     ap.add_argument('--at', action='append', metavar='T:NODE.PARAM=VALUE',
                     help='change a parameter T seconds into the run (e.g. 2.0:force_controller.law=pi)')

@@ -6,8 +6,12 @@ What ros2_control's controller_manager does for its update loop (``thread_priori
 * ``realtime.priority``: every thread of the process, and every thread it starts later, runs
   under ``SCHED_FIFO`` at this priority (1-98; 0 leaves the default scheduler). The DDS
   receive threads are included on purpose: a force sample reaches the controller's callback
-  through them, so a FIFO executor behind a time-shared receive thread would still wait.
-* ``realtime.lock_memory``: ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault in the loop.
+  through them, so a FIFO executor behind a time-shared receive thread would still wait
+  (measured: 93 % of the steps on time with the executor thread alone at FIFO, 99.5 % with all).
+  The recorder and the launcher's monitor run at the lower :data:`OBSERVER_PRIORITY`: on two
+  cores a FIFO graph leaves a time-shared observer too little CPU to keep up at 1 kHz.
+* ``realtime.lock_memory``: ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault in the loop
+  (off by default, see its description).
 * ``realtime.cpu_affinity``: pin the process to one CPU (-1: any CPU).
 * ``realtime.freeze_gc``: ``gc.freeze()`` once the nodes are built: the start-up objects (rclpy,
   numpy, the messages) move to a permanent generation that no collection walks again, so a
@@ -38,16 +42,30 @@ LIMITS_FILE = '/etc/security/limits.d/99-ear-force.conf'
 LIMITS_LINES = {'rtprio': '@realtime - rtprio 98', 'memlock': '@realtime - memlock unlimited'}
 """The limits.d lines (for members of the group ``realtime``; log in again after adding them)."""
 
-REALTIME_SCHEMA = Schema('realtime', (
-    ParamSpec('realtime.priority', 50, '-', 'SCHED_FIFO priority of every thread of this process in real '
-              'time (1-98; 0: the default scheduler); never in lockstep', lo=0, hi=98, live=False, per_run=False),
-    ParamSpec('realtime.lock_memory', True, '-', 'mlockall(MCL_CURRENT | MCL_FUTURE) in real time: no page '
-              'fault in the loop', live=False),
-    ParamSpec('realtime.cpu_affinity', -1, '-', 'pin this process to one CPU in real time (-1: any CPU)',
-              lo=-1, hi=1023, live=False, per_run=False),
-    ParamSpec('realtime.freeze_gc', True, '-', "gc.freeze() once the nodes are built, in real time (the start-up "
-              "objects are never walked again; the collector stays on)", live=False),
-))
+LOOP_PRIORITY = 50
+"""SCHED_FIFO priority of the 1 kHz nodes (ros2_control's controller_manager uses 50 too)."""
+OBSERVER_PRIORITY = 20
+"""SCHED_FIFO priority of the processes that must keep up with the loop without delaying it: the recorder and
+the launcher's monitor. Above every time-shared process, below the loop."""
+
+
+def realtime_schema(priority: int = LOOP_PRIORITY) -> Schema:
+    """The ``realtime.*`` parameters, with ``priority`` as the default SCHED_FIFO priority."""
+    return Schema('realtime', (
+        ParamSpec('realtime.priority', priority, '-', 'SCHED_FIFO priority of every thread of this process in real '
+                  'time (1-98; 0: the default scheduler); never in lockstep', lo=0, hi=98, live=False,
+                  per_run=False),
+        ParamSpec('realtime.lock_memory', False, '-', 'mlockall(MCL_CURRENT | MCL_FUTURE) in real time: no page '
+                  'fault in the loop (off by default: it faults in ~240 MB per process at start, a stall that '
+                  'delays the running nodes, and measured no gain on a machine that does not swap)', live=False),
+        ParamSpec('realtime.cpu_affinity', -1, '-', 'pin this process to one CPU in real time (-1: any CPU)',
+                  lo=-1, hi=1023, live=False, per_run=False),
+        ParamSpec('realtime.freeze_gc', True, '-', "gc.freeze() once the nodes are built, in real time (the "
+                  "start-up objects are never walked again; the collector stays on)", live=False),
+    ))
+
+
+REALTIME_SCHEMA = realtime_schema()
 """The real-time parameters of every node that runs a 1 kHz loop (see the module docstring)."""
 
 
@@ -101,7 +119,9 @@ class System:
     """The OS calls :func:`apply` makes (replaced in the tests, to play a lab PC that refuses them)."""
 
     set_fifo: Callable[[int, int], None] = lambda tid, prio: os.sched_setscheduler(
-        tid, os.SCHED_FIFO, os.sched_param(prio))
+        tid, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(prio))
+    """SCHED_RESET_ON_FORK: a process this one starts (the launcher starts the graph) begins on the default
+    scheduler and asks for its own priority, or for none."""
     threads: Callable[[], list[int]] = _threads
     mlockall: Callable[[], None] = _mlockall
     set_affinity: Callable[[int], None] = lambda cpu: os.sched_setaffinity(0, {cpu})
@@ -186,3 +206,12 @@ class LoopStats:
                 'loop.on_time_fraction': (n - late) / n if n else float('nan'),
                 'loop.latency_p50_ms': pct(0.5), 'loop.latency_p99_ms': pct(0.99),
                 'loop.latency_max_ms': lat[-1] * 1e3 if lat else float('nan')}
+
+
+def restore_default_scheduler() -> None:
+    """Every thread of this process back on the default scheduler (a test process that observed at FIFO)."""
+    for tid in _threads():
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass                              # a thread that ended, or not ours to change

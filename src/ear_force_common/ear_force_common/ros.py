@@ -49,7 +49,7 @@ from rclpy.task import Future
 
 from .interfaces import DIAGNOSTICS_TOPIC, QosSpec, Topic
 from .params import ParamError, Schema, read_param_file
-from .realtime import REALTIME_SCHEMA, RealtimeSettings
+from .realtime import LOOP_PRIORITY, REALTIME_SCHEMA, RealtimeSettings, realtime_schema
 from .realtime import apply as realtime_apply
 
 EXECUTORS = ('events', 'single')
@@ -684,9 +684,54 @@ def handle_sigterm() -> None:
     signal.signal(signal.SIGINT, _stop_requested)
 
 
-def declare_realtime(node: Node) -> None:
-    """Declare the ``realtime.*`` parameters (:data:`~ear_force_common.realtime.REALTIME_SCHEMA`) on a 1 kHz node."""
-    declare_schema(node, REALTIME_SCHEMA)
+class BoundedExecutor:
+    """An executor whose ``spin_until_future_complete`` returns within its timeout, also when it never idles.
+
+    rclpy 7.1.6's EventsExecutor honours the timeout only once its queue is empty: an observer that
+    falls behind 1 kHz streams (the launcher's monitor on a loaded 2-core machine) then never
+    returned from a 0.1 s spin, never saw its deadline and hung for good (seen: 10 minutes, SIGTERM
+    ignored). Here a steady-clock timer on ``node`` completes the awaited future at the timeout
+    (timer events queue like messages, so a backlog delays it by the backlog, no longer). Every
+    other attribute is the wrapped executor's.
+    """
+
+    def __init__(self, executor: Executor, node: Node) -> None:
+        from rclpy.clock import Clock, ClockType
+
+        self._executor = executor
+        self._node = node
+        self._clock = Clock(clock_type=ClockType.STEADY_TIME)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._executor, name)
+
+    def spin_until_future_complete(self, future: Future, timeout_sec: float | None = None) -> None:
+        """Spin until ``future`` is done or ``timeout_sec`` of steady time passed (None: until done)."""
+        if future.done():
+            return
+        if timeout_sec is None:
+            self._executor.spin_until_future_complete(future)
+            return
+        done = Future()
+
+        def finish(*_: Any) -> None:
+            if not done.done():
+                done.set_result(None)
+
+        future.add_done_callback(finish)
+        timer = self._node.create_timer(max(timeout_sec, 1e-4), finish, clock=self._clock)
+        try:
+            self._executor.spin_until_future_complete(done, timeout_sec=timeout_sec)
+        finally:
+            self._node.destroy_timer(timer)
+
+
+def declare_realtime(node: Node, priority: int = LOOP_PRIORITY) -> None:
+    """Declare the ``realtime.*`` parameters (:func:`~ear_force_common.realtime.realtime_schema`) on a node.
+
+    ``priority``: the default SCHED_FIFO priority (the 1 kHz nodes 50, the recorder 20).
+    """
+    declare_schema(node, realtime_schema(priority))
 
 
 def apply_realtime(nodes: Sequence[Node]) -> dict[str, Any]:

@@ -27,7 +27,8 @@ from std_msgs.msg import String
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError
-from ear_force_common.ros import guarded, qos, run_nodes
+from ear_force_common.realtime import OBSERVER_PRIORITY
+from ear_force_common.ros import declare_realtime, guarded, qos, run_nodes
 
 from .bag import DEFAULT_FLUSH_PERIOD_S, BagError, BagWriter
 
@@ -51,6 +52,7 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('recorder', **kwargs)
+        declare_realtime(self, OBSERVER_PRIORITY)      # keeps up with the loop, never delays it
         ro = ParameterDescriptor(read_only=True)
         path = self.declare_parameter('bag_path', '', ro).value
         if not path:
