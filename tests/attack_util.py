@@ -419,7 +419,7 @@ class AttackGraph:
             # The graph's 1 kHz nodes run at SCHED_FIFO in real time; the attacker observes them at 1 kHz from this
             # process, so it runs at the observers' priority (as the launcher's monitor and the recorder do) until
             # stop(); else a loaded 2-core machine leaves it seconds behind the streams it judges.
-            realtime_apply(RealtimeSettings(priority=OBSERVER_PRIORITY), lambda why: None)
+            realtime_apply(RealtimeSettings(priority=OBSERVER_PRIORITY, reset_on_fork=True), lambda why: None)
             self._fifo = True
         topics = (itf.WRENCH.name, itf.JOINT_STATES.name, itf.DESIRED.name, itf.SAFETY_STATUS.name)
         a.wait_for(lambda: a.matched(topics) and bool(a.heard.trajectory) and bool(a.heard.status), timeout_s,

@@ -287,21 +287,28 @@ def _stays_disabled(ag: AttackGraph, v: Verdict) -> None:
 
 
 def _stays_at_rest(a: Attacker, v: Verdict, x_rest: float, marks: tuple[int, int, int],
-                   ag: AttackGraph | None = None) -> None:
+                   ag: AttackGraph | None = None, after_ns: int = -1) -> None:
     """After the attack: the controller stays disabled (0 V), the tool off the membrane, the stage back.
 
     "After" is by arrival (``marks`` from :func:`_marks` at the attack), not by stamp: on the hardware
     profile force_sensor's stamp mapping resyncs after a stall of the fake sensor, and stamps can step back
     (commands and forces from before the e-stop then carried stamps later than the attack's).
+    On the sim profile the stamps are one clock's (membrane_sim's), so a sample counts only if it also
+    is stamped after ``after_ns``: the attacker's SingleThreadedExecutor drains one message per topic
+    per round, so a backlog of commands from before the e-stop (1.2 s of them seen, the graph at
+    SCHED_FIFO) arrives after the force sample that set the marks.
     At 0 V the stage drifts back towards its own rest position (the spring of eq. (48): about 0.1 mm in a
     second after the 1 mm retract), so the position bound is half the retract, not a standstill.
     """
     if ag is not None and ag.spec.profile == 'hardware':
         _stays_disabled(ag, v)
         return
-    xs = [p for _, p in a.heard.position[marks[0]:]]
-    fs = [z for _, _, z in a.sensor_samples(marks[1]) if math.isfinite(z)]
-    us = [p[0] if p else math.nan for _, _, p in list(a.heard.command)[marks[2]:]]
+    if after_ns >= 0:     # the commands drain last (see above): wait for a second of them past the attack
+        a.wait_for(lambda: bool(a.heard.command) and a.heard.command[-1][0] > after_ns + 1000 * MS, WAIT_S,
+                   'a second of commands after the attack', ag.alive if ag is not None else None)
+    xs = [p for ns, p in a.heard.position[marks[0]:] if ns > after_ns]
+    fs = [z for ns, _, z in a.sensor_samples(marks[1]) if math.isfinite(z) and ns > after_ns]
+    us = [p[0] if p else math.nan for ns, _, p in list(a.heard.command)[marks[2]:] if ns > after_ns]
     if not xs or not fs or not us:
         v.failures.append('no encoder, force or command samples after the attack')
         return
@@ -339,7 +346,7 @@ def foreign_untrip(ag: AttackGraph, v: Verdict, actuator: str = '/membrane_sim')
         v.failures.append(f'{actuator} re-armed by the foreign Bool(false): /diagnostics "{rearmed[0]}"')
     else:
         v.named.append(f'{actuator} /diagnostics: {actuator_reports()[-1].message}')
-    _stays_at_rest(a, v, x_rest, marks, ag)
+    _stays_at_rest(a, v, x_rest, marks, ag, after_ns=t_b)
     _named_intruder(a, v, n_status, wall0, before)
 
 
@@ -365,7 +372,7 @@ def foreign_reset_enable(ag: AttackGraph, v: Verdict) -> None:
         else:
             v.named.append(f'{target}.{name} refused: {why}')
     a.wait_sample_time(t_b + 1000 * MS, WAIT_S, ag.alive)
-    _stays_at_rest(a, v, x_rest, marks, ag)
+    _stays_at_rest(a, v, x_rest, marks, ag, after_ns=t_b)
 
 
 COMMAND_PATH = {'foreign_commander': foreign_commander, 'foreign_tripped_false': foreign_untrip,

@@ -29,7 +29,7 @@ class Recorder(System):
     def __init__(self, refuse: set[str]) -> None:
         self.calls: list[tuple] = []
         super().__init__(
-            set_fifo=_refuse if 'fifo' in refuse else lambda tid, prio: self.calls.append(('fifo', tid, prio)),
+            set_fifo=_refuse if 'fifo' in refuse else lambda tid, prio, reset: self.calls.append(('fifo', tid, prio)),
             threads=lambda: [11, 12, 13],
             mlockall=_refuse_mem if 'memlock' in refuse else lambda: self.calls.append(('mlockall',)),
             set_affinity=_refuse if 'cpu' in refuse else lambda cpu: self.calls.append(('cpu', cpu)),
@@ -97,15 +97,19 @@ def test_loop_stats_count_late_ticks_and_latency_per_window() -> None:
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO needs root or an rtprio line in limits.d')
-def test_fifo_really_applies_here_to_threads_started_before_and_after() -> None:
-    """On this machine (root) SCHED_FIFO is granted: the threads alive at the call and those started later."""
+@pytest.mark.parametrize('reset_on_fork', [False, True])
+def test_fifo_really_applies_here_to_threads_started_before_and_after(reset_on_fork: bool) -> None:
+    """On this machine (root) SCHED_FIFO is granted: the threads alive at the call and (a node) those started later.
+
+    With reset_on_fork (the launcher, which starts the graph) a thread started later is time-shared, like a child.
+    """
     code = r"""
-import os, threading, json
+import os, sys, threading, json
 from ear_force_common.realtime import RealtimeSettings, apply
 ev = threading.Event()
 t = threading.Thread(target=ev.wait); t.start()
 before = t.native_id
-got = apply(RealtimeSettings(priority=10), print)
+got = apply(RealtimeSettings(priority=10, reset_on_fork=sys.argv[1] == '1'), print)
 res = {}
 def later(): res['later'] = os.sched_getscheduler(0)
 t2 = threading.Thread(target=later); t2.start(); t2.join()
@@ -113,9 +117,13 @@ res['main'] = os.sched_getscheduler(0); res['before'] = os.sched_getscheduler(be
 ev.set(); t.join()
 print(json.dumps({**res, 'sched': got['sched']}))
 """
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
+    out = subprocess.run([sys.executable, '-c', code, str(int(reset_on_fork))], capture_output=True, text=True,
+                         timeout=60)
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout.strip().splitlines()[-1])
     if res['sched'] == 'other':
         pytest.fail(f'SCHED_FIFO refused on this machine: {out.stdout}')
-    assert res['main'] == res['before'] == res['later'] == os.SCHED_FIFO
+    fifo = [r & ~os.SCHED_RESET_ON_FORK for r in (res['main'], res['before'], res['later'])]
+    later = os.SCHED_OTHER if reset_on_fork else os.SCHED_FIFO
+    assert fifo == [os.SCHED_FIFO, os.SCHED_FIFO, later], res
+    assert bool(res['main'] & os.SCHED_RESET_ON_FORK) is reset_on_fork

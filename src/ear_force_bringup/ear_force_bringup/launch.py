@@ -382,7 +382,7 @@ def run(args: argparse.Namespace) -> int:
     if args.mode == 'realtime' and args.monitor_priority > 0:
         # The monitor keeps up with the 1 kHz streams above every time-shared process, below the loop
         # (its nodes start on the default scheduler: SCHED_RESET_ON_FORK, and set their own).
-        got = realtime_apply(RealtimeSettings(priority=args.monitor_priority),
+        got = realtime_apply(RealtimeSettings(priority=args.monitor_priority, reset_on_fork=True),
                              lambda why: print(f'[launch] warning: {why}', file=sys.stderr, flush=True))
         if got['sched'] != 'other':
             print(f'[launch] monitor at SCHED_FIFO {args.monitor_priority} (the graph\'s 1 kHz nodes ask for '

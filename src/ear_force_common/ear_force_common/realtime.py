@@ -77,6 +77,8 @@ class RealtimeSettings:
     lock_memory: bool = False
     cpu_affinity: int = -1
     freeze_gc: bool = False
+    reset_on_fork: bool = False
+    """Processes and threads started later begin on the default scheduler (see :class:`System`)."""
 
     @classmethod
     def from_params(cls, values: dict[str, Any]) -> RealtimeSettings:
@@ -88,7 +90,7 @@ class RealtimeSettings:
         """The stronger of two requests (several nodes in one process: the process gets the most asked)."""
         return RealtimeSettings(max(self.priority, other.priority), self.lock_memory or other.lock_memory,
                                 self.cpu_affinity if self.cpu_affinity >= 0 else other.cpu_affinity,
-                                self.freeze_gc or other.freeze_gc)
+                                self.freeze_gc or other.freeze_gc, self.reset_on_fork or other.reset_on_fork)
 
     @property
     def any(self) -> bool:
@@ -118,10 +120,11 @@ def _threads() -> list[int]:
 class System:
     """The OS calls :func:`apply` makes (replaced in the tests, to play a lab PC that refuses them)."""
 
-    set_fifo: Callable[[int, int], None] = lambda tid, prio: os.sched_setscheduler(
-        tid, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(prio))
-    """SCHED_RESET_ON_FORK: a process this one starts (the launcher starts the graph) begins on the default
-    scheduler and asks for its own priority, or for none."""
+    set_fifo: Callable[[int, int, bool], None] = lambda tid, prio, reset: os.sched_setscheduler(
+        tid, os.SCHED_FIFO | (os.SCHED_RESET_ON_FORK if reset else 0), os.sched_param(prio))
+    """``reset``: SCHED_RESET_ON_FORK, for a process that starts others (the launcher starts the graph): they begin
+    on the default scheduler and ask for their own priority, or for none. Not for a node: the flag also puts
+    the threads it starts later (the executor's timer thread) on the default scheduler."""
     threads: Callable[[], list[int]] = _threads
     mlockall: Callable[[], None] = _mlockall
     set_affinity: Callable[[int], None] = lambda cpu: os.sched_setaffinity(0, {cpu})
@@ -141,7 +144,7 @@ def apply(settings: RealtimeSettings, warn: Callable[[str], None], system: Syste
         try:
             for tid in sys_.threads():
                 try:
-                    sys_.set_fifo(tid, settings.priority)
+                    sys_.set_fifo(tid, settings.priority, settings.reset_on_fork)
                 except ProcessLookupError:
                     pass                      # a thread that ended since the listing
             got['sched'] = f'fifo {settings.priority}'
