@@ -45,8 +45,6 @@ from std_msgs.msg import Bool, String
 from std_srvs.srv import SetBool, Trigger
 
 from ear_force_common import interfaces as itf
-from ear_force_common.realtime import OBSERVER_PRIORITY, RealtimeSettings, restore_default_scheduler
-from ear_force_common.realtime import apply as realtime_apply
 from ear_force_common.ros import qos, stamp_ns, to_stamp
 
 TOKEN_ENV = 'EAR_FORCE_OPERATOR_TOKEN'
@@ -383,9 +381,14 @@ class AttackGraph:
         if mode == 'lockstep':     # the attacker reads every stream the launcher's monitor would
             for node, n in lockstep_readers(self.spec, recorder=False).items():
                 over.setdefault(node, {}).setdefault('min_subscribers', n)
+        if mode != 'lockstep':
+            # Time-shared, not at the nodes' SCHED_FIFO default: the attacker judges the graph by the four 1 kHz
+            # streams it hears in this process (a SingleThreadedExecutor, about a core), and under a FIFO graph on
+            # 2 cores it fell 30 s behind them, at FIFO 20 too. What is tested here is the safety logic, not the
+            # loop's timing (that is the benchmark's; tests/test_graph.py runs the real-time graph at FIFO).
+            for e in self.spec.nodes:
+                over.setdefault(e.node, {}).setdefault('realtime.priority', 0)
         self.graph = Graph(self.spec, mode, run_dir, overrides=over)
-        self.graph_fifo = all(v.get('realtime.priority', 1) != 0 for v in over.values())
-        """Whether the graph's nodes run at their SCHED_FIFO default (not put on the default scheduler)."""
         self.env = ros_env()
         # The operator token of this run in its run folder (as the launcher does), never ~/.ros.
         self.env[TOKEN_ENV] = str(Path(run_dir).resolve() / 'operator_token')
@@ -415,12 +418,6 @@ class AttackGraph:
         with _domain_env(self.env):
             self.graph.start()
         a = self.attacker = Attacker(self.domain_id, self.name)
-        if self.mode != 'lockstep' and self.graph_fifo:
-            # The graph's 1 kHz nodes run at SCHED_FIFO in real time; the attacker observes them at 1 kHz from this
-            # process, so it runs at the observers' priority (as the launcher's monitor and the recorder do) until
-            # stop(); else a loaded 2-core machine leaves it seconds behind the streams it judges.
-            realtime_apply(RealtimeSettings(priority=OBSERVER_PRIORITY, reset_on_fork=True), lambda why: None)
-            self._fifo = True
         topics = (itf.WRENCH.name, itf.JOINT_STATES.name, itf.DESIRED.name, itf.SAFETY_STATUS.name)
         a.wait_for(lambda: a.matched(topics) and bool(a.heard.trajectory) and bool(a.heard.status), timeout_s,
                    'the graph up and matched to the attacker', self.alive)
@@ -483,9 +480,6 @@ class AttackGraph:
         """Stop the attacker, then the graph; returns the nodes' exit codes."""
         if self.attacker is not None:
             self.attacker.close()
-        if getattr(self, '_fifo', False):
-            restore_default_scheduler()
-            self._fifo = False
         self.alive()
         self.codes = self.graph.stop()
         return self.codes

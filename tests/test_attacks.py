@@ -239,6 +239,14 @@ def foreign_commander(ag: AttackGraph, v: Verdict) -> None:
         v.failures.append(f'only {a.command_attack_sent} foreign commands sent: the attack did not run')
 
 
+def _stream_time(ag: AttackGraph) -> int:
+    """Now, as a sample stamp: in real time the stamps are the system clock, and the attacker's newest sample can
+    be a second behind it (its executor drains four 1 kHz streams, and the low-rate safety/status first), so
+    "the newest sample heard" would date an event that has happened to before it; in lockstep, sim time."""
+    latest = ag.attacker.latest_stamp_ns()
+    return latest if ag.mode == 'lockstep' else max(latest, time.time_ns())
+
+
 def _estop_and_rest(ag: AttackGraph, v: Verdict) -> tuple[float, int]:
     """E-stop at 1.4 s (from the attacker: anyone may stop), wait out the retract; (rest position, stamp)."""
     a = ag.attacker
@@ -248,7 +256,7 @@ def _estop_and_rest(ag: AttackGraph, v: Verdict) -> tuple[float, int]:
     if r is None or not r.success:
         v.failures.append(f'safety/estop from another process failed: {r}')
     a.wait_for(lambda: any('estop' in t for t in _trip_texts(a)), WAIT_S, 'the e-stop on safety/status', ag.alive)
-    t_e = a.latest_stamp_ns()
+    t_e = _stream_time(ag)
     a.wait_sample_time(t_e + 700 * MS, WAIT_S, ag.alive)        # retract_timeout_s 0.5 s: the retract is over
     t_r = a.latest_stamp_ns()
     x = [p for ns, p in a.heard.position if ns >= t_r - 50 * MS and math.isfinite(p)]
@@ -334,7 +342,7 @@ def foreign_untrip(ag: AttackGraph, v: Verdict, actuator: str = '/membrane_sim')
     for _ in range(3):
         pub.publish(Bool(data=False))
     wall1 = time.monotonic()
-    t_b, marks = a.latest_stamp_ns(), _marks(a)
+    t_b, marks = _stream_time(ag), _marks(a)
     a.wait_sample_time(t_b + 1200 * MS, WAIT_S, ag.alive)
 
     def actuator_reports() -> list[DiagnosticStatus]:
@@ -354,7 +362,7 @@ def foreign_reset_enable(ag: AttackGraph, v: Verdict) -> None:
     """After an e-stop: the plain safety/reset and enable, the token parameters with a wrong token, enabled=true."""
     a = ag.attacker
     x_rest, t_r = _estop_and_rest(ag, v)
-    t_b, marks = a.latest_stamp_ns(), _marks(a)
+    t_b, marks = _stream_time(ag), _marks(a)
     reset = a.trigger(itf.SRV_SAFETY_RESET)
     enable = a.set_bool(itf.SRV_ENABLE, True)
     params = [('safety_supervisor', 'reset_token', 'not-the-operator-token'),
@@ -396,8 +404,6 @@ SHARED_MACHINE = {'force_sensor': {'stale_timeout_s': 2.0},
                                         'command_trip_timeout_s': 2.0},
                   'usm_driver': {'safety.command_timeout_s': 0.1, 'command_max_age_s': 0.5},
                   'force_controller': {'inputs.max_age_s': 0.5}, 'trajectory_server': {}}
-for _node in SHARED_MACHINE.values():
-    _node['realtime.priority'] = 0    # the fake rig shares the cores: see tests/test_hardware_profile.py
 """Timeouts for this shared 2-core machine (the profile's own stay as they are): tests/test_hardware_profile.py's,
 with the stale-stream ones at 2 s, not 0.5 s: the attacker listens to four 1 kHz streams through a
 SingleThreadedExecutor (about a core), and on 2 cores the fake FS1500NS stream then stalled for 0.5 s now and

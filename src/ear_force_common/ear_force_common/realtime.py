@@ -210,11 +210,3 @@ class LoopStats:
                 'loop.latency_p50_ms': pct(0.5), 'loop.latency_p99_ms': pct(0.99),
                 'loop.latency_max_ms': lat[-1] * 1e3 if lat else float('nan')}
 
-
-def restore_default_scheduler() -> None:
-    """Every thread of this process back on the default scheduler (a test process that observed at FIFO)."""
-    for tid in _threads():
-        try:
-            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-        except OSError:
-            pass                              # a thread that ended, or not ours to change
