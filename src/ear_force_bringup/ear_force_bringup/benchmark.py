@@ -85,8 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='graph_benchmark', description=__doc__.split('\n')[0])
     ap.add_argument('--seconds', type=float, default=10.0, help='S-curve length per run')
     ap.add_argument('--out', default=None)
-    ap.add_argument('--realtime-clock', default='thread', choices=('timer', 'thread'),
-                    help="membrane_sim's realtime_clock (its default: thread)")
+    ap.add_argument('--realtime-clock', default='timer', choices=('timer', 'thread'),
+                    help="membrane_sim's realtime_clock (its default: timer)")
     ap.add_argument('--only', action='append', default=None, metavar='MODE:LAYOUT:EXECUTOR',
                     help='run only these graph rows, e.g. realtime:nodes:events or lockstep:one:single '
                     '(repeatable; the floor rows always run)')

@@ -734,7 +734,7 @@ def declare_realtime(node: Node, priority: int = LOOP_PRIORITY) -> None:
     declare_schema(node, realtime_schema(priority))
 
 
-def apply_realtime(nodes: Sequence[Node]) -> dict[str, Any]:
+def apply_realtime(nodes: Sequence[Node], executor_kind: str = 'events') -> dict[str, Any]:
     """Apply the ``realtime.*`` settings of the real-time nodes among ``nodes`` to this process.
 
     Nodes on sim time (lockstep) and nodes without the parameters ask for nothing. Several nodes in
@@ -748,6 +748,12 @@ def apply_realtime(nodes: Sequence[Node]) -> dict[str, Any]:
     if not want.any or not nodes:
         return {}
     logger = nodes[0].get_logger()
+    if executor_kind != 'events' and want.priority > 0:
+        # Measured: with the SingleThreadedExecutor at SCHED_FIFO the one-process-per-node graph did not come up
+        # within 60 s (and a composed one with membrane_sim's thread clock tripped force_stale at once).
+        logger.warning(f'realtime.priority {want.priority}: not applied with the {executor_kind} executor (at '
+                       'SCHED_FIFO it starves the graph); time-shared')
+        want = RealtimeSettings(0, want.lock_memory, want.cpu_affinity, want.freeze_gc)
     got = realtime_apply(want, logger.warning)
     for node in nodes:
         node.realtime = got
@@ -784,7 +790,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
             except (ParamError, InvalidParameterTypeException, InvalidParameterValueException):
                 held.discard = True      # a configuration that never runs: its start-up log would only mislead
                 raise
-        apply_realtime(nodes)
+        apply_realtime(nodes, executor_kind)
         ok = spin(nodes, executor_kind)
     except (KeyboardInterrupt, ExternalShutdownException):
         ok = not FAILURE.failed

@@ -184,7 +184,7 @@ class MembraneSimNode(Node):
         self.create_timer(1.0, guarded(self, self.report))
         if self.mode == 'lockstep':
             self.create_timer(min(self.resend_s, 0.05), guarded(self, self.watch_lockstep))
-        elif self.declare_parameter('realtime_clock', 'thread', ParameterDescriptor(
+        elif self.declare_parameter('realtime_clock', 'timer', ParameterDescriptor(
                 read_only=True, description='timer: an rclpy wall timer; thread: a thread with absolute '
                 'deadlines (see docs/benchmarks.md for which keeps time better)')).value == 'timer':
             self.create_timer(self.ts_ns * 1e-9, guarded(self, self.tick_realtime))
