@@ -380,10 +380,10 @@ def run(args: argparse.Namespace) -> int:
     executor = BoundedExecutor(EventsExecutor(), monitor)
     executor.add_node(monitor)
     if args.mode == 'realtime' and args.monitor_priority > 0 and args.executor == 'events':
-        # (Not with the single executor: its nodes stay time-shared, see ear_force_common.ros.apply_realtime, and a
-        # monitor above them starved them: the stage guard did not arm within 60 s.)
-        # The monitor keeps up with the 1 kHz streams above every time-shared process, below the loop
-        # (its nodes start on the default scheduler: SCHED_RESET_ON_FORK, and set their own).
+        # The monitor keeps up with the 1 kHz streams above every time-shared process, below the loop (its nodes
+        # start on the default scheduler: SCHED_RESET_ON_FORK, and set their own). Not with the single executor:
+        # its nodes stay time-shared (ear_force_common.ros.apply_realtime), and a monitor above them starved
+        # them (the stage guard did not arm within 60 s).
         got = realtime_apply(RealtimeSettings(priority=args.monitor_priority, reset_on_fork=True),
                              lambda why: print(f'[launch] warning: {why}', file=sys.stderr, flush=True))
         if got['sched'] != 'other':

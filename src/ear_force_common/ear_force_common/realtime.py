@@ -38,7 +38,7 @@ from typing import Any
 from ear_force_common.params import ParamSpec, Schema
 
 LIMITS_FILE = '/etc/security/limits.d/99-ear-force.conf'
-"""Where docs/benchmarks.md tells a lab to grant the limits (any file in limits.d will do)."""
+"""Where docs/graph.md ("Real-time settings") tells a lab to grant the limits (any file in limits.d will do)."""
 LIMITS_LINES = {'rtprio': '@realtime - rtprio 98', 'memlock': '@realtime - memlock unlimited'}
 """The limits.d lines (for members of the group ``realtime``; log in again after adding them)."""
 
@@ -151,14 +151,14 @@ def apply(settings: RealtimeSettings, warn: Callable[[str], None], system: Syste
         except (PermissionError, OSError) as exc:
             warn(f'realtime.priority {settings.priority}: SCHED_FIFO refused ({exc.strerror or exc}); running on '
                  f'the default scheduler. Grant it with the line "{LIMITS_LINES["rtprio"]}" in {LIMITS_FILE} '
-                 '(docs/benchmarks.md)')
+                 '(docs/graph.md)')
     if settings.lock_memory:
         try:
             sys_.mlockall()
             got['memory_locked'] = True
         except OSError as exc:
             warn(f'realtime.lock_memory: mlockall refused ({exc.strerror or exc}); memory may page. Grant it with '
-                 f'the line "{LIMITS_LINES["memlock"]}" in {LIMITS_FILE} (docs/benchmarks.md)')
+                 f'the line "{LIMITS_LINES["memlock"]}" in {LIMITS_FILE} (docs/graph.md)')
     if settings.cpu_affinity >= 0:
         try:
             sys_.set_affinity(settings.cpu_affinity)
