@@ -15,7 +15,7 @@ from graph_util import ROOT, clean_stale_fastdds_shm, launch
 from ear_force_common import interfaces as itf
 from ear_force_recorder.bag import BagError, BagWriter
 from force_analysis import analyze
-from force_analysis.bags import BagReadError, read_run
+from force_analysis.bags import BagReadError, parse_topic_remaps, read_run
 from force_analysis.metrics import error_stats
 from force_analysis.runner import run_one
 from membrane_sim.plant import PlantParams
@@ -110,6 +110,40 @@ def test_a_bag_written_by_another_tool_reads(tmp_path: Path) -> None:
     run = read_run(bag)
     assert len(run.force) == 10 and run.force[9_000_000] == pytest.approx(0.09)
     assert '/force/desired' in run.missing and run.meta == {}
+
+
+@pytest.mark.parametrize('fast', [True, False])
+def test_a_bag_under_other_topic_names_reads_through_remaps(tmp_path: Path, fast: bool) -> None:
+    """--topic force=/ft/wrench: the same stream under another name, on both readers."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    t = ts.types
+    bag = tmp_path / 'renamed'
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection('/ft/wrench', 'geometry_msgs/msg/WrenchStamped', typestore=ts)
+        for k in range(5):
+            msg = t['geometry_msgs/msg/WrenchStamped'](
+                t['std_msgs/msg/Header'](t['builtin_interfaces/msg/Time'](0, k * 1_000_000), 'tool'),
+                t['geometry_msgs/msg/Wrench'](t['geometry_msgs/msg/Vector3'](0, 0, 0.02 * k),
+                                              t['geometry_msgs/msg/Vector3'](0, 0, 0)))
+            w.write(conn, k * 1_000_000, ts.serialize_cdr(msg, 'geometry_msgs/msg/WrenchStamped'))
+    assert len(read_run(bag, fast=fast).force) == 0
+    run = read_run(bag, fast=fast, topics=parse_topic_remaps(['force=ft/wrench']))
+    assert len(run.force) == 5 and run.force[4_000_000] == pytest.approx(0.08)
+    assert '/ft/wrench' not in run.missing and '/force/wrench' not in run.missing
+    with pytest.raises(BagReadError, match='two stream roles read one topic'):
+        read_run(bag, fast=fast, topics={'force': '/ft/wrench', 'desired': '/ft/wrench'})
+
+
+@pytest.mark.parametrize('item, message', [('force', 'expected ROLE=/TOPIC'), ('speed=/x', "unknown role 'speed'"),
+                                           ('force=', 'expected ROLE=/TOPIC')])
+def test_a_bad_topic_remap_is_one_line(item: str, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        parse_topic_remaps([item])
+    with pytest.raises(ValueError, match='remapped twice'):
+        parse_topic_remaps(['force=/a', 'force=/b'])
 
 
 def _same_streams(a, b) -> None:

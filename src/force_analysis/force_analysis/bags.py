@@ -101,6 +101,39 @@ F_WRENCH, F_DESIRED, F_JOINTS, F_COMMAND = (t.recorded for t in (itf.WRENCH, itf
 F_STATE, F_STATUS = itf.CONTROLLER_STATE.recorded, itf.TRAJECTORY_STATUS.recorded
 WANTED = (F_WRENCH, F_DESIRED, F_JOINTS, F_COMMAND, F_STATE, F_STATUS)
 
+ROLES: dict[str, str] = {'force': F_WRENCH, 'desired': F_DESIRED, 'position': F_JOINTS, 'command': F_COMMAND}
+"""The streams the analysis reads, by role, and the graph's own topic for each (``--topic ROLE=/NAME`` remaps them)."""
+
+
+def parse_topic_remaps(items: list[str] | None) -> dict[str, str]:
+    """``['force=/ft/wrench', ...]`` as ``{'force': '/ft/wrench'}``; ValueError with one line for a bad item.
+
+    A remap names one of :data:`ROLES` and an absolute topic (a leading ``/`` is added if missing).
+    """
+    out: dict[str, str] = {}
+    for item in items or []:
+        role, sep, topic = item.partition('=')
+        role, topic = role.strip(), topic.strip()
+        if not sep or not topic:
+            raise ValueError(f'--topic {item!r}: expected ROLE=/TOPIC (roles: {", ".join(ROLES)})')
+        if role not in ROLES:
+            raise ValueError(f'--topic {item!r}: unknown role {role!r} (roles: {", ".join(ROLES)})')
+        if role in out:
+            raise ValueError(f'--topic {item!r}: role {role!r} remapped twice')
+        out[role] = topic if topic.startswith('/') else '/' + topic
+    return out
+
+
+def _topics(remaps: Mapping[str, str] | None) -> dict[str, str]:
+    """Role -> topic for one read: the graph's names, overridden by ``remaps``."""
+    unknown = set(remaps or {}) - set(ROLES)
+    if unknown:
+        raise ValueError(f'unknown stream role(s) {sorted(unknown)} (roles: {", ".join(ROLES)})')
+    topics = {**ROLES, **(remaps or {})}
+    if len(set(topics.values())) != len(topics):
+        raise ValueError(f'two stream roles read one topic: {topics}')
+    return topics
+
 
 def _setter(attr: str, i: int) -> Any:
     def set_(m: Any, v: float) -> None:
@@ -116,15 +149,22 @@ def _force_z(m: Any, v: float) -> None:
     m.wrench.force.z = v
 
 
-SPECS = (
-    fastbag.TopicSpec(F_WRENCH, itf.WRENCH.type, [fastbag.Column('value', lambda m: m.wrench.force.z, _force_z)]),
-    fastbag.TopicSpec(F_DESIRED, itf.DESIRED.type, [_vec('value', 'position', 0), _vec('rate', 'velocity', 0)]),
-    fastbag.TopicSpec(F_JOINTS, itf.JOINT_STATES.type, [_vec('value', 'position', 0), _vec('rate', 'velocity', 0)]),
-    fastbag.TopicSpec(F_COMMAND, itf.COMMAND.type, [_vec('value', 'position', 0)]),
-    fastbag.TopicSpec(F_STATE, itf.CONTROLLER_STATE.type,
-                      [_vec(c, 'position', i) for i, c in enumerate(itf.STATE_CHANNELS)],
-                      names_of=lambda m: list(m.name)),
-)
+def _specs(topics: Mapping[str, str]) -> tuple[fastbag.TopicSpec, ...]:
+    return (
+        fastbag.TopicSpec(topics['force'], itf.WRENCH.type,
+                          [fastbag.Column('value', lambda m: m.wrench.force.z, _force_z)]),
+        fastbag.TopicSpec(topics['desired'], itf.DESIRED.type,
+                          [_vec('value', 'position', 0), _vec('rate', 'velocity', 0)]),
+        fastbag.TopicSpec(topics['position'], itf.JOINT_STATES.type,
+                          [_vec('value', 'position', 0), _vec('rate', 'velocity', 0)]),
+        fastbag.TopicSpec(topics['command'], itf.COMMAND.type, [_vec('value', 'position', 0)]),
+        fastbag.TopicSpec(F_STATE, itf.CONTROLLER_STATE.type,
+                          [_vec(c, 'position', i) for i, c in enumerate(itf.STATE_CHANNELS)],
+                          names_of=lambda m: list(m.name)),
+    )
+
+
+SPECS = _specs(ROLES)
 _TYPES = {s.topic: s.type for s in SPECS} | {F_STATUS: itf.TRAJECTORY_STATUS.type}
 
 
@@ -141,17 +181,23 @@ def find_bags(path: str | Path) -> list[Path]:
     return bags
 
 
-def read_run(path: str | Path, fast: bool = True) -> RunData:
+def read_run(path: str | Path, fast: bool = True, topics: Mapping[str, str] | None = None) -> RunData:
     """Read one bag (a rosbag2 folder, or a bare .mcap file).
 
     Args:
         path: the bag.
         fast: use the columnar MCAP path where it applies (``False``: always rosbags).
+        topics: role -> topic remaps (:data:`ROLES`, :func:`parse_topic_remaps`) for a bag
+            recorded under other names; unnamed roles keep the graph's topics.
 
     Raises:
         BagReadError: missing, empty, truncated, not a bag, or an unknown message type.
     """
     path = Path(path)
+    try:
+        names = _topics(topics)
+    except ValueError as exc:
+        raise BagReadError(f'{path}: {exc}') from None
     if path.is_dir() and not (path / 'metadata.yaml').is_file():
         raise BagReadError(f'{path}: not a rosbag2 bag (no metadata.yaml)')
     if path.is_file() and path.stat().st_size == 0:
@@ -160,12 +206,12 @@ def read_run(path: str | Path, fast: bool = True) -> RunData:
         from mcap.exceptions import McapError
 
         try:
-            return _read_fast(path)
+            return _read_fast(path, names)
         except (fastbag.NotIndexedError, McapError, struct.error, EOFError):
             pass                                   # damaged or unindexed: rosbags reads it, or says what is wrong
         except (OSError, ValueError, KeyError, IndexError) as exc:
             raise BagReadError(f'{path}: cannot read the bag ({_first_line(exc)})') from None
-    return _read_rosbags(path)
+    return _read_rosbags(path, names)
 
 
 def _first_line(exc: BaseException) -> str:
@@ -215,32 +261,35 @@ def _apply_custom(run: RunData, custom: Mapping[str, str]) -> None:
     run.received = {k.split('.', 1)[1]: int(v) for k, v in custom.items() if k.startswith('received.')}
 
 
-def _read_fast(path: Path) -> RunData:
+def _read_fast(path: Path, topics: Mapping[str, str]) -> RunData:
     from rosbags.typesys import Stores, get_typestore
 
     files, custom = _mcap_files(path)
     typestore = get_typestore(Stores.ROS2_JAZZY)
     run = RunData(path, reader='fast')
     _apply_custom(run, custom)
-    merged: dict[str, list[fastbag.TopicData]] = {s.topic: [] for s in SPECS}
+    specs = _specs(topics)
+    wanted = (*(s.topic for s in specs), F_STATUS)
+    merged: dict[str, list[fastbag.TopicData]] = {s.topic: [] for s in specs}
     for f in files:
-        data, counts = fastbag.read_columns(f, SPECS, typestore)
+        data, counts = fastbag.read_columns(f, specs, typestore)
         for topic, n in counts.items():
             run.counts[topic] = run.counts.get(topic, 0) + n
         for topic, d in data.items():
             merged[topic].append(d)
     run.status = _read_status(files, typestore)
-    run.missing = sorted(set(WANTED) - set(run.counts))
+    run.missing = sorted(set(wanted) - set(run.counts))
 
     def cat(topic: str, col: str) -> tuple[np.ndarray, np.ndarray]:
         parts = merged[topic]
         return (np.concatenate([p.stamp_array() for p in parts]) if parts else np.zeros(0, dtype=np.int64),
                 np.concatenate([p.column(col) for p in parts]) if parts else np.zeros(0))
 
-    run.force = Series(*cat(F_WRENCH, 'value'))
-    run.desired, run.desired_rate = Series(*cat(F_DESIRED, 'value')), Series(*cat(F_DESIRED, 'rate'))
-    run.position, run.velocity = Series(*cat(F_JOINTS, 'value')), Series(*cat(F_JOINTS, 'rate'))
-    run.command = Series(*cat(F_COMMAND, 'value'))
+    run.force = Series(*cat(topics['force'], 'value'))
+    run.desired = Series(*cat(topics['desired'], 'value'))
+    run.desired_rate = Series(*cat(topics['desired'], 'rate'))
+    run.position, run.velocity = Series(*cat(topics['position'], 'value')), Series(*cat(topics['position'], 'rate'))
+    run.command = Series(*cat(topics['command'], 'value'))
     stamps, _ = cat(F_STATE, itf.STATE_CHANNELS[0])
     if stamps.size:
         names = next((p.names for p in merged[F_STATE] if p.names), list(itf.STATE_CHANNELS))
@@ -261,14 +310,17 @@ def _read_status(files: list[Path], typestore: Any) -> list[str]:
     return out
 
 
-def _read_rosbags(path: Path) -> RunData:
+def _read_rosbags(path: Path, topics: Mapping[str, str]) -> RunData:
     """Full deserialisation with rosbags AnyReader (any storage; the error messages)."""
     from rosbags.highlevel import AnyReader, AnyReaderError
     from rosbags.rosbag2 import ReaderError
     from rosbags.typesys import Stores, get_typestore
 
     run = RunData(path, reader='rosbags')
-    cols: dict[str, tuple[list[int], list[float], list[float]]] = {t: ([], [], []) for t in WANTED[:4]}
+    role_of = {topic: role for role, topic in topics.items()}
+    types = {topics[r]: _TYPES[ROLES[r]] for r in ROLES} | {F_STATE: _TYPES[F_STATE], F_STATUS: _TYPES[F_STATUS]}
+    wanted = tuple(types)
+    cols: dict[str, tuple[list[int], list[float], list[float]]] = {r: ([], [], []) for r in ROLES}
     state_rows: list[list[float]] = []
     state_stamps: list[int] = []
     channels: list[str] = []
@@ -276,15 +328,16 @@ def _read_rosbags(path: Path) -> RunData:
         with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
             custom = getattr(reader, 'custom_data', None) or _metadata(path).get('custom_data') or {}
             _apply_custom(run, custom)
-            conns = [c for c in reader.connections if c.topic in WANTED]
+            conns = [c for c in reader.connections if c.topic in wanted]
             for c in conns:
-                if c.msgtype != _TYPES[c.topic]:
+                if c.msgtype != types[c.topic]:
                     raise ValueError(f'topic {c.topic} has type {c.msgtype}; this graph publishes '
-                                     f'{_TYPES[c.topic]} there')
-            run.missing = sorted(set(WANTED) - {c.topic for c in conns})
+                                     f'{types[c.topic]} there')
+            run.missing = sorted(set(wanted) - {c.topic for c in conns})
             for conn in reader.connections:                   # every topic, read or not
                 run.counts[conn.topic] = run.counts.get(conn.topic, 0) + conn.msgcount
-            for conn, _, raw in reader.messages(connections=conns):
+            # (rosbags reads every connection when given none: a bag without our topics reads nothing)
+            for conn, _, raw in (reader.messages(connections=conns) if conns else ()):
                 msg = reader.deserialize(raw, conn.msgtype)
                 topic = conn.topic
                 if topic == F_STATUS:
@@ -296,9 +349,10 @@ def _read_rosbags(path: Path) -> RunData:
                     state_stamps.append(ns)
                     state_rows.append(list(msg.position))
                     continue
-                s, v, r = cols[topic]
+                role = role_of[topic]
+                s, v, r = cols[role]
                 s.append(ns)
-                if topic == F_WRENCH:
+                if role == 'force':
                     v.append(float(msg.wrench.force.z))
                 else:
                     v.append(float(msg.position[0]))
@@ -307,10 +361,10 @@ def _read_rosbags(path: Path) -> RunData:
         # rosbags raises several kinds for damaged files (struct errors on a truncated chunk ...):
         # all of them end as one line naming the file, never a traceback.
         raise BagReadError(f'{path}: cannot read the bag ({_first_line(exc)})') from None
-    run.force = Series(*cols[F_WRENCH][:2])
-    run.desired, run.desired_rate = Series(*cols[F_DESIRED][:2]), Series(cols[F_DESIRED][0], cols[F_DESIRED][2])
-    run.position, run.velocity = Series(*cols[F_JOINTS][:2]), Series(cols[F_JOINTS][0], cols[F_JOINTS][2])
-    run.command = Series(*cols[F_COMMAND][:2])
+    run.force = Series(*cols['force'][:2])
+    run.desired, run.desired_rate = Series(*cols['desired'][:2]), Series(cols['desired'][0], cols['desired'][2])
+    run.position, run.velocity = Series(*cols['position'][:2]), Series(cols['position'][0], cols['position'][2])
+    run.command = Series(*cols['command'][:2])
     if state_rows:
         arr = np.array(state_rows, dtype=float)
         run.state = {name: arr[:, i] for i, name in enumerate(channels)}
