@@ -16,7 +16,10 @@ What ros2_control's controller_manager does for its update loop (``thread_priori
 * ``realtime.freeze_gc``: ``gc.freeze()`` once the nodes are built: the start-up objects (rclpy,
   numpy, the messages) move to a permanent generation that no collection walks again, so a
   full collection in the loop costs microseconds, not milliseconds. The collector stays on: a
-  reference cycle made per message would otherwise grow the process without bound.
+  reference cycle made per message would otherwise grow the process without bound. No
+  ``gc.collect()`` first: with rclpy loaded it holds the GIL for 16-25 ms here, and a node's
+  threads are already running (usm_driver's daq loop missed its 10 ms hardware watchdog on
+  it); the start-up garbage is frozen with the rest, a few MB at most.
 
 Only in real time: a lockstep process never idles (it answers the next sample at once), and a
 FIFO process that never idles starves every time-shared process on the machine (the recorder).
@@ -128,7 +131,7 @@ class System:
     threads: Callable[[], list[int]] = _threads
     mlockall: Callable[[], None] = _mlockall
     set_affinity: Callable[[int], None] = lambda cpu: os.sched_setaffinity(0, {cpu})
-    freeze_gc: Callable[[], None] = lambda: (gc.collect(), gc.freeze())
+    freeze_gc: Callable[[], None] = gc.freeze
 
 
 def apply(settings: RealtimeSettings, warn: Callable[[str], None], system: System | None = None) -> dict[str, Any]:

@@ -40,6 +40,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
+from ear_force_common.daq import import_nidaqmx
 from ear_force_common.params import ParamError, find_config
 from ear_force_common.ros import (
     FAILURE,
@@ -77,7 +78,7 @@ def make_backend(p: dict[str, Any], now_ns: Any) -> SerialBackend | DaqBackend:
         return SerialBackend(p['serial.port'], p['serial.baudrate'], p['serial.read_timeout_s'], now_ns)
     return DaqBackend(p['daq.channel'], p['daq.channel_type'], p['daq.min_v'], p['daq.max_v'], p['daq.terminal'],
                       p['daq.excitation_v'], p['daq.bridge_resistance_ohm'], p['sample_rate_hz'], p['daq.buffer_s'],
-                      now_ns=now_ns)
+                      now_ns=now_ns, task_factory=import_nidaqmx(p['daq.nidaqmx_module']).Task)
 
 
 class ForceSensorNode(LifecycleNode):

@@ -35,6 +35,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from ear_force_common.daq import NIDAQMX_MODULE_HELP, NIDAQMX_MODULES
 from ear_force_common.params import ParamSpec, Schema
 from ear_force_safety.core import SAFETY_SCHEMA, CommandGuard
 
@@ -85,6 +86,7 @@ DRIVER_SCHEMA = Schema('usm_driver', (
               lo=0.001, hi=1.0, live=False),
     ParamSpec('daq.encoder_resolution_m', 1e-7, 'm', 'encoder resolution per X4 count (M-663: 0.1 um)', lo=0.0,
               hi=1e-3, lo_open=True, live=False),
+    ParamSpec('daq.nidaqmx_module', 'nidaqmx', '-', NIDAQMX_MODULE_HELP, choices=NIDAQMX_MODULES, live=False),
     ParamSpec('daq.gcs_supervision', True, '-', 'daq backend: also connect to the C-867 over GCS (identify, '
               'travel, #24 on stop); false only on a bench without the serial link', live=False),
 ))

@@ -58,6 +58,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
+from ear_force_common.daq import import_nidaqmx
 from ear_force_common.params import ParamError, Schema, find_config, load_ros_params
 from ear_force_common.ros import (
     Diagnostics,
@@ -127,6 +128,8 @@ def make_backend(p: dict[str, Any], nidaqmx_module: Any = None) -> Any:
                           errcheck_period_s=p['gcs.errcheck_period_s'])
     from .daq import DaqBackend
 
+    if nidaqmx_module is None:
+        nidaqmx_module = import_nidaqmx(p['daq.nidaqmx_module'])
     return DaqBackend(ctl, p['daq.device'], p['daq.ao_channel'], p['daq.counter'], p['daq.rate_hz'],
                       p['daq.watchdog_s'], p['daq.encoder_resolution_m'], p['position_sign'],
                       nidaqmx_module=nidaqmx_module)
