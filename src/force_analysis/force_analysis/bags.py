@@ -86,14 +86,41 @@ class RunData:
     missing: list[str] = field(default_factory=list)
     reader: str = ''
     """'fast' (columnar MCAP) or 'rosbags' (full deserialisation): which path read it."""
+    topics: dict[str, str] = field(default_factory=dict)
+    """Role -> the topic it was read from (:data:`ROLES`, remapped)."""
+    types: dict[str, str] = field(default_factory=dict)
+    """Role -> the message type it was read from (roles whose topic the bag lacks are not in it)."""
+    notes: list[str] = field(default_factory=list)
+    """What reading had to assume, one line each (a stream stamped with the log time ...)."""
+
+    @property
+    def profile_start_ns(self) -> int | None:
+        """The profile's t = 0 as the trajectory_server announced it (None if it never did)."""
+        for s in self.status:
+            if s.startswith('running') and ' @ ' in s:
+                return int(s.rsplit(' @ ', 1)[1])
+        return None
 
     @property
     def start_ns(self) -> int:
         """The profile's t = 0 as the trajectory_server announced it (0 if it never did)."""
-        for s in self.status:
-            if s.startswith('running') and ' @ ' in s:
-                return int(s.rsplit(' @ ', 1)[1])
-        return 0
+        start = self.profile_start_ns
+        return 0 if start is None else start
+
+    def time_origin(self) -> tuple[int, str | None]:
+        """The stamp [ns] that is t = 0 for the analysis, and a warning when it is not the profile's start.
+
+        The trajectory_server's announced start where the bag has it; else the first force sample
+        (a bag of another tool stamps in Unix time: counted from 0 its S-curve window would be empty).
+        """
+        start = self.profile_start_ns
+        if start is not None:
+            return start, None
+        if len(self.force):
+            first = int(self.force.stamps[0])
+            return first, (f'no profile start in the bag ({F_STATUS}): time counts from the first force sample '
+                           f'(stamp {first} ns = t 0)')
+        return 0, f'no profile start in the bag ({F_STATUS}) and no force sample: time counts from stamp 0'
 
 
 F_WRENCH, F_DESIRED, F_JOINTS, F_COMMAND = (t.recorded for t in (itf.WRENCH, itf.DESIRED, itf.JOINT_STATES,
@@ -103,6 +130,9 @@ WANTED = (F_WRENCH, F_DESIRED, F_JOINTS, F_COMMAND, F_STATE, F_STATUS)
 
 ROLES: dict[str, str] = {'force': F_WRENCH, 'desired': F_DESIRED, 'position': F_JOINTS, 'command': F_COMMAND}
 """The streams the analysis reads, by role, and the graph's own topic for each (``--topic ROLE=/NAME`` remaps them)."""
+
+T_WRENCH_STAMPED, T_WRENCH = 'geometry_msgs/msg/WrenchStamped', 'geometry_msgs/msg/Wrench'
+T_FLOAT64, T_JOINT_STATE = 'std_msgs/msg/Float64', 'sensor_msgs/msg/JointState'
 
 
 def parse_topic_remaps(items: list[str] | None) -> dict[str, str]:
@@ -132,6 +162,9 @@ def _topics(remaps: Mapping[str, str] | None) -> dict[str, str]:
     topics = {**ROLES, **(remaps or {})}
     if len(set(topics.values())) != len(topics):
         raise ValueError(f'two stream roles read one topic: {topics}')
+    fixed = sorted(set(topics.values()) & {F_STATE, F_STATUS})
+    if fixed:
+        raise ValueError(f'{fixed[0]} is not a stream role\'s topic (the analysis reads it as it is)')
     return topics
 
 
@@ -145,27 +178,73 @@ def _vec(name: str, attr: str, i: int) -> fastbag.Column:
     return fastbag.Column(name, lambda m: getattr(m, attr)[i], _setter(attr, i))
 
 
-def _force_z(m: Any, v: float) -> None:
+def _set_stamped_z(m: Any, v: float) -> None:
     m.wrench.force.z = v
 
 
+def _set_z(m: Any, v: float) -> None:
+    m.force.z = v
+
+
+def _set_data(m: Any, v: float) -> None:
+    m.data = v
+
+
+@dataclass(frozen=True)
+class Reading:
+    """How a stream's value (and its rate, where the type has one) is read from one message type."""
+
+    type: str
+    field: str
+    """The field read, for messages: 'wrench.force.z', 'position[0]' ..."""
+    value: fastbag.Column
+    rate: fastbag.Column | None = None
+    stamped: bool = True
+    """The header's stamp; ``False`` (no header): the bag's log time, when the recorder received it."""
+
+
+_R_STAMPED_Z = Reading(T_WRENCH_STAMPED, 'wrench.force.z',
+                       fastbag.Column('value', lambda m: m.wrench.force.z, _set_stamped_z))
+_R_Z = Reading(T_WRENCH, 'force.z', fastbag.Column('value', lambda m: m.force.z, _set_z), stamped=False)
+_R_DATA = Reading(T_FLOAT64, 'data', fastbag.Column('value', lambda m: m.data, _set_data), stamped=False)
+_R_JOINT = Reading(T_JOINT_STATE, 'position[0]', _vec('value', 'position', 0))
+_R_JOINT_RATE = Reading(T_JOINT_STATE, 'position[0]', _vec('value', 'position', 0), _vec('rate', 'velocity', 0))
+
+ACCEPTED: dict[str, dict[str, Reading]] = {
+    'force': {r.type: r for r in (_R_STAMPED_Z, _R_Z, _R_DATA, _R_JOINT)},
+    'desired': {r.type: r for r in (_R_JOINT_RATE, _R_STAMPED_Z, _R_Z, _R_DATA)},
+    'position': {r.type: r for r in (_R_JOINT_RATE, _R_DATA)},
+    'command': {r.type: r for r in (_R_JOINT, _R_DATA)},
+}
+"""Role -> the message types its stream is read from (the graph's own type first), and how.
+
+The rate (``desired_rate``, ``velocity``) is read from a JointState's ``velocity[0]``; the
+other types have none (an empty stream). A type without a header is stamped with the bag's
+log time (:attr:`RunData.notes` says so)."""
+
+_STATE_SPEC = fastbag.TopicSpec(F_STATE, itf.CONTROLLER_STATE.type,
+                                [_vec(c, 'position', i) for i, c in enumerate(itf.STATE_CHANNELS)],
+                                names_of=lambda m: list(m.name))
+_FIXED_TYPES = {F_STATE: itf.CONTROLLER_STATE.type, F_STATUS: itf.TRAJECTORY_STATUS.type}
+
+
 def _specs(topics: Mapping[str, str]) -> tuple[fastbag.TopicSpec, ...]:
-    return (
-        fastbag.TopicSpec(topics['force'], itf.WRENCH.type,
-                          [fastbag.Column('value', lambda m: m.wrench.force.z, _force_z)]),
-        fastbag.TopicSpec(topics['desired'], itf.DESIRED.type,
-                          [_vec('value', 'position', 0), _vec('rate', 'velocity', 0)]),
-        fastbag.TopicSpec(topics['position'], itf.JOINT_STATES.type,
-                          [_vec('value', 'position', 0), _vec('rate', 'velocity', 0)]),
-        fastbag.TopicSpec(topics['command'], itf.COMMAND.type, [_vec('value', 'position', 0)]),
-        fastbag.TopicSpec(F_STATE, itf.CONTROLLER_STATE.type,
-                          [_vec(c, 'position', i) for i, c in enumerate(itf.STATE_CHANNELS)],
-                          names_of=lambda m: list(m.name)),
-    )
+    """The fast reader's specs: every accepted type of every role's topic, and the controller state."""
+    return (*(fastbag.TopicSpec(topics[role], r.type, [r.value, *([r.rate] if r.rate else [])], stamped=r.stamped)
+              for role in ROLES for r in ACCEPTED[role].values()), _STATE_SPEC)
 
 
-SPECS = _specs(ROLES)
-_TYPES = {s.topic: s.type for s in SPECS} | {F_STATUS: itf.TRAJECTORY_STATUS.type}
+def _type_error(path: Path, topic: str, msgtype: str, topics: Mapping[str, str]) -> BagReadError:
+    """One line for a topic whose type the analysis cannot read, naming what it accepts there."""
+    role = next((r for r, t in topics.items() if t == topic), None)
+    if role is None:
+        return BagReadError(f'{path}: topic {topic} has type {msgtype}; this graph publishes '
+                            f'{_FIXED_TYPES[topic]} there')
+    accepted = list(ACCEPTED[role])
+    what = (f'this graph publishes {accepted[0]} there; the {role} is also read from ' if topic == ROLES[role]
+            else f'the {role} is read from ')
+    rest = accepted[1:] if topic == ROLES[role] else accepted
+    return BagReadError(f'{path}: topic {topic} has type {msgtype}; {what}{", ".join(rest)}')
 
 
 def find_bags(path: str | Path) -> list[Path]:
@@ -202,16 +281,46 @@ def read_run(path: str | Path, fast: bool = True, topics: Mapping[str, str] | No
         raise BagReadError(f'{path}: not a rosbag2 bag (no metadata.yaml)')
     if path.is_file() and path.stat().st_size == 0:
         raise BagReadError(f'{path}: empty file')
+    run: RunData | None = None
     if fast:
         from mcap.exceptions import McapError
 
         try:
-            return _read_fast(path, names)
+            run = _read_fast(path, names)
         except (fastbag.NotIndexedError, McapError, struct.error, EOFError):
             pass                                   # damaged or unindexed: rosbags reads it, or says what is wrong
+        except fastbag.WrongTypeError as exc:
+            raise _type_error(path, exc.topic, exc.msgtype, names) from None
         except (OSError, ValueError, KeyError, IndexError) as exc:
             raise BagReadError(f'{path}: cannot read the bag ({_first_line(exc)})') from None
-    return _read_rosbags(path, names)
+    if run is None:
+        run = _read_rosbags(path, names)
+    run.topics = dict(names)
+    run.notes = _reading_notes(run)
+    return run
+
+
+def _reading_notes(run: RunData) -> list[str]:
+    """One line per stream whose type is not the graph's: what was read and how it was stamped."""
+    notes = []
+    for role in (r for r in ROLES if r in run.types):              # in role order, whichever reader
+        msgtype = run.types[role]
+        r = ACCEPTED[role][msgtype]
+        if r is next(iter(ACCEPTED[role].values())):
+            continue                                       # the graph's own type
+        how = 'its header stamp' if r.stamped else 'the bag\'s log time (the type has no header)'
+        notes.append(f'{role} from {run.topics[role]} ({msgtype}): {r.field}, stamped with {how}')
+    return notes
+
+
+def require_streams(run: RunData) -> None:
+    """Raise :class:`BagReadError` (one line listing the topics the bag has) when it holds none of the roles' topics."""
+    if any(t in run.counts for t in run.topics.values()):
+        return
+    wanted = ', '.join(f'{role} {topic}' for role, topic in run.topics.items())
+    has = ', '.join(sorted(run.counts)) or 'no topic at all'
+    raise BagReadError(f'{run.path}: none of the topics read ({wanted}); the bag has: {has} '
+                       '(name them with --topic ROLE=/TOPIC)')
 
 
 def _first_line(exc: BaseException) -> str:
@@ -269,13 +378,16 @@ def _read_fast(path: Path, topics: Mapping[str, str]) -> RunData:
     run = RunData(path, reader='fast')
     _apply_custom(run, custom)
     specs = _specs(topics)
-    wanted = (*(s.topic for s in specs), F_STATUS)
-    merged: dict[str, list[fastbag.TopicData]] = {s.topic: [] for s in specs}
+    wanted = (*dict.fromkeys(s.topic for s in specs), F_STATUS)
+    merged: dict[str, list[fastbag.TopicData]] = {t: [] for t in wanted}
+    read_type: dict[str, str] = {}
     for f in files:
         data, counts = fastbag.read_columns(f, specs, typestore)
         for topic, n in counts.items():
             run.counts[topic] = run.counts.get(topic, 0) + n
         for topic, d in data.items():
+            if d.type and read_type.setdefault(topic, d.type) != d.type:
+                raise ValueError(f'topic {topic} holds two types, {read_type[topic]} and {d.type}')
             merged[topic].append(d)
     run.status = _read_status(files, typestore)
     run.missing = sorted(set(wanted) - set(run.counts))
@@ -285,11 +397,17 @@ def _read_fast(path: Path, topics: Mapping[str, str]) -> RunData:
         return (np.concatenate([p.stamp_array() for p in parts]) if parts else np.zeros(0, dtype=np.int64),
                 np.concatenate([p.column(col) for p in parts]) if parts else np.zeros(0))
 
-    run.force = Series(*cat(topics['force'], 'value'))
-    run.desired = Series(*cat(topics['desired'], 'value'))
-    run.desired_rate = Series(*cat(topics['desired'], 'rate'))
-    run.position, run.velocity = Series(*cat(topics['position'], 'value')), Series(*cat(topics['position'], 'rate'))
-    run.command = Series(*cat(topics['command'], 'value'))
+    streams: dict[str, tuple[Series, Series]] = {}
+    for role, topic in topics.items():
+        reading = ACCEPTED[role].get(read_type.get(topic, ''))
+        if reading is None:
+            streams[role] = (Series(), Series())
+            continue
+        run.types[role] = reading.type
+        stamps, values = cat(topic, 'value')
+        streams[role] = (Series(stamps, values), Series(stamps, cat(topic, 'rate')[1]) if reading.rate else Series())
+    (run.force, _), (run.desired, run.desired_rate) = streams['force'], streams['desired']
+    (run.position, run.velocity), (run.command, _) = streams['position'], streams['command']
     stamps, _ = cat(F_STATE, itf.STATE_CHANNELS[0])
     if stamps.size:
         names = next((p.names for p in merged[F_STATE] if p.names), list(itf.STATE_CHANNELS))
@@ -318,9 +436,9 @@ def _read_rosbags(path: Path, topics: Mapping[str, str]) -> RunData:
 
     run = RunData(path, reader='rosbags')
     role_of = {topic: role for role, topic in topics.items()}
-    types = {topics[r]: _TYPES[ROLES[r]] for r in ROLES} | {F_STATE: _TYPES[F_STATE], F_STATUS: _TYPES[F_STATUS]}
-    wanted = tuple(types)
+    wanted = (*topics.values(), F_STATE, F_STATUS)
     cols: dict[str, tuple[list[int], list[float], list[float]]] = {r: ([], [], []) for r in ROLES}
+    reading_of: dict[str, Reading] = {}
     state_rows: list[list[float]] = []
     state_stamps: list[int] = []
     channels: list[str] = []
@@ -330,41 +448,55 @@ def _read_rosbags(path: Path, topics: Mapping[str, str]) -> RunData:
             _apply_custom(run, custom)
             conns = [c for c in reader.connections if c.topic in wanted]
             for c in conns:
-                if c.msgtype != types[c.topic]:
-                    raise ValueError(f'topic {c.topic} has type {c.msgtype}; this graph publishes '
-                                     f'{types[c.topic]} there')
+                msgtype = fastbag.normalise_type(c.msgtype)
+                role = role_of.get(c.topic)
+                reading = ACCEPTED[role].get(msgtype) if role else None
+                if (reading is None and role) or (not role and msgtype != _FIXED_TYPES[c.topic]):
+                    raise _type_error(path, c.topic, msgtype, topics)
+                if reading is not None:
+                    if reading_of.setdefault(role, reading) is not reading:
+                        raise ValueError(f'topic {c.topic} holds two types, {reading_of[role].type} and {msgtype}')
+                    run.types[role] = reading.type
             run.missing = sorted(set(wanted) - {c.topic for c in conns})
             for conn in reader.connections:                   # every topic, read or not
                 run.counts[conn.topic] = run.counts.get(conn.topic, 0) + conn.msgcount
             # (rosbags reads every connection when given none: a bag without our topics reads nothing)
-            for conn, _, raw in (reader.messages(connections=conns) if conns else ()):
+            for conn, log_ns, raw in (reader.messages(connections=conns) if conns else ()):
                 msg = reader.deserialize(raw, conn.msgtype)
                 topic = conn.topic
                 if topic == F_STATUS:
                     run.status.append(msg.data)
                     continue
-                ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 if topic == F_STATE:
                     channels = list(msg.name)
-                    state_stamps.append(ns)
+                    state_stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
                     state_rows.append(list(msg.position))
                     continue
                 role = role_of[topic]
+                reading = reading_of[role]
                 s, v, r = cols[role]
-                s.append(ns)
-                if role == 'force':
-                    v.append(float(msg.wrench.force.z))
-                else:
-                    v.append(float(msg.position[0]))
-                    r.append(float(msg.velocity[0]) if len(msg.velocity) else np.nan)
+                s.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec if reading.stamped
+                         else int(log_ns))
+                v.append(float(reading.value.get(msg)))
+                if reading.rate is not None:
+                    try:
+                        r.append(float(reading.rate.get(msg)))
+                    except IndexError:                   # an empty velocity array
+                        r.append(np.nan)
+    except BagReadError:
+        raise
     except (AnyReaderError, ReaderError, OSError, ValueError, KeyError, Exception) as exc:  # noqa: B014
         # rosbags raises several kinds for damaged files (struct errors on a truncated chunk ...):
         # all of them end as one line naming the file, never a traceback.
         raise BagReadError(f'{path}: cannot read the bag ({_first_line(exc)})') from None
-    run.force = Series(*cols['force'][:2])
-    run.desired, run.desired_rate = Series(*cols['desired'][:2]), Series(cols['desired'][0], cols['desired'][2])
-    run.position, run.velocity = Series(*cols['position'][:2]), Series(cols['position'][0], cols['position'][2])
-    run.command = Series(*cols['command'][:2])
+
+    def streams(role: str) -> tuple[Series, Series]:
+        s, v, r = cols[role]
+        reading = reading_of.get(role)
+        return Series(s, v), (Series(s, r) if reading is not None and reading.rate is not None else Series())
+
+    (run.force, _), (run.desired, run.desired_rate) = streams('force'), streams('desired')
+    (run.position, run.velocity), (run.command, _) = streams('position'), streams('command')
     if state_rows:
         arr = np.array(state_rows, dtype=float)
         run.state = {name: arr[:, i] for i, name in enumerate(channels)}

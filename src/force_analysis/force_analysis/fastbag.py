@@ -49,6 +49,20 @@ class NotIndexedError(RuntimeError):
     """The file has no summary or chunk index this reader can use."""
 
 
+class WrongTypeError(ValueError):
+    """A wanted topic holds a message type none of its specs reads; the caller words the message."""
+
+    def __init__(self, topic: str, msgtype: str, accepted: Sequence[str]) -> None:
+        super().__init__(f'topic {topic} has type {msgtype}; read from {", ".join(accepted)}')
+        self.topic, self.msgtype, self.accepted = topic, msgtype, list(accepted)
+
+
+def normalise_type(name: str) -> str:
+    """'pkg/msg/Type' for a schema name, also when a writer left out the ``msg`` ('geometry_msgs/Wrench')."""
+    parts = name.split('/')
+    return f'{parts[0]}/msg/{parts[1]}' if len(parts) == 2 else name
+
+
 @dataclass
 class Column:
     """A field to decode: a name and how to reach it on a deserialised message."""
@@ -60,14 +74,20 @@ class Column:
 
 @dataclass
 class TopicSpec:
-    """What to decode from one topic: the header stamp and some float64 fields."""
+    """What to decode from one topic of one message type: a stamp and some float64 fields.
+
+    Several specs may name one topic with different types (a stream that may come as a
+    WrenchStamped or a Float64): the channel's type picks the spec; a type no spec names is an error.
+    """
 
     topic: str
     type: str
-    """The message type this graph publishes on the topic ('pkg/msg/Type'); another type is an error."""
+    """The message type this spec reads ('pkg/msg/Type')."""
     columns: Sequence[Column]
     names_of: Callable[[Any], list[str]] | None = None
     """For a named vector (JointState as this graph uses it): the channel names, read from the first message."""
+    stamped: bool = True
+    """The stamp is the header's; ``False`` (a type without a header): the message's log time in the file."""
 
 
 @dataclass
@@ -78,6 +98,8 @@ class TopicData:
     columns: dict[str, list[np.ndarray]] = field(default_factory=dict)
     names: list[str] = field(default_factory=list)
     count: int = 0
+    type: str = ''
+    """The message type read ('' if the file has no channel on the topic)."""
 
     def stamp_array(self) -> np.ndarray:
         return np.concatenate(self.stamps) if self.stamps else np.zeros(0, dtype=np.int64)
@@ -128,9 +150,10 @@ class _Layout:
     def __init__(self, raw: bytes, msgtype: str, spec: TopicSpec, typestore: Any) -> None:
         self.length = len(raw)
         msg = typestore.deserialize_cdr(raw, msgtype)
-        sec, nsec = struct.unpack_from('<iI', raw, 4)
-        if (sec, nsec) != (msg.header.stamp.sec, msg.header.stamp.nanosec):
-            raise ValueError(f'{msgtype}: the header stamp is not at the start')
+        if spec.stamped:
+            sec, nsec = struct.unpack_from('<iI', raw, 4)
+            if (sec, nsec) != (msg.header.stamp.sec, msg.header.stamp.nanosec):
+                raise ValueError(f'{msgtype}: the header stamp is not at the start')
         self.offsets: dict[str, int | None] = {}
         for c in spec.columns:
             try:
@@ -157,14 +180,21 @@ def _decompress(data: bytes, compression: str, size: int) -> bytes:
 def read_columns(path: Path, specs: Sequence[TopicSpec], typestore: Any) -> tuple[dict[str, TopicData], dict[str, int]]:
     """Decode ``specs`` from one MCAP file; returns (data per topic, message count per topic of the whole file).
 
+    Schema names are compared after :func:`normalise_type`.
+
     Raises:
         NotIndexedError: no summary, no chunk index, or no statistics.
+        WrongTypeError: a wanted topic holds a type no spec of it reads.
+        ValueError: a wanted topic holds two types.
     """
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
-    by_topic = {s.topic: s for s in specs}
-    out = {s.topic: TopicData(columns={c.name: [] for c in s.columns}) for s in specs}
+    by_key = {(s.topic, s.type): s for s in specs}
+    accepted: dict[str, list[str]] = {}
+    for s in specs:
+        accepted.setdefault(s.topic, []).append(s.type)
+    out = {t: TopicData() for t in accepted}
     with path.open('rb') as fh:
         try:
             summary = make_reader(fh).get_summary()
@@ -178,12 +208,19 @@ def read_columns(path: Path, specs: Sequence[TopicSpec], typestore: Any) -> tupl
         for cid, n in summary.statistics.channel_message_counts.items():
             topic = summary.channels[cid].topic
             counts[topic] += n
-        wanted = {cid: ch for cid, ch in summary.channels.items() if ch.topic in by_topic}
-        msgtype = {cid: summary.schemas[ch.schema_id].name for cid, ch in wanted.items()}
+        wanted = {cid: ch for cid, ch in summary.channels.items() if ch.topic in accepted}
+        msgtype = {cid: normalise_type(summary.schemas[ch.schema_id].name) for cid, ch in wanted.items()}
+        spec_of: dict[int, TopicSpec] = {}
         for cid, ch in wanted.items():
-            if msgtype[cid] != by_topic[ch.topic].type:
-                raise ValueError(f'topic {ch.topic} has type {msgtype[cid]}; this graph publishes '
-                                 f'{by_topic[ch.topic].type} there')
+            spec = by_key.get((ch.topic, msgtype[cid]))
+            if spec is None:
+                raise WrongTypeError(ch.topic, msgtype[cid], accepted[ch.topic])
+            dest = out[ch.topic]
+            if dest.type and dest.type != spec.type:
+                raise ValueError(f'topic {ch.topic} holds two types, {dest.type} and {spec.type}')
+            dest.type = spec.type
+            dest.columns = dest.columns or {c.name: [] for c in spec.columns}
+            spec_of[cid] = spec
         layouts: dict[int, _Layout | None] = {}
         for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
             present = [cid for cid in ci.message_index_offsets if cid in wanted]
@@ -208,7 +245,8 @@ def read_columns(path: Path, specs: Sequence[TopicSpec], typestore: Any) -> tupl
                 offsets = entries[1::2].astype(np.int64)
                 if offsets.size == 0:
                     continue
-                spec = by_topic[wanted[cid].topic]
+                log_times = entries[0::2].astype(np.int64)
+                spec = spec_of[cid]
                 dest = out[spec.topic]
                 if cid not in layouts:
                     first = int(offsets[0])
@@ -219,27 +257,31 @@ def read_columns(path: Path, specs: Sequence[TopicSpec], typestore: Any) -> tupl
                         dest.names = layouts[cid].names
                     except (ValueError, AttributeError, KeyError, TypeError):
                         layouts[cid] = None
-                _decode(buf, data, offsets, layouts[cid], spec, msgtype[cid], typestore, dest)
+                _decode(buf, data, offsets, log_times, layouts[cid], spec, msgtype[cid], typestore, dest)
     return out, counts
 
 
-def _decode(buf: np.ndarray, data: bytes, offsets: np.ndarray, layout: _Layout | None, spec: TopicSpec,
-            msgtype: str, typestore: Any, dest: TopicData) -> None:
-    """Append one chunk's messages of one channel to ``dest``."""
+def _decode(buf: np.ndarray, data: bytes, offsets: np.ndarray, log_times: np.ndarray, layout: _Layout | None,
+            spec: TopicSpec, msgtype: str, typestore: Any, dest: TopicData) -> None:
+    """Append one chunk's messages of one channel to ``dest`` (``log_times``: the message index's, per message)."""
     lengths = _gather(buf, offsets + 1, 8).view('<u8')[:, 0].astype(np.int64) - (MESSAGE_HEADER - 9)
     if layout is not None and np.all(lengths == layout.length):
         start = offsets + MESSAGE_HEADER
-        dest.stamps.append(_gather(buf, start + 4, 4).view('<i4')[:, 0].astype(np.int64) * 1_000_000_000
-                           + _gather(buf, start + 8, 4).view('<u4')[:, 0])
+        if spec.stamped:
+            dest.stamps.append(_gather(buf, start + 4, 4).view('<i4')[:, 0].astype(np.int64) * 1_000_000_000
+                               + _gather(buf, start + 8, 4).view('<u4')[:, 0])
+        else:
+            dest.stamps.append(log_times.copy())
         for c in spec.columns:
             at = layout.offsets[c.name]
             dest.columns[c.name].append(np.full(offsets.size, np.nan) if at is None else
                                         _gather(buf, start + at, 8).view('<f8')[:, 0].copy())
     else:                                      # layout varies (or unknown): decode each message
         stamps, cols = [], {c.name: [] for c in spec.columns}
-        for off, n in zip(offsets.tolist(), lengths.tolist(), strict=True):
+        for off, n, log_ns in zip(offsets.tolist(), lengths.tolist(), log_times.tolist(), strict=True):
             msg = typestore.deserialize_cdr(bytes(data[off + MESSAGE_HEADER:off + MESSAGE_HEADER + n]), msgtype)
-            stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+            stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec if spec.stamped
+                          else log_ns)
             for c in spec.columns:
                 try:
                     cols[c.name].append(float(c.get(msg)))
