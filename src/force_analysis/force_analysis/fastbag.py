@@ -21,6 +21,10 @@ A chunk whose records of a channel do not all share the template's length is
 decoded message by message with ``rosbags`` instead, so a layout that varies
 is read correctly, only slower.
 
+A type without a header (``geometry_msgs/Wrench``, ``std_msgs/Float64`` from another
+tool) is stamped with each message's log time, which the message index holds
+beside the record's offset (:attr:`TopicSpec.stamped`).
+
 Memory: one chunk (about 1 MiB with the rosbags writer, or whatever the
 recorder flushed) plus the output columns; the file is never held whole.
 
