@@ -3,6 +3,8 @@
 Usage::
 
     python -m force_analysis.analyze <bag or folder of bags> [...] [--out out/analysis]
+    python -m force_analysis.analyze lab.mcap --topic force=/ft/wrench --topic desired=/ref/wrench \
+        --profile scurve --law aitsmfc             # a bag of another tool (force_analysis.runopts)
 
 For every bag: e_rms, e_max, e_std, e_sem and mean |e| over the paper's window
 (the S-curve after b, sines over the whole run; read from the run metadata the
@@ -17,7 +19,15 @@ command (Fig. 10), position (Fig. 11), and in real time a timing panel
 (period histogram with the deadline, sensor-to-command latency). Everything
 also goes into one self-contained ``report.html``. Bad input gives one line
 naming the file and the problem, exit status 2; a bag missing a topic gives
-what can be computed and says what is missing.
+what can be computed and says what is missing, and a bag with none of the
+streams' topics is bad input (one line listing the topics it has).
+
+Bags from anywhere: ``--topic ROLE=/TOPIC`` names the topics of another tool's
+bag, whose streams may come on other types (``bags.ACCEPTED``); without a
+command the force tracking is still judged (the command figure is skipped);
+without the trajectory_server's status time counts from the first force sample;
+without run metadata ``--profile`` and ``--law`` say what ran. Every such
+assumption is printed and listed under "Notes" in ``analysis.md``.
 """
 
 from __future__ import annotations
@@ -33,22 +43,73 @@ import numpy as np
 
 from ear_force_common import interfaces as itf
 
-from .bags import BagReadError, RunData, find_bags, read_run
+from .bags import ROLES, BagReadError, RunData, find_bags, read_run, require_streams
 from .metrics import error_stats
 from .paper import PAPER
+from .runopts import RunOptions, add_profile_options, add_topic_option, run_options
 from .traces import align, paper_case, stats_window
 
 
-def analyse_run(run: RunData) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """Statistics of one run and its aligned trace."""
+def _profile(run: RunData, options: RunOptions, t_last: float | None) -> tuple[dict[str, Any], list[str]]:
+    """The profile parameters the run is judged by ({} if none is known) and what was assumed."""
+    recorded = dict(run.meta.get('profile') or {})
+    if options.profile is None:
+        if recorded:
+            return recorded, []
+        return {}, ['no profile in the run metadata: statistics over the whole run, no paper case '
+                    '(give --profile scurve or --profile sine --frequency-hz F)']
+    params = dict(options.profile)
+    notes = []
+    if recorded and recorded != params:
+        notes.append(f'the run metadata names profile {recorded.get("profile", "?")!r}: --profile replaces it')
+    kind = params['profile']
+    if f'{kind}.duration_s' not in params:
+        end = float(params.get(f'{kind}.end_s', 1.6)) if kind == 'scurve' else 0.0
+        length = max(t_last if t_last is not None else 0.0, end, itf.SAMPLE_TIME_NS * 1e-9)
+        params[f'{kind}.duration_s'] = length
+        notes.append(f'--profile {kind} without --duration-s: it lasts as long as the recording, {length:g} s')
+    return params, notes
+
+
+def analyse_run(run: RunData, options: RunOptions | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Statistics of one run and its aligned trace.
+
+    Streams the bag lacks degrade the result instead of failing it: without a command (or an encoder)
+    the rows are the force samples and that column is NaN; without the trajectory_server's start, time
+    counts from the first force sample; without run metadata the profile and the law come from
+    ``options`` (the command line), and the streams are aligned as in real time (the latest desired
+    force at or before each force sample). ``row['notes']`` says what was assumed, one line each.
+    """
+    options = options or RunOptions()
     meta = run.meta
+    notes = list(run.notes)
     lockstep = meta.get('mode', 'lockstep') == 'lockstep'
-    trace = align(run.force, run.desired, run.position, run.command, run.start_ns, lockstep,
-                  extra={'desired_rate_n_per_s': run.desired_rate, 'velocity_m_per_s': run.velocity})
-    row: dict[str, Any] = {'bag': str(run.path), 'law': meta.get('law', '?'), 'mode': meta.get('mode', '?'),
+    if not meta:
+        lockstep = False
+        notes.append('no run metadata: aligned as a real-time run (the latest desired force at or before '
+                     'each force sample)')
+    start_ns, origin = run.time_origin()
+    if origin:
+        notes.append(origin)
+    absent = {role: getattr(run, role) if len(getattr(run, role)) else None for role in ('position', 'command')}
+    for role, stream in absent.items():
+        if stream is None:
+            notes.append(f'no {role} samples ({run.topics.get(role, ROLES[role])}): '
+                         f'the {role} column is empty and its figure is skipped')
+    extra = {'velocity_m_per_s': run.velocity}
+    if len(run.desired_rate):
+        extra['desired_rate_n_per_s'] = run.desired_rate
+    trace = align(run.force, run.desired, absent['position'], absent['command'], start_ns, lockstep, extra=extra)
+    law = options.law or meta.get('law', '?')
+    if options.law and meta.get('law') not in (None, options.law):
+        notes.append(f'the run metadata names law {meta["law"]!r}: --law replaces it')
+    row: dict[str, Any] = {'bag': str(run.path), 'law': law, 'mode': meta.get('mode', '?'),
                            'seed': meta.get('seed'), 'samples': int(trace['t_s'].size),
-                           'missing_topics': run.missing, 'git_commit': meta.get('git_commit', '?')}
-    profile = meta.get('profile') or {}
+                           'missing_topics': run.missing, 'git_commit': meta.get('git_commit', '?'),
+                           'topics': run.topics, 'types': run.types, 'time_origin_ns': start_ns}
+    profile, more = _profile(run, options, float(trace['t_s'][-1]) if trace['t_s'].size else None)
+    notes += more
+    row['profile_params'] = profile
     try:
         row['paper_case'] = paper_case(profile) if profile else None
     except ValueError:
@@ -65,6 +126,7 @@ def analyse_run(run: RunData) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     except ValueError as exc:
         lo, hi, text = -1.0, np.inf, f'whole run (profile metadata unusable: {exc})'
     row['window'] = text
+    row['notes'] = notes
     if trace['t_s'].size < 2:
         row['stats_error'] = 'no aligned samples: ' + (', '.join(run.missing) + ' missing' if run.missing else
                                                        'force, encoder and command stamps never coincide')
@@ -73,7 +135,9 @@ def analyse_run(run: RunData) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         st = error_stats(trace['t_s'], trace['desired_force_n'] - trace['measured_force_n'], (lo, hi))
         row.update({k: v for k, v in st.as_dict().items()})
     except ValueError as exc:
-        row['stats_error'] = str(exc)
+        t = trace['t_s']
+        row['stats_error'] = (f'{exc} ({text}; the samples span t = {t[0]:.6g} to {t[-1]:.6g} s, '
+                              f't = 0 at stamp {start_ns} ns{", the first force sample" if origin else ""})')
     case = row['paper_case']
     if case and row['law'] in PAPER[case]:
         row.update({f'paper_{k}': v for k, v in PAPER[case][row['law']].items()})
@@ -86,7 +150,7 @@ def analyse_run(run: RunData) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     return row, trace
 
 
-def _plots(run: RunData, trace: dict[str, np.ndarray], out: Path, name: str) -> list[Path]:
+def _plots(run: RunData, row: dict[str, Any], trace: dict[str, np.ndarray], out: Path, name: str) -> list[Path]:
     import matplotlib
 
     matplotlib.use('Agg')
@@ -94,21 +158,23 @@ def _plots(run: RunData, trace: dict[str, np.ndarray], out: Path, name: str) -> 
 
     paths = []
     t = trace['t_s']
+    panels = [(k, label, scale) for k, label, scale in (('command_v', 'command [V]', 1.0),
+                                                        ('position_m', 'position [mm]', 1e3))
+              if np.any(np.isfinite(trace[k]))]          # a stream the bag lacks: no panel (a note says so)
     if t.size:
-        fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+        fig, ax = plt.subplots(2 + len(panels), 1, figsize=(9, 5 + 2.5 * len(panels)), sharex=True)
         ax[0].plot(t, trace['desired_force_n'], 'k--', lw=1.2, label='desired')
         ax[0].plot(t, trace['measured_force_n'], lw=0.8, label='measured')
         ax[0].set_ylabel('force [N]')
         ax[0].legend(fontsize=8)
         ax[1].plot(t, (trace['desired_force_n'] - trace['measured_force_n']) * 1e3, lw=0.6)
         ax[1].set_ylabel('error e_f [mN]')
-        ax[2].plot(t, trace['command_v'], lw=0.6)
-        ax[2].set_ylabel('command [V]')
-        ax[3].plot(t, trace['position_m'] * 1e3, lw=0.8)
-        ax[3].set_ylabel('position [mm]')
-        ax[3].set_xlabel('time since the profile start [s]')
-        ax[0].set_title(f'{run.meta.get("law", "?")} on {(run.meta.get("profile") or {}).get("profile", "?")} '
-                        f'({run.meta.get("mode", "?")}): {name}', fontsize=10)
+        for a, (k, label, scale) in zip(ax[2:], panels, strict=True):
+            a.plot(t, trace[k] * scale, lw=0.6)
+            a.set_ylabel(label)
+        ax[-1].set_xlabel('time since the profile start [s]' if run.profile_start_ns is not None
+                          else 'time since the first force sample [s]')
+        ax[0].set_title(f'{row["law"]} on {row["profile"]} ({run.meta.get("mode", "?")}): {name}', fontsize=10)
         for a in ax:
             a.grid(alpha=0.3)
         fig.tight_layout()
@@ -118,7 +184,7 @@ def _plots(run: RunData, trace: dict[str, np.ndarray], out: Path, name: str) -> 
     keys = [k for k in ('s', 'lambda_hat', 'm_hat', 'b_hat', 'k_hat') if k in run.state
             and np.any(np.isfinite(run.state[k]))]
     if keys:
-        ts = (run.state_stamps - run.start_ns) * 1e-9
+        ts = (run.state_stamps - row['time_origin_ns']) / 1e9
         fig, axes = plt.subplots(len(keys), 1, figsize=(8, 1.8 * len(keys) + 1), sharex=True, squeeze=False)
         for a, k in zip(axes[:, 0], keys, strict=True):
             a.plot(ts, run.state[k], lw=0.8)
@@ -164,11 +230,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--out', default='out/analysis')
     ap.add_argument('--no-plots', action='store_true')
     ap.add_argument('--no-html', action='store_true', help='no report.html')
+    add_topic_option(ap)
+    add_profile_options(ap)
     args = ap.parse_args(argv)
     out = Path(args.out)
     try:
+        options = run_options(args)
+    except ValueError as exc:
+        print(f'analyze: {exc}', file=sys.stderr)
+        return 2
+    try:
         bags = [b for p in args.paths for b in find_bags(p)]
-        runs = [read_run(b) for b in bags]
+        runs = [read_run(b, topics=options.topics) for b in bags]
+        for run in runs:
+            require_streams(run)
     except BagReadError as exc:
         print(f'analyze: {exc}', file=sys.stderr)
         return 2
@@ -177,15 +252,17 @@ def main(argv: list[str] | None = None) -> int:
     figures = []
     results = []
     for run in runs:
-        row, trace = analyse_run(run)
+        row, trace = analyse_run(run, options)
         rows.append(row)
         results.append((run, row, trace))
         name = run.path.stem if run.path.is_file() else run.path.name
         if not args.no_plots:
-            figures += _plots(run, trace, out, name)
+            figures += _plots(run, row, trace, out, name)
         if run.missing:
             print(f'analyze: {run.path}: missing topics {", ".join(run.missing)}; computed what the rest allows',
                   file=sys.stderr)
+        for note in row['notes']:
+            print(f'analyze: {run.path}: {note}', file=sys.stderr)
     lines = ['# Analysis of recorded runs', '',
              'All errors in mN; the paper\'s value beside ours where the paper ran that case.', '',
              '| bag | law | profile | mode | window | samples | e_rms | paper | e_max | paper | e_std | e_sem '
@@ -199,6 +276,10 @@ def main(argv: list[str] | None = None) -> int:
                      f'{r["samples"]} | {_fmt(r["e_rms"])} | {_fmt(r.get("paper_e_rms"))} | {_fmt(r["e_max"])} | '
                      f'{_fmt(r.get("paper_e_max"))} | {_fmt(r["e_std"])} | {r["e_sem"] * 1e3:.4f} | '
                      f'{_lost(r)} |')
+    noted = [(Path(r['bag']).name, n) for r in rows for n in r['notes']]
+    if noted:
+        lines += ['', '## Notes', '', 'What the analysis had to assume, per bag:', '',
+                  *[f'- {name}: {n}' for name, n in noted]]
     lines += _paper_layout(results, out, not args.no_plots)
     lines += ['', '## Figures per run', '', *[f'![{p.stem}]({p.name})' for p in figures]]
     (out / 'analysis.md').write_text('\n'.join(lines) + '\n')

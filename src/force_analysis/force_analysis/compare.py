@@ -24,15 +24,18 @@ from typing import Any
 import numpy as np
 
 from .analyze import analyse_run
-from .bags import BagReadError, find_bags, read_run
+from .bags import BagReadError, find_bags, read_run, require_streams
 from .metrics import compare_abs_errors, compare_runs, significance_stars
+from .runopts import RunOptions, add_profile_options, add_topic_option, run_options
 
 
-def _collect(paths: list[str]) -> dict[tuple[str, str], list[tuple[dict[str, Any], np.ndarray]]]:
+def _collect(paths: list[str], options: RunOptions) -> dict[tuple[str, str], list[tuple[dict[str, Any], np.ndarray]]]:
     groups: dict[tuple[str, str], list[tuple[dict[str, Any], np.ndarray]]] = defaultdict(list)
     for p in paths:
         for bag in find_bags(p):
-            row, trace = analyse_run(read_run(bag))
+            run = read_run(bag, topics=options.topics)
+            require_streams(run)
+            row, trace = analyse_run(run, options)
             if 'e_rms' not in row:
                 continue
             sel = (trace['t_s'] > row['t_start_s'] - 1e-9) & (trace['t_s'] <= row['t_end_s'] + 1e-9)
@@ -41,9 +44,10 @@ def _collect(paths: list[str]) -> dict[tuple[str, str], list[tuple[dict[str, Any
     return groups
 
 
-def compare(a_paths: list[str], b_paths: list[str]) -> list[dict[str, Any]]:
-    """One entry per (law, case) in both sets."""
-    a, b = _collect(a_paths), _collect(b_paths)
+def compare(a_paths: list[str], b_paths: list[str], options: RunOptions | None = None) -> list[dict[str, Any]]:
+    """One entry per (law, case) in both sets; ``options``: topic remaps, profile and law for bags without metadata."""
+    options = options or RunOptions()
+    a, b = _collect(a_paths, options), _collect(b_paths, options)
     out = []
     for key in sorted(set(a) & set(b)):
         ra, rb = a[key], b[key]
@@ -67,10 +71,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--a', nargs='+', required=True, help='bags or folders of set A')
     ap.add_argument('--b', nargs='+', required=True, help='bags or folders of set B')
     ap.add_argument('--out', default='out/compare')
+    add_topic_option(ap)
+    add_profile_options(ap)
     args = ap.parse_args(argv)
     try:
-        entries = compare(args.a, args.b)
-    except BagReadError as exc:
+        entries = compare(args.a, args.b, run_options(args))
+    except (BagReadError, ValueError) as exc:
         print(f'compare: {exc}', file=sys.stderr)
         return 2
     if not entries:

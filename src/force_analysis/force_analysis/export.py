@@ -3,6 +3,7 @@
 Usage::
 
     python -m force_analysis.export <bag> <topic> [--out file.csv]
+    python -m force_analysis.export <bag> force --topic force=/ft/wrench    # a role, as analyze reads it
 
 Every message becomes one row: ``bag_time_ns`` (when the recorder received it),
 ``stamp_ns`` when the message has a header, and every other field flattened
@@ -21,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from .bags import BagReadError
+from .bags import ROLES, BagReadError, parse_topic_remaps
+from .runopts import add_topic_option
 
 
 def _flatten(msg: Any, prefix: str = '') -> dict[str, Any]:
@@ -87,12 +89,15 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns 2 on unreadable input."""
     ap = argparse.ArgumentParser(prog='export', description=__doc__.split('\n')[0])
     ap.add_argument('bag')
-    ap.add_argument('topic', help='e.g. force/wrench or /force_controller/state')
+    ap.add_argument('topic', help=f'e.g. force/wrench or /force_controller/state, or a role ({", ".join(ROLES)}): '
+                                  'its topic, remapped by --topic')
     ap.add_argument('--out', help='CSV file (default: standard output)')
+    add_topic_option(ap, dest='remaps')
     args = ap.parse_args(argv)
     try:
-        data = rows(args.bag, args.topic)
-    except BagReadError as exc:
+        topic = {**ROLES, **parse_topic_remaps(args.remaps)}.get(args.topic, args.topic)
+        data = rows(args.bag, topic)
+    except (BagReadError, ValueError) as exc:
         print(f'export: {exc}', file=sys.stderr)
         return 2
     keys = list(dict.fromkeys(k for r in data for k in r))

@@ -47,7 +47,8 @@ from force_controller.core import Measurement
 from force_controller.laws import LAW_LABELS, law_schema, make_law
 
 from .analyze import analyse_run
-from .bags import BagReadError, RunData, find_bags, read_run
+from .bags import ROLES, BagReadError, RunData, find_bags, parse_topic_remaps, read_run, require_streams
+from .runopts import add_topic_option
 
 OPEN_LOOP = 'OPEN-LOOP replay'
 """The label every output carries."""
@@ -160,7 +161,7 @@ def replay_params(law: str, meta: Mapping[str, Any], sets: Mapping[str, Any]) ->
 
 
 def replay(run: RunData | str | Path, law: str, sets: Mapping[str, Any] | None = None,
-           log: Any = None) -> Replay:
+           log: Any = None, topics: Mapping[str, str] | None = None) -> Replay:
     """Feed the recorded sensor stream of ``run`` into ``law`` open-loop, one sample at a time.
 
     Each sample gets the time ``k * t_s`` of its stamp, the recorded encoder position
@@ -173,20 +174,31 @@ def replay(run: RunData | str | Path, law: str, sets: Mapping[str, Any] | None =
         law: the law to replay into (``force_controller.laws.LAWS``).
         sets: parameter changes (the law's own names).
         log: called with one line for every assumption (default: print to stderr).
+        topics: role -> topic remaps (``--topic``, :func:`force_analysis.bags.parse_topic_remaps`)
+            for a bag recorded under other names (a path only).
 
     Raises:
-        BagReadError: not a readable bag. ParamError: a bad law or parameter.
+        BagReadError: not a readable bag, or none of the streams' topics in it.
+        ParamError: a bad law or parameter.
         ReplayError: the bag holds no sample with force, encoder and command.
     """
     if not isinstance(run, RunData):
         paths = find_bags(run)
         if len(paths) != 1:
             raise ReplayError(f'{run}: holds {len(paths)} bags; replay one bag at a time')
-        run = read_run(paths[0])
+        run = read_run(paths[0], topics=topics)
+        require_streams(run)
+    empty = [run.topics.get(role, ROLES[role]) for role in ('force', 'position', 'command')
+             if not len(getattr(run, role))]
+    if empty:
+        raise ReplayError(f'{run.path}: no sample with force, encoder and command to replay (no samples on '
+                          f'{", ".join(empty)}; name other topics with --topic ROLE=/TOPIC)')
     _, trace = analyse_run(run)
     if trace['t_s'].size == 0:
         missing = f' ({", ".join(run.missing)} missing)' if run.missing else ''
         raise ReplayError(f'{run.path}: no sample with force, encoder and command to replay{missing}')
+    for note in run.notes:
+        (log or (lambda line: print(line, file=sys.stderr)))(f'replay: {run.path}: {note}')
     return replay_trace(trace, run.meta or {}, run.path, law, sets, log)
 
 
@@ -354,12 +366,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="a parameter of the replayed law (its own name, or '<law>.name'), e.g. sigma2=400")
     ap.add_argument('--out', default='out/replay', help='folder for the CSV and the figure')
     ap.add_argument('--no-plot', action='store_true')
+    add_topic_option(ap)
     args = ap.parse_args(argv)
     try:
         law_schema(args.law)
         sets = parse_sets(args.set, args.law)
-        rep = replay(args.bag, args.law, sets)
-    except (BagReadError, ParamError, ReplayError) as exc:
+        rep = replay(args.bag, args.law, sets, topics=parse_topic_remaps(args.topic))
+    except (BagReadError, ParamError, ReplayError, ValueError) as exc:
         print(f'replay: {exc}', file=sys.stderr)
         return 2
     out = Path(args.out)

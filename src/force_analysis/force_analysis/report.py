@@ -59,7 +59,7 @@ def paper_cells(results: Sequence[Result]) -> dict[tuple[str, str], Cell]:
         stats, pooled, seeds, windows = [], [], [], set()
         first = None
         for run, row, trace in sorted(members, key=lambda m: (m[1].get('seed') is None, m[1].get('seed') or 0)):
-            lo, hi, text = stats_window(run.meta['profile'])
+            lo, hi, text = stats_window(row.get('profile_params') or run.meta['profile'])
             windows.add(text)
             t = trace['t_s']
             e = trace['desired_force_n'] - trace['measured_force_n']

@@ -6,6 +6,9 @@ Used by the launcher (from what it received live) and by :mod:`force_analysis.an
 Streams are ``{stamp_ns: value}`` maps (dicts, or :class:`force_analysis.bags.Series`).
 A trace has one row per force sample
 that was answered by a command (in lockstep also with an encoder sample of the same stamp).
+A stream given as ``None`` was not recorded (a bag of another tool without the
+command or the encoder): it is not required and its column is NaN, so the force
+tracking can still be judged.
 In lockstep every stream shares the stamps; in real time the desired force is
 the latest one published at or before the force sample, which is what the
 controller used. Time is measured from the profile's start stamp.
@@ -44,35 +47,38 @@ def _latest(stamps: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.ndarra
         np.full(at.size, np.nan)
 
 
-def align(force: Mapping[int, float], desired: Mapping[int, float], position: Mapping[int, float],
-          command: Mapping[int, float], start_ns: int = 0, lockstep: bool = True,
+def align(force: Mapping[int, float], desired: Mapping[int, float], position: Mapping[int, float] | None,
+          command: Mapping[int, float] | None, start_ns: int = 0, lockstep: bool = True,
           extra: Mapping[str, Mapping[int, float]] | None = None) -> dict[str, np.ndarray]:
     """The aligned trace: stamp_ns, t_s, desired_force_n, measured_force_n, position_m, command_v.
 
+    ``position`` or ``command`` ``None``: not recorded; the rows do not need it and its column is NaN.
     ``extra`` streams (e.g. ``{'velocity_m_per_s': ...}``) are added as columns at
     the trace's stamps, NaN where a stream has no sample; a stream stamped like
     the desired force (``desired_rate_n_per_s``) is looked up as the desired force is.
     """
     fs, fv = _arrays(force)
-    ps, pv = _arrays(position)
-    cs, cv = _arrays(command)
+    ps, pv = _arrays(position or {})
+    cs, cv = _arrays(command or {})
     ds, dv = _arrays(desired)
+    stamps = fs if command is None else np.intersect1d(fs, cs, assume_unique=True)
     if lockstep:
-        stamps = np.intersect1d(np.intersect1d(fs, ps, assume_unique=True), cs, assume_unique=True)
-    else:
+        if position is not None:
+            stamps = np.intersect1d(stamps, ps, assume_unique=True)
+    elif ps.size and command is not None:
         # Real time: every answered force sample. On hardware the encoder is sampled on its own clock
         # (usm_driver), so the position is the latest one at or before the force sample, as the
         # controller had it; the simulation stamps both alike and gives the same rows as lockstep.
-        stamps = np.intersect1d(fs, cs, assume_unique=True)
-        if ps.size:
-            stamps = stamps[stamps >= ps[0]]
+        # (Without a command no sample was answered: the force tracking is judged on every force sample.)
+        stamps = stamps[stamps >= ps[0]]
     if lockstep:
         # the sample index times t_s, as itf.sample_time_s computes it (k * t_s, the offline runner's time)
         t = itf.sample_time_s(itf.sample_index(stamps - start_ns))     # as the offline runner's time (k * t_s)
         d_idx = np.clip(np.searchsorted(ds, stamps), 0, max(ds.size - 1, 0))
         hit = ds[d_idx] == stamps if ds.size else np.zeros(stamps.size, dtype=bool)
     else:
-        t = (stamps - start_ns) * 1e-9
+        # divided (not times 1e-9): correctly rounded, so a stamp exactly 1.6 s after the start is t == 1.6
+        t = (stamps - start_ns) / 1e9
         d_idx = np.searchsorted(ds, stamps, side='right') - 1      # the latest desired at or before the sample
         hit = d_idx >= 0
     d_idx = np.clip(d_idx, 0, max(ds.size - 1, 0))
@@ -85,8 +91,9 @@ def align(force: Mapping[int, float], desired: Mapping[int, float], position: Ma
         't_s': t,
         'desired_force_n': desired_like(dv),
         'measured_force_n': _at(fs, fv, stamps),
-        'position_m': _at(ps, pv, stamps) if lockstep else _latest(ps, pv, stamps),
-        'command_v': _at(cs, cv, stamps),
+        'position_m': (np.full(stamps.size, np.nan) if position is None else
+                       _at(ps, pv, stamps) if lockstep else _latest(ps, pv, stamps)),
+        'command_v': np.full(stamps.size, np.nan) if command is None else _at(cs, cv, stamps),
     }
     for name, stream in (extra or {}).items():
         es, ev = _arrays(stream)
