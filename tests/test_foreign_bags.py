@@ -335,3 +335,13 @@ def _same(a: Any, b: Any) -> None:
         assert np.array_equal(sa.values, sb.values, equal_nan=True), name
     assert (a.status, a.counts, a.meta, a.missing, a.types, a.notes) == (b.status, b.counts, b.meta, b.missing,
                                                                          b.types, b.notes)
+
+
+def test_compare_takes_the_remaps_and_the_profile(foreign_bag: Path, scurve, tmp_path: Path) -> None:
+    from force_analysis import compare
+
+    assert compare.main(['--a', str(foreign_bag), '--b', str(foreign_bag), *REMAPS, '--profile', 'scurve',
+                         '--law', 'pi', '--out', str(tmp_path)]) == 0
+    (entry,) = json.loads((tmp_path / 'compare.json').read_text())
+    assert (entry['law'], entry['case'], entry['e_rms_diff']) == ('pi', 'scurve', 0.0)
+    assert entry['e_rms_a'] == pytest.approx(expected(scurve)['e_rms'], rel=1e-12)
