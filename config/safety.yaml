@@ -36,6 +36,16 @@ safety_supervisor:
     retract_distance_m: 0.001
     retract_voltage_v: 0.5
     retract_timeout_s: 0.5
+    # Force against encoder, through the membrane that couples them (docs/safety.md, "Force and encoder
+    # agree"). force_lost (retract): the force falls below half contact_force_n [N] while the encoder
+    # is more than force_lost_margin_m [m] beyond where the force last rose through contact_force_n
+    # (an open bridge reads 0 N while the tool presses; or the membrane gave way). encoder_frozen
+    # (0 V): the encoder reads one value for encoder_frozen_window_s [s] while the force spans more
+    # than encoder_frozen_force_n [N] (sim: 0.03 N is about 40 um of membrane, 400 counts).
+    contact_force_n: 0.02
+    force_lost_margin_m: 5.0e-6
+    encoder_frozen_window_s: 0.1
+    encoder_frozen_force_n: 0.03
     # A stream's watchdog arms at its first sample (a graph that has not started is no trip).
     arm_on_first_sample: true
     # Watchdog timer period on the node clock [s] (sim time in lockstep).

@@ -582,3 +582,74 @@ def test_docs_parameter_table_is_current() -> None:
 
     doc = (ROOT / 'docs' / 'safety.md').read_text()
     assert parameter_table() in doc, 'docs/safety.md is stale: regenerate with python -m ear_force_safety.core'
+
+
+# -- force against encoder: the membrane couples them ---------------------------------------------------------------
+K_N_PER_MM2, CONTACT_MM = 0.556, 0.02          # the sim's membrane (config/membrane_sim.yaml)
+
+
+def _membrane_n(x_m: float) -> float:
+    d = max(x_m * 1e3 - CONTACT_MM, 0.0)
+    return K_N_PER_MM2 * d * d
+
+
+def _press(sup: Supervisor, xs_m: np.ndarray, t0: float = 0.0, force: Callable[[float], float] = _membrane_n,
+           dt: float = 0.001) -> tuple[Trip | None, float]:
+    """Feed encoder then force per sample, as the graph delivers them; the first trip and the time reached."""
+    t = t0
+    for i, x in enumerate(xs_m):
+        t = t0 + i * dt
+        trip = sup.on_position(float(x), 0.0, t) or sup.on_force(force(float(x)), t)
+        if trip is not None:
+            return trip, t
+    return None, t
+
+
+def test_a_force_that_vanishes_while_the_tool_presses_trips_force_lost_and_retracts() -> None:
+    """An open bridge reads 0 N at the working depth: the encoder says the tool is still in the membrane."""
+    sup = Supervisor()
+    approach = np.linspace(0.0, 0.62e-3, 600)                   # onto the membrane, to 0.2 N
+    trip, t = _press(sup, approach)
+    assert trip is None and sup.contact_m is not None
+    assert _membrane_n(sup.contact_m) == pytest.approx(0.02, abs=0.002)   # where the force rose through 0.02 N
+    trip = sup.on_force(0.0003, t + 0.001)                     # the bridge opens: the amplifier's zero and noise
+    assert trip is not None and trip.reason == 'force_lost' and trip.retracts
+    assert trip.values['position_m'] == pytest.approx(0.62e-3)
+
+
+def test_retracting_off_the_membrane_and_pressing_again_is_no_force_lost() -> None:
+    sup = Supervisor()
+    x = np.concatenate([np.linspace(0.0, 0.62e-3, 600), np.linspace(0.62e-3, -0.1e-3, 700),
+                        np.linspace(-0.1e-3, 0.5e-3, 600)])
+    trip, _ = _press(sup, x)
+    assert trip is None and sup.contact_m is not None
+    quantised = np.round(x / 1e-7) * 1e-7                        # the encoder's 0.1 um, with 1 mN of sensor noise
+    rng = np.random.default_rng(3)
+    trip, _ = _press(Supervisor(), quantised, force=lambda v: _membrane_n(v) + 0.001 * rng.standard_normal())
+    assert trip is None
+
+
+def test_a_frozen_encoder_while_the_force_moves_trips_encoder_frozen() -> None:
+    sup = Supervisor()
+    trip, t = _press(sup, np.linspace(0.0, 0.5e-3, 500))
+    assert trip is None
+    x_frozen = 0.5e-3
+    trip = None
+    for i in range(1, 300):                                      # the stage goes on, the counter does not
+        x_true = 0.5e-3 + i * 2e-7
+        trip = sup.on_position(x_frozen, 0.0, t + i * 0.001) or sup.on_force(_membrane_n(x_true), t + i * 0.001)
+        if trip:
+            break
+    assert trip is not None and trip.reason == 'encoder_frozen' and not trip.retracts
+    assert trip.values['unchanged_s'] >= 0.1 - 1e-9 and trip.values['force_span_n'] > 0.03
+
+
+def test_a_still_stage_holding_a_steady_force_is_no_frozen_encoder() -> None:
+    """At rest on the membrane the encoder may read one value for seconds: the force does not move either."""
+    sup = Supervisor()
+    trip, t = _press(sup, np.linspace(0.0, 0.62e-3, 600))
+    rng = np.random.default_rng(1)
+    for i in range(1, 3000):
+        trip = sup.on_position(0.62e-3, 0.0, t + i * 0.001) or \
+            sup.on_force(_membrane_n(0.62e-3) + 0.0005 * rng.standard_normal(), t + i * 0.001)
+        assert trip is None

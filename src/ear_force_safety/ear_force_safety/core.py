@@ -67,6 +67,20 @@ SAFETY_SCHEMA = Schema('safety', (
               live=False),
     ParamSpec('retract_timeout_s', 0.5, 's', _S + 'the retract ends after this long even if the distance was not '
               'reached (or the position is unknown), then 0 V', lo=0.0, hi=10.0, live=False),
+    ParamSpec('contact_force_n', 0.02, 'N', _S + 'supervisor: a force above this is contact; the encoder position '
+              'where the force last rose through it is the contact position of the force_lost check', lo=0.0,
+              hi=0.3, lo_open=True, live=False),
+    ParamSpec('force_lost_margin_m', 5e-6, 'm', _S + 'supervisor: trip force_lost (retract) when the force falls '
+              'below half contact_force_n while the encoder is more than this beyond the contact position: the '
+              'sensor lost its signal (an open bridge reads 0 N) or the membrane gave way', lo=0.0, hi=0.001,
+              live=False),
+    ParamSpec('encoder_frozen_window_s', 0.1, 's', _S + 'supervisor: trip encoder_frozen (0 V) when the encoder has '
+              'read one value for at least this long while the force spanned more than encoder_frozen_force_n: '
+              'the membrane cannot change its force without the stage moving (0: off)', lo=0.0, hi=10.0,
+              live=False),
+    ParamSpec('encoder_frozen_force_n', 0.03, 'N', _S + 'supervisor: the force span of the encoder_frozen check '
+              '(in the sim 0.03 N is about 40 um of membrane, 400 encoder counts)', lo=0.0, hi=1.0, lo_open=True,
+              live=False),
     ParamSpec('arm_on_first_sample', True, '-', _S + 'supervisor: a stream\'s watchdog arms at its first sample (a '
               'graph that has not started is not a trip); false: armed from the first call', live=False),
 ))
@@ -78,10 +92,11 @@ NODE_SCHEMA = Schema('safety_supervisor', (
 ))
 """The supervisor node's own parameters (not used by the guard)."""
 
-RETRACT_REASONS = frozenset({'force_limit', 'position_max', 'estop'})
+RETRACT_REASONS = frozenset({'force_limit', 'position_max', 'estop', 'force_lost'})
 """Trips after which the guard retracts; every other trip holds 0 V."""
 
-REASONS = ('force_limit', 'force_low', 'position_max', 'position_min', 'velocity_limit', 'force_stale',
+REASONS = ('force_limit', 'force_low', 'force_lost', 'encoder_frozen', 'position_max', 'position_min',
+           'velocity_limit', 'force_stale',
            'position_stale', 'command_stale', 'nonfinite_force', 'nonfinite_position', 'nonfinite_command',
            'estop', 'external', 'foreign_commander', 'command_sequence', 'foreign_supervisor', 'supervisor_lost',
            'no_supervisor')
@@ -162,6 +177,10 @@ class Supervisor:
         self.position_m: float | None = None
         self.velocity_m_per_s: float | None = None
         self.voltage_v: float | None = None
+        self.contact_m: float | None = None
+        """The encoder position where the force last rose through contact_force_n (None: not in contact)."""
+        self._x_since_s: float | None = None       # when the encoder last changed its value
+        self._f_span = (math.inf, -math.inf)       # the force's min and max since then
 
     # -- inputs ------------------------------------------------------------------------------------
     def on_force(self, force_n: float, now_s: float) -> Trip | None:
@@ -171,12 +190,35 @@ class Supervisor:
         if not _finite(force_n):
             return self._nonfinite('force', now_s, {'force_n': force_n})
         self._fresh('force', now_s)
-        self.force_n = float(force_n)
+        previous, self.force_n = self.force_n, float(force_n)
         p = self.p
         if force_n > p['force_limit_n']:
             return self._trip('force_limit', now_s, {'force_n': force_n, 'limit_n': p['force_limit_n']})
         if force_n < p['force_min_n']:
             return self._trip('force_low', now_s, {'force_n': force_n, 'min_n': p['force_min_n']})
+        return self._consistency(self.force_n, previous, now_s)
+
+    def _consistency(self, f: float, previous: float | None, now_s: float) -> Trip | None:
+        """Force against encoder, through the membrane that couples them (the two checks' descriptions)."""
+        p, x = self.p, self.position_m
+        if x is None:
+            return None
+        contact = p['contact_force_n']
+        if f >= contact and (previous is None or previous < contact or self.contact_m is None):
+            self.contact_m = x                       # the force rose through contact here
+        elif f < 0.5 * contact:
+            if self.contact_m is not None and x > self.contact_m + p['force_lost_margin_m']:
+                return self._trip('force_lost', now_s, {'force_n': f, 'position_m': x, 'contact_m': self.contact_m,
+                                                        'margin_m': p['force_lost_margin_m']})
+            self.contact_m = None                    # off the membrane: the next contact sets it again
+        lo, hi = self._f_span
+        self._f_span = (min(lo, f), max(hi, f))
+        window = p['encoder_frozen_window_s']
+        if (window > 0 and self._x_since_s is not None and now_s - self._x_since_s >= window - TIME_EPS_S
+                and self._f_span[1] - self._f_span[0] > p['encoder_frozen_force_n']):
+            return self._trip('encoder_frozen', now_s, {'position_m': x, 'unchanged_s': now_s - self._x_since_s,
+                                                        'force_span_n': self._f_span[1] - self._f_span[0],
+                                                        'span_limit_n': p['encoder_frozen_force_n']})
         return None
 
     def on_position(self, position_m: float, velocity_m_per_s: float, now_s: float) -> Trip | None:
@@ -186,6 +228,9 @@ class Supervisor:
         if not _finite(position_m, velocity_m_per_s):
             return self._nonfinite('position', now_s, {'position_m': position_m, 'velocity_m_per_s': velocity_m_per_s})
         self._fresh('position', now_s)
+        if position_m != self.position_m or self._x_since_s is None:
+            self._x_since_s = now_s                  # the encoder moved: the frozen check starts again
+            self._f_span = (math.inf, -math.inf)
         self.position_m, self.velocity_m_per_s = float(position_m), float(velocity_m_per_s)
         p = self.p
         if position_m > p['position_max_m']:
@@ -240,6 +285,7 @@ class Supervisor:
         cleared = self.tripped
         self.tripped = None
         self._nonfinite_since_reset = dict.fromkeys(STREAMS, 0)
+        self.contact_m, self._x_since_s, self._f_span = None, now_s, (math.inf, -math.inf)
         self.counters['resets'] += 1
         return True, f'reset: {cleared.reason} cleared'
 
