@@ -644,6 +644,14 @@ def test_a_frozen_encoder_while_the_force_moves_trips_encoder_frozen() -> None:
     assert trip.values['unchanged_s'] >= 0.1 - 1e-9 and trip.values['force_span_n'] > 0.03
 
 
+def test_a_stalled_encoder_stream_is_no_frozen_encoder() -> None:
+    """No encoder sample for 0.2 s while the force moves (a stalled driver, a backlog): the watchdog's case."""
+    sup = Supervisor({'position_timeout_s': 0.5})
+    trip, t = _press(sup, np.linspace(0.0, 0.5e-3, 500))
+    for i in range(1, 200):                                      # forces only: the encoder's samples are late
+        assert sup.on_force(_membrane_n(0.5e-3 + i * 2e-7), t + i * 0.001) is None
+
+
 def test_a_still_stage_holding_a_steady_force_is_no_frozen_encoder() -> None:
     """At rest on the membrane the encoder may read one value for seconds: the force does not move either."""
     sup = Supervisor()

@@ -213,10 +213,13 @@ class Supervisor:
             self.contact_m = None                    # off the membrane: the next contact sets it again
         lo, hi = self._f_span
         self._f_span = (min(lo, f), max(hi, f))
-        window = p['encoder_frozen_window_s']
-        if (window > 0 and self._x_since_s is not None and now_s - self._x_since_s >= window - TIME_EPS_S
+        window, last_x_s = p['encoder_frozen_window_s'], self._last_s['position']
+        # Unchanged over the samples that kept coming, not since the last one: a stalled stream (or a
+        # backlog of force samples handled before the encoder's) is the position watchdog's case.
+        unchanged = last_x_s - self._x_since_s if self._x_since_s is not None and last_x_s is not None else 0.0
+        if (window > 0 and unchanged >= window - TIME_EPS_S
                 and self._f_span[1] - self._f_span[0] > p['encoder_frozen_force_n']):
-            return self._trip('encoder_frozen', now_s, {'position_m': x, 'unchanged_s': now_s - self._x_since_s,
+            return self._trip('encoder_frozen', now_s, {'position_m': x, 'unchanged_s': unchanged,
                                                         'force_span_n': self._f_span[1] - self._f_span[0],
                                                         'span_limit_n': p['encoder_frozen_force_n']})
         return None
