@@ -46,7 +46,9 @@ Method (:func:`fit_stage`), for each delay d = 0 .. max_delay:
    where an integrator error or a latency that is not a whole sample then biases b
    (on the sim: b 5 % high), so it is not the default.
 
-The delay with the smallest residual is kept (every delay's residual is reported).
+The delay whose fit has the smallest one-step prediction error (the output error whitened by an
+AR(4) model of the best fit's residual) is kept; the raw output error, dominated by the slow
+disturbance, hardly tells the delays apart. Every delay's value is reported.
 
 Confidence intervals (95 %) come from the linearised covariance at the optimum, the
 *sandwich* ``(J'J)^-1 (J' S J) (J'J)^-1``, where ``J' S J`` is a Bartlett-weighted
@@ -96,6 +98,8 @@ MAX_PEAK_SHARE = 0.9
 """More of the command's power than this near one frequency (a single sine) cannot separate b, k and T:
 a sine gives the gain and phase at one frequency, and with the start-up transient the fit has several
 exact solutions (seen: b = 166 for a true 248.4 at a residual equal to the noise)."""
+DELAY_NOISE_ORDER = 4
+"""AR order of the whitening filter whose prediction error chooses the delay."""
 PEAK_BINS = 4
 """Periodogram bins either side of the peak counted as that frequency (the Hann window's main lobe)."""
 FIT_PARAMS = ('b', 'k', 'T', 'coulomb_v', 'offset_v', 'x0_mm', 'v0_mm_s')
@@ -121,7 +125,8 @@ class StageFit:
         sample_time_s: t_s of the data.
         n_samples: samples used.
         condition: condition number of the column-scaled Jacobian.
-        residual_by_delay: delay -> residual rms [mm] of the best fit with that delay.
+        residual_by_delay: delay -> rms [mm] of the one-step prediction error (the whitened output
+            error) of the fit with that delay: the delay criterion.
         x_sim_mm: the simulated position at the optimum.
     """
 
@@ -318,22 +323,27 @@ def fit_stage(t_s: np.ndarray, u_v: np.ndarray, x_mm: np.ndarray, *, max_delay: 
     fdir = friction_direction(x, ts, v_eps_mm_s) if coulomb else None
 
     def search(whiten: np.ndarray) -> tuple[int, np.ndarray, np.ndarray, dict[int, float]]:
-        by_delay: dict[int, float] = {}
-        best: tuple[float, int, np.ndarray, np.ndarray] | None = None
+        fits: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         for d in range(max_delay + 1):
             found = _oe_fit(u, x, ts, d, fdir, whiten, tol=1e-6)     # screening: a loose tolerance
-            if found is None:
-                continue
-            rms = float(np.sqrt(np.mean(found[1] ** 2)))
-            by_delay[d] = rms
-            if best is None or rms < best[0]:
-                best = (rms, d, *found)
-        refined = None if best is None else _oe_fit(u, x, ts, best[1], fdir, whiten, start=tuple(best[2][:2]))
-        if best is None or refined is None:
-            raise IdentificationError('the output-error fit failed for every delay (the excitation is too poor or '
-                                      'the data are not a stage off the membrane)')
-        by_delay[best[1]] = float(np.sqrt(np.mean(refined[1] ** 2)))
-        return best[1], refined[0], refined[1], by_delay
+            if found is not None:
+                fits[d] = found
+        if not fits:
+            raise IdentificationError(f'excitation too poor to identify: the output-error fit diverged for every '
+                                      f'delay 0..{max_delay} (or the data are not the stage off the membrane)')
+        # The delay is chosen on the one-step prediction error: the OE residual of each delay's fit,
+        # whitened by one AR model of the best fit's residual. The raw OE residual is dominated by
+        # the slow disturbance and differs by a few per cent between delays; the prediction
+        # error, which the phase at high frequency decides, by factors.
+        raw = {d: float(np.sqrt(np.mean(r ** 2))) for d, (_, r) in fits.items()}
+        sel = noise_model(fits[min(raw, key=raw.__getitem__)][1], DELAY_NOISE_ORDER)
+        by_delay = {d: float(np.sqrt(np.mean(signal.lfilter(sel, [1.0], r)[DELAY_NOISE_ORDER:] ** 2)))
+                    for d, (_, r) in fits.items()}
+        d = min(by_delay, key=by_delay.__getitem__)
+        refined = _oe_fit(u, x, ts, d, fdir, whiten, start=tuple(fits[d][0][:2]))
+        if refined is None:
+            raise IdentificationError(f'excitation too poor to identify: the output-error fit diverged at delay {d}')
+        return d, refined[0], refined[1], by_delay
 
     d, theta, r, by_delay = search(np.array([1.0]))
     whiten = noise_model(r, noise_order)
@@ -427,14 +437,17 @@ def _oe_fit(u: np.ndarray, x: np.ndarray, ts: float, d: int, fdir: np.ndarray | 
         b0, k0 = NOMINAL_B, NOMINAL_K
 
     def residual(log_bk: np.ndarray) -> np.ndarray:
-        return _varpro(*np.exp(log_bk), u, x, ts, d, fdir, whiten)[1]
+        with np.errstate(over='ignore', invalid='ignore'):
+            r = _varpro(*np.exp(log_bk), u, x, ts, d, fdir, whiten)[1]
+        # A diverging step (an unstable or overflowing trial) is a large residual, not a crash.
+        return r if np.all(np.isfinite(r)) else np.full(r.size, 1e150)
 
     try:
         # log(b), log(k): both stay positive, and Levenberg-Marquardt needs no bounds.
         res = optimize.least_squares(residual, np.log([b0, k0]), method='lm', xtol=tol, ftol=tol, max_nfev=200)
     except (ValueError, np.linalg.LinAlgError):
         return None
-    if not np.all(np.isfinite(res.fun)):
+    if not np.all(np.isfinite(res.fun)) or np.any(res.fun >= 1e150) or not np.all(np.isfinite(np.exp(res.x))):
         return None
     b, k = np.exp(res.x)
     beta, r = _varpro(b, k, u, x, ts, d, fdir, whiten)
@@ -677,7 +690,7 @@ def summary_lines(fit: StageFit) -> list[str]:
     return [
         f'eq. (2)/(48), m_n = 1, x in mm: {fit.n_samples} samples at {fit.sample_time_s * 1e3:.4g} ms',
         row('b_n', 'b', '1/s'), row('k_n', 'k', '1/s^2'), row('T', 'T', 'mm/s^2/V'),
-        f'  delay = {fit.delay_samples} samples (residual rms by delay [um]: {tried})',
+        f'  delay = {fit.delay_samples} samples (prediction-error rms by delay [um]: {tried})',
         f'  friction {fit.coulomb_v * 1e3:.3g} mV Coulomb, offset {fit.offset_v * 1e3:.3g} mV (equivalent drive)',
         f'  fit {fit.fit_percent:.1f} % (NRMSE), VAF {fit.vaf_percent:.2f} %, residual rms '
         f'{fit.residual_rms_mm * 1e3:.3g} um, condition {fit.condition:.3g}',
@@ -698,7 +711,7 @@ def main(argv: list[str] | None = None) -> int:
                     help='AR order of a noise model that whitens the output error (default 0: plain output error)')
     ap.add_argument('--force', action='store_true', help='overwrite --out if it exists')
     args = ap.parse_args(argv)
-    from .bags import BagReadError, parse_topic_remaps, read_run
+    from .bags import BagReadError, find_bags, parse_topic_remaps, read_run
 
     out = Path(args.out)
     try:
@@ -710,7 +723,10 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f'{out} exists already, not overwriting (--force to replace it)')
         if args.max_delay < 0 or args.noise_order < 0:
             raise ValueError('--max-delay and --noise-order must be >= 0')
-        run = read_run(args.bag, topics=remaps)
+        bags = find_bags(args.bag)
+        if len(bags) != 1:
+            raise ValueError(f'{args.bag}: {len(bags)} bags below it; name the one excitation run')
+        run = read_run(bags[0], topics=remaps)
     except (ValueError, BagReadError) as exc:
         print(f'identify: {exc}', file=sys.stderr)
         return 2
