@@ -285,17 +285,21 @@ def test_the_module_runs_as_a_program(tmp_path: Path) -> None:
 
 # -- the excitation --------------------------------------------------------------------------------
 
-def test_the_chirp_is_bounded_and_moves_the_nominal_stage_about_a_millimetre() -> None:
+def test_the_chirp_stays_within_the_rigs_limits_on_the_nominal_stage() -> None:
+    """About +-1 mm and +-20 mm/s on eq. (48), not twice that on a stage half as damped and stiff."""
     exc = chirp_excitation()
-    assert np.max(np.abs(exc.u_v)) <= 1.0 + 1e-12 and abs(exc.u_v[0]) < 1e-12 and np.all(exc.u_v[-3000:] == 0.0)
-    x = exc.predicted_position_mm()
-    assert 0.8 < np.max(np.abs(x)) < 2.5
-    # Shaped for displacement: tens of encoder counts (0.1 um) even at the top of the sweep (80 Hz).
-    top = exc.predicted_position_mm()[36_000:40_000]
-    assert np.ptp(top) > 50 * 1e-4
-    # Low-frequency content below the slow pole k/b of (48) (0.13 Hz) that k needs.
-    f, p = signal.periodogram(exc.u_v, fs=1000.0)
-    assert p[(f > 0) & (f < 0.13)].sum() > 0.01 * p.sum() * (0.13 / 80.0)
+    assert np.max(np.abs(exc.u_v)) <= 1.0 and abs(exc.u_v[0]) < 1e-12 and np.all(exc.u_v[-3000:] == 0.0)
+    for b, k in ((248.4, 202.0), (124.2, 101.0)):
+        x = exc.predicted_position_mm(b, k)
+        v = np.gradient(x, 0.001)
+        assert 0.8 < np.max(np.abs(x)) < 2.5 and 15.0 < np.max(np.abs(v)) < 40.0, (b, k)
+    slow = chirp_excitation(velocity_mm_s=8.0).predicted_position_mm()
+    assert np.max(np.abs(np.gradient(slow, 0.001))) < 8.5
+    # Shaped for displacement and speed: hundreds of encoder counts (0.1 um) still at the top of the sweep (80 Hz).
+    assert np.ptp(exc.predicted_position_mm()[36_000:40_000]) > 200 * 1e-4
+    # Below the slow pole k/b of (48) (0.13 Hz), which k needs, the stage moves most: the sweep is there
+    # for its first 40 s * ln(0.13 / 0.05) / ln(80 / 0.05) = 5.2 s.
+    assert np.max(np.abs(exc.predicted_position_mm()[:5200])) > 0.5
     with pytest.raises(ValueError, match='Nyquist'):
         chirp_excitation(f1_hz=600.0)
 

@@ -43,8 +43,10 @@ Method (:func:`fit_stage`), for each delay d = 0 .. max_delay:
    the stage about as far in every octave, so no band dominates. ``noise_order > 0``
    instead whitens the output error with an AR noise model fitted to the first pass's
    residual (a Box-Jenkins-type prediction-error fit). That trusts the high frequencies,
-   where an integrator error or a latency that is not a whole sample then biases b
-   (on the sim: b 5 % high), so it is not the default.
+   where an integrator error or a latency that is not a whole sample then biases b (on
+   the sim at its default 10 kHz Euler step, which itself makes the stage behave as
+   (b, k, T) / (1 - h b) = 395, 210, 5135: b 398-400, k off by -2 to +10 %), so it is not
+   the default.
 
 The delay whose fit has the smallest one-step prediction error (the output error whitened by an
 AR(4) model of the best fit's residual) is kept; the raw output error, dominated by the slow
@@ -510,7 +512,8 @@ def _gain_mm_per_v(f_hz: np.ndarray, b: float, k: float, T: float) -> np.ndarray
 
 
 def chirp_excitation(duration_s: float = 40.0, ts: float = 0.001, f0_hz: float = 0.05, f1_hz: float = 80.0,
-                     displacement_mm: float = 1.0, voltage_limit_v: float = 1.0, rest_s: float = 3.0,
+                     displacement_mm: float = 1.0, velocity_mm_s: float = 20.0, voltage_limit_v: float = 1.0,
+                     rest_s: float = 3.0,
                      nominal: tuple[float, float, float] = (NOMINAL_B, NOMINAL_K, NOMINAL_T)) -> Excitation:
     """A logarithmic chirp whose voltage is shaped for a constant displacement on the nominal model (48).
 
@@ -518,19 +521,27 @@ def chirp_excitation(duration_s: float = 40.0, ts: float = 0.001, f0_hz: float =
     sim's b = 380) that k needs, and a fast one near b (250-400 rad/s, 40-60 Hz) that
     separates b from m = 1. The sweep runs from ``f0_hz`` (below the slow pole) to
     ``f1_hz`` (above the fast pole, a sixth of Nyquist at 1 kHz) with equal time per
-    octave. Its amplitude at frequency f is ``min(voltage_limit_v, displacement_mm /
-    |G(j 2 pi f)|)`` with G = T / (s^2 + b s + k) the nominal model: about 15 mV at
-    the low end (the stage's 20-25 mm/V static gain), the voltage limit above ~10 Hz.
-    So the stage moves about +-displacement_mm at low frequencies, never more than a
-    few times that on a plant within a factor 2 of (48), and still tens of encoder
-    counts at f1. It starts and ends at 0 V; ``rest_s`` of 0 V follow, where the stage
-    settles on the slow pole (more low-frequency information at no displacement cost).
+    octave. Its amplitude at frequency f is ``min(voltage_limit_v, min(displacement_mm,
+    velocity_mm_s / (2 pi f)) / |G(j 2 pi f)|)`` with G = T / (s^2 + b s + k) the nominal
+    model: the stage moves about +-displacement_mm below 3 Hz (some 40 mV at the low end,
+    on the stage's 20-25 mm/V static gain), at about +-velocity_mm_s above, and the voltage
+    limit binds from about 10 Hz; that leaves 300 encoder counts (0.1 um) at f1. On a plant
+    within a factor 2 of (48) it moves at most a few times that. It starts and ends at 0 V;
+    ``rest_s`` of 0 V follow, where the stage settles on the slow pole (more low-frequency
+    information at no displacement cost).
+
+    The 20 mm/s is twice the supervisor's ``velocity_limit_m_per_s`` for work in contact,
+    which must be raised for this run (the tool off the membrane; docs/hardware.md). At
+    8 mm/s the mid band (1-10 Hz, where the position is T/(b s) and fixes T/b) is moved 2.5x
+    less, friction weighs 2.5x more: on the sim b and T came out 1-5 % low with intervals
+    of +-5-7 % (seeds 11-13) instead of +-2 %.
 
     Args:
         duration_s: length of the sweep [s] (the rest comes on top).
         ts: sample time [s].
         f0_hz, f1_hz: sweep range [Hz].
         displacement_mm: target displacement amplitude on the nominal model [mm].
+        velocity_mm_s: target velocity amplitude on the nominal model [mm/s].
         voltage_limit_v: the largest voltage ever commanded [V].
         rest_s: 0 V after the sweep [s].
         nominal: (b, k, T) the amplitude is shaped with.
@@ -540,12 +551,13 @@ def chirp_excitation(duration_s: float = 40.0, ts: float = 0.001, f0_hz: float =
     """
     if not (0 < f0_hz < f1_hz < 0.5 / ts):
         raise ValueError(f'need 0 < f0_hz ({f0_hz}) < f1_hz ({f1_hz}) < Nyquist ({0.5 / ts} Hz)')
-    if duration_s <= 0 or displacement_mm <= 0 or voltage_limit_v <= 0 or rest_s < 0:
-        raise ValueError('duration_s, displacement_mm and voltage_limit_v must be > 0, rest_s >= 0')
+    if min(duration_s, displacement_mm, velocity_mm_s, voltage_limit_v) <= 0 or rest_s < 0:
+        raise ValueError('duration_s, displacement_mm, velocity_mm_s and voltage_limit_v must be > 0, rest_s >= 0')
     t = np.arange(int(round(duration_s / ts))) * ts
     f = f0_hz * (f1_hz / f0_hz) ** (t / duration_s)
     carrier = signal.chirp(t, f0_hz, duration_s, f1_hz, method='logarithmic', phi=-90.0)
-    amp = np.minimum(voltage_limit_v, displacement_mm / _gain_mm_per_v(f, *nominal))
+    gain = _gain_mm_per_v(f, *nominal)
+    amp = np.minimum(voltage_limit_v, np.minimum(displacement_mm, velocity_mm_s / (2 * np.pi * f)) / gain)
     # A 20 ms raised-cosine fade at the end: the sweep stops at 0 V, not mid-swing.
     fade = np.ones_like(t)
     nf = min(int(0.02 / ts), t.size // 2)
@@ -553,8 +565,9 @@ def chirp_excitation(duration_s: float = 40.0, ts: float = 0.001, f0_hz: float =
         fade[-nf:] = 0.5 * (1 + np.cos(np.linspace(0, np.pi, nf)))
     u = np.concatenate([amp * carrier * fade, np.zeros(int(round(rest_s / ts)))])
     return Excitation(np.arange(u.size) * ts, u,
-                      f'log chirp {f0_hz:g}-{f1_hz:g} Hz over {duration_s:g} s, +-{displacement_mm:g} mm on the '
-                      f'nominal model, |u| <= {voltage_limit_v:g} V, then {rest_s:g} s at 0 V')
+                      f'log chirp {f0_hz:g}-{f1_hz:g} Hz over {duration_s:g} s, +-{displacement_mm:g} mm and '
+                      f'+-{velocity_mm_s:g} mm/s on the nominal model, |u| <= {voltage_limit_v:g} V, then '
+                      f'{rest_s:g} s at 0 V')
 
 
 def prbs_excitation(amplitude_v: float = 0.05, ts: float = 0.001, nbits: int = 12, clock_samples: int = 3,
