@@ -665,7 +665,7 @@ def param_file_text(fit: StageFit, source: str = '') -> str:
     }
     head = [
         '# Stage identification, paper eq. (2)/(48): x\'\' + b_n x\' + k_n x = T u(t - delay), m_n = 1,',
-        '# x in mm, u in V (python -m force_analysis.identify; method: docs/hardware.md#identification).',
+        '# x in mm, u in V (python -m force_analysis.identify; method: docs/hardware.md, step 6).',
         f'# Source: {source}' if source else '# Source: (not recorded)',
         f'# b_n = {b:g} 1/s, k_n = {k:g} 1/s^2, T = {T:g} mm/s^2/V, delay {fit.delay_samples} samples;',
         f'# fit {fit.fit_percent:.1f} % (NRMSE), VAF {fit.vaf_percent:.2f} %; 95 % intervals: stage_identification.',
