@@ -243,12 +243,14 @@ def _hac_meat(g: np.ndarray, max_lag: int) -> np.ndarray:
     n, p = g.shape
     nfft = fft.next_fast_len(2 * n)
     G = np.fft.rfft(g, nfft, axis=0)
-    cross = np.fft.irfft(G[:, :, None] * G[:, None, :].conj(), nfft, axis=0)[: max_lag + 1]
-    # cross[l, i, j] = sum_t g[t + l, i] g[t, j]
     weights = 1.0 - np.arange(max_lag + 1) / (max_lag + 1.0)
-    meat = cross[0].copy()
-    for lag in range(1, max_lag + 1):
-        meat += weights[lag] * (cross[lag] + cross[lag].T)
+    meat = np.empty((p, p))
+    for i in range(p):
+        for j in range(i, p):
+            # c_ij[l] = sum_t g[t + l, i] g[t, j]; both signs of the lag enter the symmetric sum.
+            c = np.fft.irfft(G[:, i] * G[:, j].conj(), nfft)
+            pos, neg = c[: max_lag + 1], np.concatenate([[c[0]], c[:-max_lag - 1:-1]])
+            meat[i, j] = meat[j, i] = weights[0] * c[0] + np.dot(weights[1:], pos[1:] + neg[1:])
     return meat
 
 
