@@ -31,6 +31,7 @@ class Recorder(System):
         super().__init__(
             set_fifo=_refuse if 'fifo' in refuse else lambda tid, prio, reset: self.calls.append(('fifo', tid, prio)),
             threads=lambda: [11, 12, 13],
+            fifo_priority=lambda tid: 55 if tid == 13 else 0,      # 13: a driver's boosted I/O thread
             mlockall=_refuse_mem if 'memlock' in refuse else lambda: self.calls.append(('mlockall',)),
             set_affinity=_refuse if 'cpu' in refuse else lambda cpu: self.calls.append(('cpu', cpu)),
             freeze_gc=lambda: self.calls.append(('gc',)))
@@ -43,9 +44,28 @@ def test_every_setting_is_applied_to_every_thread() -> None:
     sys_, warnings = Recorder(set()), []
     got = apply(ALL, warnings.append, sys_)
     assert warnings == []
-    assert [c for c in sys_.calls if c[0] == 'fifo'] == [('fifo', 11, 50), ('fifo', 12, 50), ('fifo', 13, 50)]
+    # 13 runs above the node already (a driver's I/O thread, IO_PRIORITY_BOOST): it is not lowered to 50
+    assert [c for c in sys_.calls if c[0] == 'fifo'] == [('fifo', 11, 50), ('fifo', 12, 50)]
     assert ('mlockall',) in sys_.calls and ('cpu', 1) in sys_.calls and ('gc',) in sys_.calls
     assert got == {'sched': 'fifo 50', 'memory_locked': True, 'cpu': 1, 'gc_frozen': True}
+
+
+def test_a_hardware_io_thread_goes_above_its_node_or_warns_once() -> None:
+    import sys
+
+    from ear_force_common.realtime import IO_SWITCH_INTERVAL_S, boost_io_thread
+
+    before = sys.getswitchinterval()
+    try:
+        sys_, warnings = Recorder(set()), []
+        assert boost_io_thread(4242, 55, warnings.append, sys_) == 55 and warnings == []
+        assert ('fifo', 4242, 55) in sys_.calls and sys.getswitchinterval() == pytest.approx(IO_SWITCH_INTERVAL_S)
+        assert boost_io_thread(4242, 0, warnings.append, sys_) == 0            # not in real time: nothing
+        refused = Recorder({'fifo'})
+        assert boost_io_thread(None, 55, warnings.append, refused) == 0
+        assert len(warnings) == 1 and 'rtprio' in warnings[0] and LIMITS_FILE in warnings[0]
+    finally:
+        sys.setswitchinterval(before)
 
 
 @pytest.mark.parametrize('refused, limit', [('fifo', 'rtprio'), ('memlock', 'memlock')])

@@ -102,6 +102,13 @@ class RealtimeSettings:
 
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
+IO_PRIORITY_BOOST = 5
+"""A driver's hardware I/O thread (usm_driver's sample loop, force_sensor's reader) runs this many SCHED_FIFO
+levels above its node: the loop that keeps NI's 10 ms hardware watchdog alive must not queue behind the
+executors of the graph at the same priority (measured on the fake NI rig: start-up stalls of 47-100 ms at 50)."""
+IO_SWITCH_INTERVAL_S = 0.0005
+"""sys.setswitchinterval in a process with a hardware I/O thread: a thread that asks for the GIL gets it within
+0.5 ms instead of Python's 5 ms (the executor thread of the same process holds it otherwise)."""
 
 
 def _mlockall() -> None:
@@ -129,6 +136,9 @@ class System:
     on the default scheduler and ask for their own priority, or for none. Not for a node: the flag also puts
     the threads it starts later (the executor's timer thread) on the default scheduler."""
     threads: Callable[[], list[int]] = _threads
+    fifo_priority: Callable[[int], int] = lambda tid: (os.sched_getparam(tid).sched_priority
+                                                       if os.sched_getscheduler(tid) & 0xff == os.SCHED_FIFO else 0)
+    """A thread's SCHED_FIFO priority (0: another policy)."""
     mlockall: Callable[[], None] = _mlockall
     set_affinity: Callable[[int], None] = lambda cpu: os.sched_setaffinity(0, {cpu})
     freeze_gc: Callable[[], None] = gc.freeze
@@ -147,6 +157,8 @@ def apply(settings: RealtimeSettings, warn: Callable[[str], None], system: Syste
         try:
             for tid in sys_.threads():
                 try:
+                    if sys_.fifo_priority(tid) > settings.priority:
+                        continue              # a hardware I/O thread that runs above its node (IO_PRIORITY_BOOST)
                     sys_.set_fifo(tid, settings.priority, settings.reset_on_fork)
                 except ProcessLookupError:
                     pass                      # a thread that ended since the listing
@@ -213,3 +225,27 @@ class LoopStats:
                 'loop.latency_p50_ms': pct(0.5), 'loop.latency_p99_ms': pct(0.99),
                 'loop.latency_max_ms': lat[-1] * 1e3 if lat else float('nan')}
 
+
+
+def boost_io_thread(native_id: int | None, priority: int, warn: Callable[[str], None],
+                    system: System | None = None) -> int:
+    """Put a hardware I/O thread at SCHED_FIFO ``priority`` (0: leave it); returns the priority it got (0: refused).
+
+    ``native_id``: ``threading.Thread.native_id`` (None: the calling thread). Also shortens the GIL's switch
+    interval (:data:`IO_SWITCH_INTERVAL_S`). One warning where the OS refuses, then on.
+    """
+    import sys
+
+    if priority <= 0:
+        return 0
+    sys_ = system or System()
+    try:
+        sys_.set_fifo(0 if native_id is None else native_id, priority, False)
+    except ProcessLookupError:
+        return 0
+    except (PermissionError, OSError) as exc:
+        warn(f'I/O thread at SCHED_FIFO {priority}: refused ({exc.strerror or exc}); it shares the default '
+             f'scheduler. Grant it with the line "{LIMITS_LINES["rtprio"]}" in {LIMITS_FILE} (docs/graph.md)')
+        return 0
+    sys.setswitchinterval(IO_SWITCH_INTERVAL_S)
+    return priority

@@ -42,6 +42,7 @@ from std_srvs.srv import Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.daq import import_nidaqmx
 from ear_force_common.params import ParamError, find_config
+from ear_force_common.realtime import IO_PRIORITY_BOOST, boost_io_thread
 from ear_force_common.ros import (
     FAILURE,
     Diagnostics,
@@ -243,7 +244,23 @@ class ForceSensorNode(LifecycleNode):
         return TransitionCallbackReturn.FAILURE
 
     # -- reading (its own thread) -----------------------------------------------------------------
+    io_priority = 0
+    """SCHED_FIFO priority of the reader thread, once run_nodes applied the node's (0: not in real time)."""
+
+    def realtime_applied(self, priority: int) -> None:
+        """run_nodes applied SCHED_FIFO ``priority`` to the process: the reader goes IO_PRIORITY_BOOST above."""
+        if priority <= 0:
+            return
+        self.io_priority = priority + IO_PRIORITY_BOOST
+        thread = self.thread
+        got = (boost_io_thread(thread.native_id, self.io_priority, self.get_logger().warning)
+               if thread is not None and thread.is_alive() else self.io_priority)
+        if got:
+            self.get_logger().info(f'reader at SCHED_FIFO {got} (the node at {priority})')
+
     def _read_loop(self) -> None:
+        if self.io_priority > 0:
+            boost_io_thread(None, self.io_priority, self.get_logger().warning)
         backend, pipeline, msg = self.backend, self.pipeline, self.msg
         stamp, force = msg.header.stamp, msg.wrench.force
         last = time.monotonic_ns()

@@ -157,6 +157,9 @@ class Driver:
         self._thread: threading.Thread | None = None
         self._window = (time.perf_counter(), 0)
         self.cycle_max_s = 0.0
+        self.io_priority = 0
+        """SCHED_FIFO priority of the sample loop's thread (0: as its creator); see :meth:`set_io_priority`."""
+        self.warn: Callable[[str], None] = lambda _m: None
 
     # -- lifecycle ----------------------------------------------------------------------------
     def configure(self) -> dict[str, Any]:
@@ -190,6 +193,16 @@ class Driver:
         self._thread = threading.Thread(target=self._loop, name='usm_driver_io', daemon=True)
         self._thread.start()
         return self.info
+
+    def set_io_priority(self, priority: int) -> int:
+        """Run the sample loop at SCHED_FIFO ``priority`` from now on (this loop and those of later configures)."""
+        from ear_force_common.realtime import boost_io_thread
+
+        self.io_priority = priority
+        thread = self._thread
+        if thread is not None and thread.is_alive():
+            return boost_io_thread(thread.native_id, priority, self.warn)
+        return priority
 
     def activate(self) -> None:
         """Arm the watchdogs and accept commands (a fresh command is needed before anything moves)."""
@@ -277,6 +290,10 @@ class Driver:
 
     # -- the loop -----------------------------------------------------------------------------
     def _loop(self) -> None:
+        if self.io_priority > 0:
+            from ear_force_common.realtime import boost_io_thread
+
+            boost_io_thread(None, self.io_priority, self.warn)
         period = 0.0 if self.backend.self_paced or self.poll_rate_hz <= 0 else 1.0 / self.poll_rate_hz
         deadline = time.monotonic()
         # Velocity over at least VELOCITY_WINDOW_S, each position timed at the middle of its read: a

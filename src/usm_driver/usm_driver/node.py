@@ -60,6 +60,7 @@ from std_srvs.srv import Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.daq import import_nidaqmx
 from ear_force_common.params import ParamError, Schema, find_config, load_ros_params
+from ear_force_common.realtime import IO_PRIORITY_BOOST
 from ear_force_common.ros import (
     Diagnostics,
     check_parameters,
@@ -193,6 +194,18 @@ class UsmDriverNode(LifecycleNode):
             if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
                 raise ValueError(f'usm_driver: autostart: {self.fault}')
 
+    io_priority = 0
+    """SCHED_FIFO priority of the driver's sample loop, once run_nodes applied the node's (0: not in real time)."""
+
+    def realtime_applied(self, priority: int) -> None:
+        """run_nodes applied SCHED_FIFO ``priority`` to the process: the sample loop goes IO_PRIORITY_BOOST above."""
+        if priority <= 0:
+            return
+        self.io_priority = priority + IO_PRIORITY_BOOST
+        got = self.driver.set_io_priority(self.io_priority) if self.driver is not None else self.io_priority
+        if got:
+            self.get_logger().info(f'sample loop at SCHED_FIFO {got} (the node at {priority})')
+
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
         token = TokenParameter.verdict(params, 'rearm_token')
         if token is False:
@@ -210,6 +223,7 @@ class UsmDriverNode(LifecycleNode):
             backend = make_backend(self.p, self.nidaqmx_module)
             self.driver = Driver(backend, self.safety, self.p['gcs.poll_rate_hz'], on_sample=self.on_sample,
                                  on_fault=self.on_fault, stamp_clock=lambda: self.get_clock().now().nanoseconds)
+            self.driver.io_priority, self.driver.warn = self.io_priority, self.get_logger().warning
             info = self.driver.configure()
         except (DriverError, ParamError, ValueError, ImportError) as exc:
             self.fault = f'configure failed: {exc}'
