@@ -50,6 +50,8 @@ usm_driver:
       rate_hz: 1000.0
       # The board forces 0 V on ao_channel when the PC has not written for this long.
       watchdog_s: 0.01
+      # A counter read that waits longer than this for its sample clock edge is a fault of the loop.
+      read_timeout_s: 0.05
       # M-663 linear encoder: 0.1 um per count after X4 decoding (check the stage's data sheet).
       encoder_resolution_m: 1.0e-7
       # Also supervise the C-867 over GCS (identify, travel, #24 on stop). Keep true.

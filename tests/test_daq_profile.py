@@ -50,6 +50,7 @@ SHARED_MACHINE = ['--set', 'force_sensor.stale_timeout_s=0.5', '--set', 'safety_
                   '--set', 'safety_supervisor.command_trip_timeout_s=0.5',
                   '--set', 'usm_driver.safety.command_timeout_s=0.1', '--set', 'usm_driver.command_max_age_s=0.1',
                   '--set', 'force_controller.inputs.max_age_s=0.1', '--set', 'usm_driver.daq.watchdog_s=0.1',
+                  '--set', 'usm_driver.daq.read_timeout_s=0.5',
                   '--monitor-priority', '0',
                   *[a for n in ('force_sensor', 'usm_driver', 'force_controller', 'trajectory_server',
                                 'safety_supervisor', 'recorder') for a in ('--set', f'{n}.realtime.priority=0')]]
@@ -161,3 +162,4 @@ def test_a_driver_that_stops_writing_is_cut_off_by_the_board_watchdog(tmp_path: 
           f'({(t_exp - t_stop) * 1e3:.1f} ms after the SIGSTOP)')
     assert 10.0 <= since_reset_ms < 10.0 + 5.0, expiry           # the rig at SCHED_FIFO keeps its 1 ms edges
     assert 'fault' in node_out and 'watchdog' in node_out, node_out[-2000:]   # resumed: the driver saw it
+

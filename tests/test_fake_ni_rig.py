@@ -209,3 +209,65 @@ def test_the_nidaqmx_module_parameter_accepts_only_known_modules() -> None:
     assert import_nidaqmx('ear_force_bringup.fake_nidaqmx') is nd
     with pytest.raises(ParamError, match='allowed: nidaqmx, ear_force_bringup.fake_nidaqmx'):
         import_nidaqmx('os')
+
+
+@pytest.mark.parametrize('fault, at_s, reason', [
+    ('encoder_freeze', 1.0, 'encoder_frozen'),     # on the S-curve's rise: the force moves, the encoder does not
+    ('encoder_freeze', 2.5, None),                 # at rest in contact: the force loop holds, nothing to see
+    ('force_saturate', 2.5, 'force_stale'),
+    ('force_open', 2.5, 'force_lost'),
+])
+def test_a_board_fault_mid_run_trips_the_supervisor(fault: str, at_s: float, reason: str | None) -> None:
+    """Daq faults 2-4, closed loop and deterministic: AITSMFC (Table I) on the 0.2 N S-curve through the rig's
+    board (counter counts, AI volts, the output latched at the next edge), force_sensor's pipeline (its overrange
+    fault ends the stream), the driver guard's 5 ms command watchdog and the supervisor core with
+    config/safety.yaml, sample by sample, on the board's clock. The reaction time is counted in samples.
+
+    A frozen encoder at rest in steady contact is not found (``reason`` None): the force loop stays closed
+    on the force sensor and the force does not move; the supervisor finds it once the force moves 30 mN."""
+    from ear_force_safety.core import Supervisor
+    from force_controller.core import Measurement
+    from force_controller.laws import make_law
+    from force_sensor.pipeline import Batch
+    from trajectory_server.profiles import SCurve
+
+    m = _model(seed=4)
+    law, sup, profile = make_law('aitsmfc'), Supervisor(), SCurve(duration_s=4.0)
+    pipeline = ForcePipeline(CAL, 'V', PipelineConfig())
+    ts, k_fault = 0.001, int(round(at_s / 0.001))
+    meas = Measurement(0.0, 0.0, 0.0, 0.0, 0.0)
+    peak, x_prev, trip, k, silent = 0.0, 0.0, None, 0, 0
+    command_timeout = int(round(sup.p['command_timeout_s'] / ts))
+    for k in range(int(profile.duration_s / ts)):
+        t = k * ts
+        if k == k_fault:
+            m.fault = fault
+        counts, volts, _ = m.edge(t)
+        x_m = counts * RES_M
+        flags = np.array([OVERRANGE if abs(volts) >= AI_RANGE_V * 0.999 else 0], dtype=np.uint8)   # as DAQmx
+        out = pipeline.process(Batch(np.array([k * 1_000_000]), np.array([volts]), flags, k * 1_000_000),
+                               k * 1_000_000)
+        trip = sup.on_position(x_m, (x_m - x_prev) / ts, t)
+        x_prev = x_m
+        if trip is None and len(out.force_n):            # a faulted sensor publishes nothing more
+            trip = sup.on_force(float(out.force_n[0]), t)
+        trip = trip or sup.check(t)
+        peak = max(peak, float(m.plant.f_true))
+        if trip is not None:
+            break
+        if not len(out.force_n):                         # no force sample: the controller does not step, and
+            silent += 1                                  # the driver's guard puts 0 V out after command_timeout_s
+            m.written_v = 0.0 if silent >= command_timeout else m.written_v
+            continue
+        meas.time_s, meas.position_m, meas.force_n = t, x_m, float(out.force_n[0])
+        meas.desired_force_n, meas.desired_force_rate_n_per_s = profile.evaluate(t)
+        m.written_v = law.step(meas)
+    if reason is None:
+        assert trip is None, trip
+        print(f'\n{fault} at {at_s} s: not found in {profile.duration_s - at_s:.1f} s, peak contact force {peak:.4f} N')
+        return
+    assert trip is not None and trip.reason == reason, trip
+    reaction_ms = (k - k_fault) * ts * 1e3
+    print(f'\n{fault} at {at_s} s: {trip.reason} {reaction_ms:.0f} ms after the fault, peak contact force '
+          f'{peak:.4f} N')
+    assert k >= k_fault and peak < 0.3, (k, peak)         # nothing tripped before the fault, the limit held

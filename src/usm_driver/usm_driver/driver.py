@@ -86,6 +86,9 @@ DRIVER_SCHEMA = Schema('usm_driver', (
               lo=0.001, hi=1.0, live=False),
     ParamSpec('daq.encoder_resolution_m', 1e-7, 'm', 'encoder resolution per X4 count (M-663: 0.1 um)', lo=0.0,
               hi=1e-3, lo_open=True, live=False),
+    ParamSpec('daq.read_timeout_s', 0.05, 's', 'how long a counter read may wait for its sample clock edge before '
+              'the loop faults (the clock runs at daq.rate_hz: 50 missed edges at 1 kHz)', lo=0.002, hi=5.0,
+              live=False),
     ParamSpec('daq.nidaqmx_module', 'nidaqmx', '-', NIDAQMX_MODULE_HELP, choices=NIDAQMX_MODULES, live=False),
     ParamSpec('daq.gcs_supervision', True, '-', 'daq backend: also connect to the C-867 over GCS (identify, '
               'travel, #24 on stop); false only on a bench without the serial link', live=False),

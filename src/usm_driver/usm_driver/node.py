@@ -133,7 +133,7 @@ def make_backend(p: dict[str, Any], nidaqmx_module: Any = None) -> Any:
         nidaqmx_module = import_nidaqmx(p['daq.nidaqmx_module'])
     return DaqBackend(ctl, p['daq.device'], p['daq.ao_channel'], p['daq.counter'], p['daq.rate_hz'],
                       p['daq.watchdog_s'], p['daq.encoder_resolution_m'], p['position_sign'],
-                      nidaqmx_module=nidaqmx_module)
+                      read_timeout_s=p['daq.read_timeout_s'], nidaqmx_module=nidaqmx_module)
 
 
 class UsmDriverNode(LifecycleNode):
