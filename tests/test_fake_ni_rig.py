@@ -127,6 +127,27 @@ def test_the_watchdog_drives_zero_volts_when_the_host_stops_writing(rig: Rig) ->
     stage.stop()
 
 
+def test_a_killed_host_leaves_its_last_output_until_the_watchdog_cuts_it(rig: Rig) -> None:
+    """A driver process that dies closes its tasks without writing 0 V: the output keeps the last value (as a
+    board's does) until the watchdog expires; nothing else in the PC can stop it then."""
+    stage = StageDaq(None, watchdog_s=0.01, nidaqmx_module=nd)
+    stage.open()
+    stage.enable()
+    for _ in range(30):
+        stage.read()
+        stage.write(0.3)
+    for task in (stage.ao, stage.ci, stage.wd):   # the process is gone: its sockets close, no STOP, no 0 V
+        task._link.sock.close()
+    _wait_edges(rig, 3)
+    assert not rig.model.watchdog.expired and rig.model.output_v == 0.3      # still driven
+    t0 = time.monotonic()
+    while not rig.model.watchdog.expired and time.monotonic() - t0 < 1.0:
+        time.sleep(0.001)
+    _wait_edges(rig, 2)
+    assert rig.model.watchdog.expired and rig.model.output_v == 0.0
+    assert 0.01 <= rig.model.watchdog.expiries[0] < 0.06
+
+
 def test_a_driver_loop_that_misses_the_watchdog_faults_and_leaves_zero_volts(rig: Rig) -> None:
     """The Driver around the daq backend: a write refused after an expiry is a fault of the link, 0 V, stop."""
     faults: list[str] = []

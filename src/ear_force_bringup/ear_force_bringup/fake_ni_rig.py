@@ -234,8 +234,8 @@ class Rig:
             del c.buf[:n * RECORD.size]
 
     def _drop(self, c: _Client) -> None:
-        if c.role == ROLE_AO:
-            self.model.written_v = 0.0      # a closed AO task leaves the output at 0 V (the driver's last write)
+        # A host that goes away (a closed task, a killed process) leaves its last written value on the output,
+        # as a board does: the driver writes 0 V before it closes, and only the watchdog covers a dead host.
         c.sock.close()
         self.clients.remove(c)
 
