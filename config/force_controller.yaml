@@ -7,3 +7,6 @@ force_controller:
     # pi | mb_itsmfc | mf_itsmfc | aitsmfc
     law: aitsmfc
     enabled: true
+    # A stage identification run (docs/hardware.md, step 6): a voltage file to play instead of the
+    # law while enabled (python -m force_analysis.identify --write-excitation FILE); '' = the law.
+    excitation_file: ''

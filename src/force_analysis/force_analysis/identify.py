@@ -715,8 +715,12 @@ def summary_lines(fit: StageFit) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (0 written, 1 cannot identify, 2 unusable input)."""
     ap = argparse.ArgumentParser(prog='identify', description=__doc__.split('\n')[0])
-    ap.add_argument('bag', help='the excitation run: a rosbag2 folder or .mcap file')
-    ap.add_argument('--out', required=True, help='the ROS 2 parameter file to write (FILE.yaml)')
+    ap.add_argument('bag', nargs='?', help='the excitation run: a rosbag2 folder or .mcap file')
+    ap.add_argument('--out', help='the ROS 2 parameter file to write (FILE.yaml)')
+    ap.add_argument('--write-excitation', metavar='FILE',
+                    help='write the excitation for the rig instead (force_controller excitation_file; no BAG)')
+    ap.add_argument('--excitation', choices=('chirp', 'prbs'), default='chirp',
+                    help='with --write-excitation: which (default chirp, the better one for b)')
     ap.add_argument('--topic', action='append', metavar='ROLE=/NAME',
                     help='read a stream under another topic: command=/NAME (JointState, position[0] in V), '
                          'position=/NAME (JointState, position[0] in m)')
@@ -726,6 +730,21 @@ def main(argv: list[str] | None = None) -> int:
                     help='AR order of a noise model that whitens the output error (default 0: plain output error)')
     ap.add_argument('--force', action='store_true', help='overwrite --out if it exists')
     args = ap.parse_args(argv)
+    if args.write_excitation:
+        from force_controller.excitation import write_excitation
+
+        exc = chirp_excitation() if args.excitation == 'chirp' else prbs_excitation()
+        target = Path(args.write_excitation)
+        if target.exists() and not args.force:
+            print(f'identify: {target} exists already, not overwriting (--force to replace it)', file=sys.stderr)
+            return 2
+        write_excitation(target, exc.u_v, exc.description)
+        print(f'wrote {target}: {exc.u_v.size} samples ({exc.u_v.size / 1000:.1f} s at 1 kHz), peak '
+              f'{float(np.max(np.abs(exc.u_v))):.3f} V; play it with force_controller excitation_file:={target}')
+        return 0
+    if not args.bag or not args.out:
+        print('identify: give BAG and --out FILE.yaml (or --write-excitation FILE)', file=sys.stderr)
+        return 2
     from .bags import BagReadError, find_bags, parse_topic_remaps, read_run
 
     out = Path(args.out)

@@ -74,6 +74,7 @@ from ear_force_common.ros import (
 from ear_force_safety.operator import CONSOLE, TokenParameter
 
 from .core import ForceLaw, Measurement
+from .excitation import ExcitationPlayer, load_excitation
 from .inputs import ANSWERED, INPUTS_SCHEMA, SampleGate
 from .laws import LAW_NAMES, LAWS, make_law
 
@@ -102,6 +103,10 @@ class ForceControllerNode(Node):
         self.min_subscribers = int(self.declare_parameter('min_subscribers', 1, ParameterDescriptor(
             read_only=True, description='stamp sync: take the first step only once this many readers are matched '
             'to stage/command (lockstep re-sends the first sample until then)')).value)
+        excitation_file = self.declare_parameter('excitation_file', '', ParameterDescriptor(
+            read_only=True, description='an identification run: play this voltage file (force_controller.'
+            'excitation) instead of the law while enabled, 0 V after its end; empty: the law')).value
+        self.excitation = (ExcitationPlayer(load_excitation(excitation_file)) if excitation_file else None)
         self.sync = self.get_parameter('sync').value
         if self.sync not in SYNC_MODES:
             raise ParamError(f'force_controller: sync = {self.sync!r} is unknown; allowed: {", ".join(SYNC_MODES)}')
@@ -208,6 +213,9 @@ class ForceControllerNode(Node):
     def _set_enabled(self, on: bool) -> None:
         if on and not self.enabled:
             self.law.reset(u_start=0.0)
+            if self.excitation is not None:
+                self.excitation.start()
+                self.get_logger().info(f'excitation: {len(self.excitation.u)} samples from the next step')
             self.gate.clear_runs()
             self.input_fault = None
         changed = on != self.enabled
@@ -351,7 +359,12 @@ class ForceControllerNode(Node):
         m.time_s, m.position_m, m.force_n = itf.sample_time_s(k), x_m, f_n
         m.desired_force_n, m.desired_force_rate_n_per_s = (desired[1], desired[2]) if desired else (0.0, 0.0)
         t0 = time.perf_counter()
-        u = self.law.step(m) if self.enabled else 0.0
+        if self.excitation is None:
+            u = self.law.step(m) if self.enabled else 0.0
+        else:                              # an identification run: the file's voltage, not the law's
+            u = self.excitation.next() if self.enabled else 0.0
+            if self.excitation.finished and self.excitation.k == len(self.excitation.u):
+                self.get_logger().info('excitation: finished, 0 V from now on')
         compute = time.perf_counter() - t0
         if not self.gate.output(u):       # belt and braces: the inputs are checked, the law should not do this
             self.throttled.log('error', 'output', f'{self.law.name}: command {u!r} V at {ns} ns: 0 V and the law '
