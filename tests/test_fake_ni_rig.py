@@ -292,3 +292,10 @@ def test_a_board_fault_mid_run_trips_the_supervisor(fault: str, at_s: float, rea
     print(f'\n{fault} at {at_s} s: {trip.reason} {reaction_ms:.0f} ms after the fault, peak contact force '
           f'{peak:.4f} N')
     assert k >= k_fault and peak < 0.3, (k, peak)         # nothing tripped before the fault, the limit held
+
+
+def test_a_task_at_another_rate_is_refused_not_served_at_1_khz() -> None:
+    task = nd.Task('t')
+    task.ai_channels.add_ai_voltage_chan('Dev1/ai0')
+    with pytest.raises(DaqError, match='runs at 1000 Hz, not 2000 Hz'):
+        task.timing.cfg_samp_clk_timing(2000.0)

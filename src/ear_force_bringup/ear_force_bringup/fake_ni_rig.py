@@ -66,7 +66,7 @@ RECORD = struct.Struct('<B7xd')
 SAMPLE = struct.Struct('<qd')
 OP_HELLO, OP_WRITE, OP_START, OP_RESET, OP_STOP, OP_FAULT = 1, 2, 3, 4, 5, 6
 ROLE_AO, ROLE_CI, ROLE_AI, ROLE_WD, ROLE_CTL = 1, 2, 3, 4, 5
-SAMPLE_EXPIRED, SAMPLE_OVERRUN, SAMPLE_ERROR = -1, -2, -3
+SAMPLE_EXPIRED, SAMPLE_OVERRUN = -1, -2
 FAULTS = ('clear', 'encoder_freeze', 'force_saturate', 'force_open')
 AI_RANGE_V = 10.0
 AI_BITS = 16
@@ -125,7 +125,6 @@ class RigModel:
         self.fault = 'clear'
         self._frozen_counts: float | None = None
         self._lsb = 2.0 * AI_RANGE_V / 2 ** AI_BITS
-        self._zero_v = float(cal.volts_from_newtons(0.0))
         self.k = 0
 
     def edge(self, now: float) -> tuple[float, float, bool]:
@@ -165,9 +164,9 @@ class _Client:
 class Rig:
     """The rig's sockets and sample clock around a :class:`RigModel`."""
 
-    def __init__(self, model: RigModel, path: str, c867: Any = None, rate_hz: float = 1000.0) -> None:
+    def __init__(self, model: RigModel, path: str, c867: Any = None) -> None:
         self.model, self.path, self.c867 = model, path, c867
-        self.period = 1.0 / rate_hz
+        self.period = model.plant.p.timing_sample_time_s        # the board's clock is the plant's sample time
         if os.path.exists(path):
             os.unlink(path)
         self.server = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -324,7 +323,7 @@ def _c867(plant: Any) -> Any:
             super()._stop()
             self.stopped = True
 
-    return AnalogC867(stage=MirrorStage(gain_mm_s2_per_v=plant.p.stage_gain, damping_per_s=plant.p.stage_damping))
+    return AnalogC867(stage=MirrorStage())
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -37,6 +37,8 @@ from typing import Any
 from nidaqmx.error_codes import DAQmxErrors
 from nidaqmx.errors import DaqError
 
+from ear_force_common import interfaces as itf
+
 from .fake_ni_rig import (
     ENV,
     OP_HELLO,
@@ -50,12 +52,14 @@ from .fake_ni_rig import (
     ROLE_CI,
     ROLE_WD,
     SAMPLE,
-    SAMPLE_ERROR,
     SAMPLE_EXPIRED,
     SAMPLE_OVERRUN,
 )
 
 __all__ = ['DaqError', 'Task', 'errors', 'system']
+
+RIG_RATE_HZ = 1e9 / itf.SAMPLE_TIME_NS
+"""The rig's sample clock: the graph's (and the plant's) 1 kHz."""
 
 errors = SimpleNamespace(DaqError=DaqError)
 
@@ -142,6 +146,9 @@ class _Timing:
 
     def cfg_samp_clk_timing(self, rate: float, source: str = '', sample_mode: Any = None,
                             samps_per_chan: int = 1000, **_: Any) -> None:
+        if abs(float(rate) - RIG_RATE_HZ) > 1e-9:
+            raise DaqError(f'fake nidaqmx: the fake rig\'s sample clock runs at {RIG_RATE_HZ:g} Hz, not {rate:g} Hz',
+                           DAQmxErrors.INVALID_ATTRIBUTE_VALUE.value)
         self._task.rate_hz = float(rate)
 
 
@@ -163,7 +170,7 @@ class Task:
         self.ao_channels = self.ci_channels = self.ai_channels = _Channels(self)
         self.timing = _Timing(self)
         self.in_stream = _InStream(self)
-        self.rate_hz = 1000.0
+        self.rate_hz = RIG_RATE_HZ
         self.kind = 0
         self.channel = ''
         self.range: tuple[float, float] | None = None
@@ -225,7 +232,7 @@ class Task:
         """Counter: the count at the next edge (a float). AI: a list of the next n samples [V]."""
         if self.kind == ROLE_CI:
             link = self._check(ROLE_CI)
-            got = [r for r in link.records(timeout) if r[0] >= 0 or r[0] == SAMPLE_ERROR]
+            got = [r for r in link.records(timeout) if r[0] >= 0]
             if not got:
                 raise DaqError('fake nidaqmx: wait for the next sample clock timed out',
                                DAQmxErrors.SAMPLES_NOT_YET_AVAILABLE.value)

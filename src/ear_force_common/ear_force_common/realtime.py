@@ -227,6 +227,11 @@ class LoopStats:
 
 
 
+def io_thread_priority(node_priority: int) -> int:
+    """The SCHED_FIFO priority of a hardware I/O thread whose node runs at ``node_priority`` (0: none)."""
+    return min(node_priority + IO_PRIORITY_BOOST, 98) if node_priority > 0 else 0
+
+
 def boost_io_thread(native_id: int | None, priority: int, warn: Callable[[str], None],
                     system: System | None = None) -> int:
     """Put a hardware I/O thread at SCHED_FIFO ``priority`` (0: leave it); returns the priority it got (0: refused).

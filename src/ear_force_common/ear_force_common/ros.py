@@ -758,7 +758,7 @@ def apply_realtime(nodes: Sequence[Node], executor_kind: str = 'events') -> dict
     for node in nodes:
         node.realtime = got
     logger.info('real time: ' + ', '.join(f'{k} {v}' for k, v in got.items()))
-    applied = int(got['sched'].split()[1]) if got['sched'].startswith('fifo') else 0
+    applied = want.priority if got['sched'] != 'other' else 0
     for node in nodes:
         hook = getattr(node, 'realtime_applied', None)
         if callable(hook):

@@ -73,7 +73,7 @@ def run_options(args: argparse.Namespace) -> RunOptions:
         ValueError: a bad ``--topic``, a profile parameter without ``--profile`` or for the other
             profile, a sine without ``--frequency-hz``, a value out of range, or an unknown law.
     """
-    from trajectory_server.profiles import make_profile
+    from trajectory_server.profiles import PROFILE_SCHEMA, make_profile
 
     topics = parse_topic_remaps(getattr(args, 'topic', None))
     kind = getattr(args, 'profile', None)
@@ -92,7 +92,8 @@ def run_options(args: argparse.Namespace) -> RunOptions:
         profile = {'profile': kind, **{f'{kind}.{k}': float(v) for k, v in given.items()}}
         check = dict(profile)
         if f'{kind}.duration_s' not in check:                 # a length that fits any a, b: only the rest is checked
-            check[f'{kind}.duration_s'] = max(1.0, 2 * float(given.get('end_s', 1.6)))
+            end_s = given.get('end_s', PROFILE_SCHEMA.defaults()['scurve.end_s'])
+            check[f'{kind}.duration_s'] = max(1.0, 2 * float(end_s))
         try:
             make_profile(check)
         except ValueError as exc:

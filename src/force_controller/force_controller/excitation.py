@@ -79,3 +79,8 @@ class ExcitationPlayer:
             return self.u[self.k]
         self.finished = True
         return 0.0
+
+    @property
+    def just_finished(self) -> bool:
+        """The last :meth:`next` was the first one past the end."""
+        return self.k == len(self.u)

@@ -363,7 +363,7 @@ class ForceControllerNode(Node):
             u = self.law.step(m) if self.enabled else 0.0
         else:                              # an identification run: the file's voltage, not the law's
             u = self.excitation.next() if self.enabled else 0.0
-            if self.excitation.finished and self.excitation.k == len(self.excitation.u):
+            if self.excitation.just_finished:
                 self.get_logger().info('excitation: finished, 0 V from now on')
         compute = time.perf_counter() - t0
         if not self.gate.output(u):       # belt and braces: the inputs are checked, the law should not do this

@@ -42,7 +42,7 @@ from std_srvs.srv import Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.daq import import_nidaqmx
 from ear_force_common.params import ParamError, find_config
-from ear_force_common.realtime import IO_PRIORITY_BOOST, boost_io_thread
+from ear_force_common.realtime import boost_io_thread, io_thread_priority
 from ear_force_common.ros import (
     FAILURE,
     Diagnostics,
@@ -249,9 +249,9 @@ class ForceSensorNode(LifecycleNode):
 
     def realtime_applied(self, priority: int) -> None:
         """run_nodes applied SCHED_FIFO ``priority`` to the process: the reader goes IO_PRIORITY_BOOST above."""
-        if priority <= 0:
+        self.io_priority = io_thread_priority(priority)
+        if not self.io_priority:
             return
-        self.io_priority = priority + IO_PRIORITY_BOOST
         thread = self.thread
         got = (boost_io_thread(thread.native_id, self.io_priority, self.get_logger().warning)
                if thread is not None and thread.is_alive() else self.io_priority)

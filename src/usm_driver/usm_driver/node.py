@@ -60,7 +60,7 @@ from std_srvs.srv import Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.daq import import_nidaqmx
 from ear_force_common.params import ParamError, Schema, find_config, load_ros_params
-from ear_force_common.realtime import IO_PRIORITY_BOOST
+from ear_force_common.realtime import io_thread_priority
 from ear_force_common.ros import (
     Diagnostics,
     check_parameters,
@@ -199,9 +199,9 @@ class UsmDriverNode(LifecycleNode):
 
     def realtime_applied(self, priority: int) -> None:
         """run_nodes applied SCHED_FIFO ``priority`` to the process: the sample loop goes IO_PRIORITY_BOOST above."""
-        if priority <= 0:
+        self.io_priority = io_thread_priority(priority)
+        if not self.io_priority:
             return
-        self.io_priority = priority + IO_PRIORITY_BOOST
         got = self.driver.set_io_priority(self.io_priority) if self.driver is not None else self.io_priority
         if got:
             self.get_logger().info(f'sample loop at SCHED_FIFO {got} (the node at {priority})')
