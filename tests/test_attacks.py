@@ -651,7 +651,9 @@ def test_malformed_messages_under_the_launcher(tmp_path: Path, case: str) -> Non
     v = Verdict(case, 'lockstep')
     run_dir = tmp_path / 'run'
     args = ['--mode', 'lockstep', '--law', 'aitsmfc', '--timeout-s', '120']
-    for k, val in SCURVE_LAUNCH.items():
+    # 4.6 s after the attacks here: the attacker waits below until it has heard the graph name the refused input
+    # (a fresh-clone CI run ended, at 2.6 s, before the attacker had heard the /diagnostics round that did).
+    for k, val in {**SCURVE_LAUNCH, 'scurve.duration_s': 6.0}.items():
         args += ['--set', f'trajectory_server.{k}={val}']
     proc, domain = start_launcher(run_dir, *args)
     a = Attacker(domain, f'intruder_{case}')
@@ -671,6 +673,14 @@ def test_malformed_messages_under_the_launcher(tmp_path: Path, case: str) -> Non
                 a.wait_sample_time(a.latest_stamp_ns() + 1200 * MS, WAIT_S, alive)
                 continue
             a.publish(topic, msg_type, msg)
+        if case == 'malformed_streams':     # synchronise on the event, not on the profile's length
+            def heard_named() -> bool:
+                return (any(FAULT_KEY.search(t) for t in a.diag_texts(wall0))
+                        or bool(fault_counters_moved(before, a.diag_counters())) or bool(_trip_texts(a, n_status)))
+            try:
+                a.wait_for(heard_named, WAIT_S, 'a /diagnostics round naming the refused input', alive)
+            except AssertionError:
+                pass                        # judged below, by the same rule
         try:
             proc.wait(timeout=120)
         except subprocess.TimeoutExpired:
