@@ -193,6 +193,9 @@ class Rig:
         elif op == OP_START and c.role == ROLE_WD:
             m.watchdog.start(value, now)
             m.analog_cut = False
+            if self.c867 is not None:       # a stop the C-867 took before this arming is spent: it must not cut
+                with self.c867.lock:        # the input at this edge's sync (seen: a run whose stage never moved)
+                    self.c867.stopped = False
             self._event(f'watchdog armed timeout_s={value:g}')
         elif op == OP_RESET:
             m.watchdog.reset(now)
