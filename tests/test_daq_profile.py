@@ -24,6 +24,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from graph_util import ROOT, clean_stale_fastdds_shm, ros_env
 
@@ -105,10 +106,19 @@ def test_the_paper_wiring_tracks_the_s_curve_at_table_i_gains(tmp_path: Path) ->
     run = read_run(summary['bag'])
     assert run.meta['graph'] == 'hardware' and run.meta['law'] == 'aitsmfc'
     assert max(run.force.values) < 0.3 + 0.02          # the force limit held
-    t = (run.force.stamps - run.start_ns) * 1e-9
-    assert run.force.values[(t > 1.0) & (t < 1.6)].max() > 0.1, 'the loop never closed through the daq drivers'
+    # The loop closed: over the samples the run has (to the end, or to the trip), the force followed the desired
+    # force up. A trip before the desired force rose leaves nothing to judge it by (seen once in CI: a trip
+    # before t = 1 s); tests/test_fake_ni_rig.py closes the same loop through the board model deterministically.
+    desired = np.interp(run.force.stamps, run.desired.stamps, run.desired.values) if len(run.desired) else None
+    asked = float(desired.max()) if desired is not None and desired.size else 0.0
+    if asked >= 0.05:
+        assert run.force.values.max() > 0.5 * asked, ('the loop never closed through the daq drivers', asked,
+                                                      run.force.values.max(), end)
+    elif finished:
+        pytest.fail(f'a finished run whose desired force never rose ({asked:.3f} N)')
     if not finished:
-        print(f'\ndaq path, AITSMFC: ended in {end!r} (accepted on this machine, see the docstring)')
+        print(f'\ndaq path, AITSMFC: ended in {end!r} with the desired force at most {asked:.3f} N, the force at '
+              f'most {run.force.values.max():.3f} N (a trip accepted on this machine, see the docstring)')
         return
     assert all(code == 0 for code in summary['exit_codes'].values()), summary['exit_codes']
     from force_analysis.analyze import analyse_run

@@ -3,7 +3,8 @@ instead of its law, the run is recorded, and ``force_analysis.identify`` recover
 
 The graph test runs in lockstep (deterministic; the same cores as on the rig), with the tool off the membrane
 (contact 10 mm ahead), the safety limits widened for a free stage as docs/hardware.md's step 6 says, and the
-plant at 100 inner steps (at 10 its integrator shifts b, k, T by 4 %: tests/test_identify.py's fixture).
+plant at 30 inner steps (at 10 its integrator shifts b, k, T by 4 %, at 30 by 1.3 %: tests/test_identify.py's
+fixture).
 """
 
 from __future__ import annotations
@@ -51,13 +52,22 @@ def test_a_bad_excitation_file_is_one_line(tmp_path: Path, content: str | None, 
 
 @pytest.mark.ros
 def test_the_stage_identified_through_the_graph(tmp_path: Path, capsys) -> None:
-    """force_controller plays the chirp, membrane_sim moves, the bag identifies within 5 % of the sim's stage."""
+    """force_controller plays a chirp, membrane_sim moves, the bag identifies within 5 % of the sim's stage.
+
+    The CLI's file (the default 40 s chirp from 0.05 Hz, for the rig) is written and checked; the graph plays a
+    20 s one from 0.1 Hz, which halves this test (offline at 30 inner steps, seeds 0, 3, 5: b, k, T within
+    2.2 % of the sim's).
+    """
+    default = tmp_path / 'chirp_default.txt'
+    assert identify.main(['--write-excitation', str(default)]) == 0
+    assert load_excitation(default).size == identify.chirp_excitation().u_v.size == 43000
     exc = tmp_path / 'chirp.txt'
-    assert identify.main(['--write-excitation', str(exc)]) == 0
+    short = identify.chirp_excitation(duration_s=20.0, f0_hz=0.1)
+    write_excitation(exc, short.u_v, short.description)
     n = load_excitation(exc).size
     clean_stale_fastdds_shm()
     free_stage = ['--set', 'membrane_sim.membrane.contact_position_mm=10.0',
-                  '--set', 'membrane_sim.timing.substeps=100',
+                  '--set', 'membrane_sim.timing.substeps=30',
                   *[a for n_ in ('safety_supervisor', 'membrane_sim.safety')
                     for a in ('--set', f'{n_}.position_max_m=0.005', '--set', f'{n_}.velocity_limit_m_per_s=0.05')]]
     proc, summary = launch(tmp_path / 'run', '--record', '--bag-dir', str(tmp_path / 'bags'),

@@ -147,3 +147,26 @@ print(json.dumps({**res, 'sched': got['sched']}))
     later = os.SCHED_OTHER if reset_on_fork else os.SCHED_FIFO
     assert fifo == [os.SCHED_FIFO, os.SCHED_FIFO, later], res
     assert bool(res['main'] & os.SCHED_RESET_ON_FORK) is reset_on_fork
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO needs root or an rtprio line in limits.d')
+def test_leave_fifo_puts_every_thread_back_on_the_default_scheduler() -> None:
+    """The teardown after the loop runs time-shared (ear_force_common.ros.run_nodes): no FIFO thread is left."""
+    code = r"""
+import os, threading, json
+from ear_force_common.realtime import RealtimeSettings, apply, leave_fifo
+ev = threading.Event()
+t = threading.Thread(target=ev.wait); t.start()
+got = apply(RealtimeSettings(priority=10), print)
+before = [os.sched_getscheduler(int(x)) & 0xff for x in os.listdir('/proc/self/task')]
+moved = leave_fifo()
+after = [os.sched_getscheduler(int(x)) & 0xff for x in os.listdir('/proc/self/task')]
+ev.set(); t.join()
+print(json.dumps({'sched': got['sched'], 'before': before, 'after': after, 'moved': moved, 'again': leave_fifo()}))
+"""
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert res['sched'] == 'fifo 10', res
+    assert set(res['before']) == {os.SCHED_FIFO} and res['moved'] == len(res['before']) >= 2, res
+    assert set(res['after']) == {os.SCHED_OTHER} and res['again'] == 0, res

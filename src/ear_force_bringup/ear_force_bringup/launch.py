@@ -44,7 +44,7 @@ from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError, load_ros_params
 from ear_force_common.realtime import LOOP_PRIORITY, OBSERVER_PRIORITY, RealtimeSettings
 from ear_force_common.realtime import apply as realtime_apply
-from ear_force_common.ros import STOP, BoundedExecutor, handle_sigterm, qos, stamp_ns
+from ear_force_common.ros import STOP, BackgroundExecutor, handle_sigterm, qos, stamp_ns
 from ear_force_safety import operator
 from ear_force_safety.token import TOKEN_ENV, token_path
 from force_analysis.traces import align, paper_case, stats_window
@@ -101,6 +101,10 @@ class Monitor(Node):
         self.window_command = 0
         """Force samples (clock ticks) and commands (controller steps) heard while the profile ran."""
         self.latest_ns = -1
+        self.first_force_ns: int | None = None
+        self.latest_command_ns = -1
+        """The first force stamp and the newest command stamp [ns]: scalars the main thread may read while the
+        executor's thread fills the dicts (BackgroundExecutor)."""
         self.start_ns = 0
         self.lockstep = use_sim_time
         self.skipped: dict[str, int] = {}
@@ -128,6 +132,8 @@ class Monitor(Node):
             self.first_wall = time.monotonic()
         self.force[ns] = f_n
         self.latest_ns = max(self.latest_ns, ns)
+        if self.first_force_ns is None or ns < self.first_force_ns:
+            self.first_force_ns = ns
         if self.status == 'running':
             self.window_force += 1
 
@@ -159,7 +165,9 @@ class Monitor(Node):
         if value is None:
             self._skip('command')
             return
-        self.command[stamp_ns(msg.header.stamp)] = value
+        ns = stamp_ns(msg.header.stamp)
+        self.command[ns] = value
+        self.latest_command_ns = max(self.latest_command_ns, ns)
         if self.status == 'running':
             self.window_command += 1
 
@@ -377,7 +385,7 @@ def run(args: argparse.Namespace) -> int:
     monitor = Monitor(use_sim_time=(args.mode == 'lockstep'))
     from rclpy.experimental import EventsExecutor
 
-    executor = BoundedExecutor(EventsExecutor(), monitor)
+    executor = BackgroundExecutor(EventsExecutor())
     executor.add_node(monitor)
     if args.mode == 'realtime' and args.monitor_priority > 0 and args.executor == 'events':
         # The monitor keeps up with the 1 kHz streams above every time-shared process, below the loop (its nodes
@@ -389,6 +397,7 @@ def run(args: argparse.Namespace) -> int:
         if got['sched'] != 'other':
             print(f'[launch] monitor at SCHED_FIFO {args.monitor_priority} (the graph\'s 1 kHz nodes ask for '
                   f'{LOOP_PRIORITY})', flush=True)
+    executor.start()       # after the real-time settings: the spin thread inherits them
     status, reason = 1, ''
     t_wall0 = time.monotonic()
     cpu_start: dict[str, float] = {}
@@ -432,8 +441,8 @@ def run(args: argparse.Namespace) -> int:
         deadline = time.monotonic() + args.timeout_s
         while rclpy.ok() and not STOP['requested']:
             executor.spin_until_future_complete(idle, timeout_sec=0.05)
-            if first_ns is None and monitor.force:
-                first_ns = min(monitor.force)
+            if first_ns is None and monitor.first_force_ns is not None:
+                first_ns = monitor.first_force_ns
                 cpu_start, cpu_wall0 = graph.cpu_seconds(), time.monotonic()
             for item in schedule:
                 if not item.done and first_ns is not None and (monitor.latest_ns - first_ns) * 1e-9 >= item.at_s:
@@ -454,6 +463,8 @@ def run(args: argparse.Namespace) -> int:
                 break
             if graph.failed():
                 raise RuntimeError(f'node exited during the run: {graph.failure_report()}')
+            if not executor.running():
+                raise RuntimeError(f'the launcher\'s executor stopped: {executor.error!r}')
             if time.monotonic() > deadline:
                 raise RuntimeError(f'the experiment did not finish within {args.timeout_s:g} s')
         else:
@@ -483,6 +494,9 @@ def run(args: argparse.Namespace) -> int:
     except Exception:  # noqa: BLE001 - after Ctrl-C the context may be gone already
         pass
     codes = graph.stop()
+    if not executor.stop():
+        print('[launch] warning: the monitor was still reading its backlog 5 s after the graph stopped; '
+              'its trace may end early', file=sys.stderr, flush=True)
     executor.remove_node(monitor)
     trace = monitor.trace()
     monitor_timing = monitor.timing()
@@ -571,7 +585,7 @@ def _drain_to(executor: Any, monitor: Monitor, first_ns: int | None, end_s: floa
     end_ns = first_ns + int(round(end_s * 1e9))
     deadline = time.monotonic() + limit_s
     idle = Future()
-    while time.monotonic() < deadline and rclpy.ok() and max(monitor.command, default=-1) < end_ns:
+    while time.monotonic() < deadline and rclpy.ok() and monitor.latest_command_ns < end_ns:
         executor.spin_until_future_complete(idle, timeout_sec=0.02)
 
 

@@ -187,6 +187,25 @@ def apply(settings: RealtimeSettings, warn: Callable[[str], None], system: Syste
     return got
 
 
+def leave_fifo(threads: Callable[[], list[int]] = _threads) -> int:
+    """Put every SCHED_FIFO thread of this process back on the default scheduler; returns how many moved.
+
+    For the teardown after the loop: a node at SCHED_FIFO that waits for one of its middleware threads by
+    polling (seen once in ~60 Ctrl-C runs: force_controller on its CPU inside ``destroy_node`` for over 10 s,
+    the GIL held, while the graph's other FIFO processes took the second core) may keep the thread it waits
+    for off the CPU. Time-shared, every thread gets its turn. Never raises.
+    """
+    moved = 0
+    for tid in threads():
+        try:
+            if os.sched_getscheduler(tid) & 0xff == os.SCHED_FIFO:
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+                moved += 1
+        except OSError:
+            pass                           # a thread that ended since the listing, or a refusal
+    return moved
+
+
 class LoopStats:
     """Per-step timing of a 1 kHz loop, reported per window (/diagnostics) and in total.
 

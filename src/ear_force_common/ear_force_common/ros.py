@@ -49,7 +49,7 @@ from rclpy.task import Future
 
 from .interfaces import DIAGNOSTICS_TOPIC, QosSpec, Topic
 from .params import ParamError, Schema, read_param_file
-from .realtime import LOOP_PRIORITY, REALTIME_SCHEMA, RealtimeSettings, realtime_schema
+from .realtime import LOOP_PRIORITY, REALTIME_SCHEMA, RealtimeSettings, leave_fifo, realtime_schema
 from .realtime import apply as realtime_apply
 
 EXECUTORS = ('events', 'single')
@@ -684,46 +684,78 @@ def handle_sigterm() -> None:
     signal.signal(signal.SIGINT, _stop_requested)
 
 
-class BoundedExecutor:
-    """An executor whose ``spin_until_future_complete`` returns within its timeout, also when it never idles.
+class BackgroundExecutor:
+    """An executor that spins in its own thread, so that the main thread's waits end on time and on Ctrl-C.
 
-    rclpy 7.1.6's EventsExecutor honours the timeout only once its queue is empty: an observer that
-    falls behind 1 kHz streams (the launcher's monitor on a loaded 2-core machine) then never
-    returned from a 0.1 s spin, never saw its deadline and hung for good (seen: 10 minutes, SIGTERM
-    ignored). Here a steady-clock timer on ``node`` completes the awaited future at the timeout
-    (timer events queue like messages, so a backlog delays it by the backlog, no longer). Every
-    other attribute is the wrapped executor's.
+    rclpy 7.1.6's EventsExecutor looks at the future it spins on, and at its timeout, only once its
+    event queue is empty. Measured (3 streams flooding a 0.5 ms callback): a future completed from a
+    callback was seen 0.8-5 s later, after the whole backlog. An observer that falls behind 1 kHz
+    streams (the launcher's monitor on a loaded 2-core machine) then never returned from a 0.05 s
+    spin and never looked at its Ctrl-C flag: a CI run's launcher needed 46 s to begin stopping the
+    graph after SIGINT. A timer on the node does not help, its event queues behind the backlog.
+
+    So the executor spins here in a thread of its own (it inherits the creating thread's scheduling:
+    start it after the real-time settings), and :meth:`spin_until_future_complete` only waits on a
+    ``threading.Event`` in the caller's thread: it returns when the future is done, when its timeout
+    has passed, or within :data:`STOP_POLL_S` of SIGINT/SIGTERM (:func:`handle_sigterm`), whatever
+    the executor's backlog. The node's callbacks run in the spin thread: what the main thread reads of
+    them must be safe to read while they run (scalars, or containers it does not iterate meanwhile).
+    Every other attribute is the wrapped executor's.
     """
 
-    def __init__(self, executor: Executor, node: Node) -> None:
-        from rclpy.clock import Clock, ClockType
+    def __init__(self, executor: Executor) -> None:
+        import threading
 
         self._executor = executor
-        self._node = node
-        self._clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self._halt = Future()
+        self._thread = threading.Thread(target=self._spin, name='executor', daemon=True)
+        self.error: BaseException | None = None
+        """An exception out of the executor's spin (which ends the spin thread), None while it runs."""
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._executor, name)
 
-    def spin_until_future_complete(self, future: Future, timeout_sec: float | None = None) -> None:
-        """Spin until ``future`` is done or ``timeout_sec`` of steady time passed (None: until done)."""
-        if future.done():
-            return
-        if timeout_sec is None:
-            self._executor.spin_until_future_complete(future)
-            return
-        done = Future()
+    def start(self) -> None:
+        """Start spinning in the background."""
+        self._thread.start()
 
-        def finish(*_: Any) -> None:
-            if not done.done():
-                done.set_result(None)
-
-        future.add_done_callback(finish)
-        timer = self._node.create_timer(max(timeout_sec, 1e-4), finish, clock=self._clock)
+    def _spin(self) -> None:
         try:
-            self._executor.spin_until_future_complete(done, timeout_sec=timeout_sec)
-        finally:
-            self._node.destroy_timer(timer)
+            while not self._halt.done() and rclpy.ok():
+                self._executor.spin_until_future_complete(self._halt, timeout_sec=0.1)
+        except Exception as exc:  # noqa: BLE001 - the main thread sees it in .error and by running()
+            if not self._halt.done() and not STOP['requested']:
+                self.error = exc
+
+    def running(self) -> bool:
+        """True while the spin thread runs."""
+        return self._thread.is_alive()
+
+    def spin_until_future_complete(self, future: Future, timeout_sec: float | None = None) -> None:
+        """Wait until ``future`` is done, ``timeout_sec`` passed (None: no limit), or a stop is requested."""
+        import threading
+
+        event = threading.Event()
+        future.add_done_callback(lambda _: event.set())
+        deadline = None if timeout_sec is None else time.monotonic() + timeout_sec
+        # In slices of at most STOP_POLL_S: the SIGINT/SIGTERM handler only sets a flag (it must not take the
+        # event's lock, which this thread may hold when the handler runs), so the flag is looked at here.
+        while not future.done() and not STOP['requested']:
+            left = STOP_POLL_S if deadline is None else min(STOP_POLL_S, deadline - time.monotonic())
+            if left <= 0 or event.wait(left):
+                return
+
+    def stop(self, timeout_s: float = 5.0) -> bool:
+        """End the spin thread (it returns once the executor's queue is empty); True if it ended in time."""
+        if not self._halt.done():
+            self._halt.set_result(None)
+        if self._thread.is_alive():
+            self._thread.join(timeout_s)
+        return not self._thread.is_alive()
+
+
+STOP_POLL_S = 0.02
+"""How often a :meth:`BackgroundExecutor.spin_until_future_complete` looks at the stop flag [s]."""
 
 
 def declare_realtime(node: Node, priority: int = LOOP_PRIORITY) -> None:
@@ -803,6 +835,8 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         print(f'error: {describe_start_error(exc, argv)}', flush=True)
         ok = False
     finally:
+        if any(getattr(node, 'realtime', {}).get('sched', 'other') != 'other' for node in nodes):
+            leave_fifo()                 # the teardown time-shared (realtime.leave_fifo)
         for node in nodes:
             close = getattr(node, 'close', None)
             if close is not None:
