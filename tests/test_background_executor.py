@@ -63,14 +63,17 @@ def test_a_wait_ends_at_its_timeout_while_the_executor_is_stuck(busy) -> None:
 
 
 def test_a_stop_request_ends_an_unbounded_wait(busy) -> None:
-    """What SIGINT/SIGTERM do (handle_sigterm: the flag): a wait without a timeout returns."""
+    """What SIGINT/SIGTERM do (handle_sigterm: the flag): a wait without a timeout ends in KeyboardInterrupt."""
     executor, release, calls = busy
     watchdog = threading.Timer(20.0, release.set)           # if the wait ignored the flag, the test fails, not hangs
     threading.Timer(0.2, ros._stop_requested, args=(2, None)).start()
     watchdog.start()
-    executor.spin_until_future_complete(Future(), timeout_sec=None)
+    with pytest.raises(KeyboardInterrupt):
+        executor.spin_until_future_complete(Future(), timeout_sec=None)
     watchdog.cancel()
     assert ros.STOP['requested'] and not release.is_set() and calls == [1]
+    with pytest.raises(KeyboardInterrupt):                 # and every later wait: the caller's loops end
+        executor.spin_until_future_complete(Future(), timeout_sec=5.0)
 
 
 def test_a_future_done_in_another_thread_ends_the_wait(busy) -> None:

@@ -279,14 +279,21 @@ class Graph:
         return [p.pid for p in self.procs.values()]
 
     def stop(self, timeout_s: float = 10.0) -> dict[str, int]:
-        """Stop the stop_first nodes, then the graph's others, then the standalone ones (a recorder gets everything).
+        """Stop the stop_first nodes, then the graph's others one by one, then the standalone ones (a recorder).
 
-        Each group gets SIGINT, then SIGTERM, then SIGKILL; returns every exit code.
+        The others go in the reverse of the profile's order (the commander before the actuator: the sim or
+        usm_driver sees its commands stop, holds 0 V, and is stopped last), each only once the one before
+        has exited. Not all at once: Fast DDS 2.14.5 (the wheels') can livelock a participant's teardown
+        when a remote writer goes away at that moment (seen in ~1 of 60 Ctrl-C runs: force_controller's
+        main thread spinning in ``DomainParticipant::set_listener`` under ``destroy_node`` with the GIL
+        held, its discovery thread in ``onWriterDiscovery`` waiting for the lock; SIGKILL after 13 s).
+        Each stop is SIGINT, then SIGTERM, then SIGKILL; returns every exit code.
         """
         last = {e.node for e in self.standalone}
         first = {e.node for e in self.spec.nodes if e.stop_first}
         self._stop([p for n, p in self.procs.items() if n in first], timeout_s)
-        self._stop([p for n, p in self.procs.items() if n not in last], timeout_s)
+        for name in reversed([n for n in self.procs if n not in last and n not in first]):
+            self._stop([self.procs[name]], timeout_s)
         self._stop([p for n, p in self.procs.items() if n in last], timeout_s)
         return {n: p.wait() for n, p in self.procs.items()}
 

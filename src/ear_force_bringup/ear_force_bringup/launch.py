@@ -17,6 +17,7 @@ and measured force, position, command) and ``summary.json``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -488,11 +489,9 @@ def run(args: argparse.Namespace) -> int:
         topics = {}
     wall = time.monotonic() - t_wall0
     run_wall = time.monotonic() - monitor.first_wall if monitor.first_wall is not None else wall
-    # Drain what is still queued, then stop the graph.
-    try:
+    # Drain what is still queued (not after Ctrl-C), then stop the graph.
+    with contextlib.suppress(KeyboardInterrupt):
         executor.spin_until_future_complete(Future(), timeout_sec=0.2)
-    except Exception:  # noqa: BLE001 - after Ctrl-C the context may be gone already
-        pass
     codes = graph.stop()
     if not executor.stop():
         print('[launch] warning: the monitor was still reading its backlog 5 s after the graph stopped; '

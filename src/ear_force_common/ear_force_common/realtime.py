@@ -190,10 +190,10 @@ def apply(settings: RealtimeSettings, warn: Callable[[str], None], system: Syste
 def leave_fifo(threads: Callable[[], list[int]] = _threads) -> int:
     """Put every SCHED_FIFO thread of this process back on the default scheduler; returns how many moved.
 
-    For the teardown after the loop: a node at SCHED_FIFO that waits for one of its middleware threads by
-    polling (seen once in ~60 Ctrl-C runs: force_controller on its CPU inside ``destroy_node`` for over 10 s,
-    the GIL held, while the graph's other FIFO processes took the second core) may keep the thread it waits
-    for off the CPU. Time-shared, every thread gets its turn. Never raises.
+    For the teardown after the loop, which has no deadline: a middleware teardown that polls (Fast DDS
+    2.14.5's ``set_listener`` under ``destroy_node`` was seen spinning for over 10 s, ear_force_bringup.graph)
+    must not do it at SCHED_FIFO, where it would take a whole core from every time-shared process of the
+    machine (the launcher, the recorder, the other nodes' teardown). Never raises.
     """
     moved = 0
     for tid in threads():

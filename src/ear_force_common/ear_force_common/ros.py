@@ -697,9 +697,10 @@ class BackgroundExecutor:
     So the executor spins here in a thread of its own (it inherits the creating thread's scheduling:
     start it after the real-time settings), and :meth:`spin_until_future_complete` only waits on a
     ``threading.Event`` in the caller's thread: it returns when the future is done, when its timeout
-    has passed, or within :data:`STOP_POLL_S` of SIGINT/SIGTERM (:func:`handle_sigterm`), whatever
-    the executor's backlog. The node's callbacks run in the spin thread: what the main thread reads of
-    them must be safe to read while they run (scalars, or containers it does not iterate meanwhile).
+    has passed, or with KeyboardInterrupt within :data:`STOP_POLL_S` of SIGINT/SIGTERM
+    (:func:`handle_sigterm`), whatever the executor's backlog. The node's callbacks run in the spin
+    thread: what the main thread reads of them must be safe to read while they run (scalars, or
+    containers it does not iterate meanwhile).
     Every other attribute is the wrapped executor's.
     """
 
@@ -732,7 +733,12 @@ class BackgroundExecutor:
         return self._thread.is_alive()
 
     def spin_until_future_complete(self, future: Future, timeout_sec: float | None = None) -> None:
-        """Wait until ``future`` is done, ``timeout_sec`` passed (None: no limit), or a stop is requested."""
+        """Wait until ``future`` is done or ``timeout_sec`` passed (None: no limit).
+
+        Raises:
+            KeyboardInterrupt: a stop was requested (SIGINT/SIGTERM), before or during the wait; the caller's
+                own wait loops (an operator action retried until its deadline, say) end with it.
+        """
         import threading
 
         event = threading.Event()
@@ -740,7 +746,9 @@ class BackgroundExecutor:
         deadline = None if timeout_sec is None else time.monotonic() + timeout_sec
         # In slices of at most STOP_POLL_S: the SIGINT/SIGTERM handler only sets a flag (it must not take the
         # event's lock, which this thread may hold when the handler runs), so the flag is looked at here.
-        while not future.done() and not STOP['requested']:
+        while not future.done():
+            if STOP['requested']:
+                raise KeyboardInterrupt   # out of every wait loop of the caller (a service call, an operator action)
             left = STOP_POLL_S if deadline is None else min(STOP_POLL_S, deadline - time.monotonic())
             if left <= 0 or event.wait(left):
                 return
