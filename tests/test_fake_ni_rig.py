@@ -30,6 +30,9 @@ from usm_driver.driver import Driver
 
 CAL = Calibration.from_file(find_config('calibration/fs1500ns_example.yaml'))
 RES_M = 1e-7
+NOT_THE_WATCHDOG_S = 5.0
+"""The AO watchdog of a test that is not about it: a stall of this time-shared test process must not expire it
+(the bench 10 ms did, once in CI, mid-way through the backends test)."""
 
 
 def _model(seed: int = 1) -> RigModel:
@@ -73,7 +76,7 @@ def test_an_output_written_after_edge_k_drives_the_plant_from_edge_k_plus_1() ->
 
 def test_the_stage_and_sensor_backends_read_the_rigs_plant(rig: Rig) -> None:
     """Counts are the plant's position at 0.1 um, AI volts give the plant's force through the unit's calibration."""
-    stage = StageDaq(None, nidaqmx_module=nd)
+    stage = StageDaq(None, watchdog_s=NOT_THE_WATCHDOG_S, nidaqmx_module=nd)
     force = ForceDaq('Dev1/ai0', task_factory=nd.Task)
     stage.open()
     force.open()
@@ -130,7 +133,7 @@ def test_the_watchdog_drives_zero_volts_when_the_host_stops_writing(rig: Rig) ->
 def test_a_killed_host_leaves_its_last_output_until_the_watchdog_cuts_it(rig: Rig) -> None:
     """A driver process that dies closes its tasks without writing 0 V: the output keeps the last value (as a
     board's does) until the watchdog expires; nothing else in the PC can stop it then."""
-    stage = StageDaq(None, watchdog_s=0.01, nidaqmx_module=nd)
+    stage = StageDaq(None, watchdog_s=0.05, nidaqmx_module=nd)     # 50 ms: room for the check that it still drives
     stage.open()
     stage.enable()
     for _ in range(30):
@@ -145,7 +148,7 @@ def test_a_killed_host_leaves_its_last_output_until_the_watchdog_cuts_it(rig: Ri
         time.sleep(0.001)
     _wait_edges(rig, 2)
     assert rig.model.watchdog.expired and rig.model.output_v == 0.0
-    assert 0.01 <= rig.model.watchdog.expiries[0] < 0.06
+    assert 0.05 <= rig.model.watchdog.expiries[0] < 0.1
 
 
 def test_a_driver_loop_that_misses_the_watchdog_faults_and_leaves_zero_volts(rig: Rig) -> None:
@@ -169,7 +172,7 @@ def test_a_driver_loop_that_misses_the_watchdog_faults_and_leaves_zero_volts(rig
 
 def test_a_frozen_encoder_reads_one_count_while_the_plant_moves(rig: Rig) -> None:
     """Daq fault 2 at the board: the counter keeps its last count (cut A/B lines) while the stage moves on."""
-    stage = StageDaq(None, nidaqmx_module=nd)
+    stage = StageDaq(None, watchdog_s=NOT_THE_WATCHDOG_S, nidaqmx_module=nd)
     stage.open()
     stage.enable()
     send_fault(rig.path, 'encoder_freeze')

@@ -107,6 +107,10 @@ class Monitor(Node):
         """The first force stamp and the newest command stamp [ns]: scalars the main thread may read while the
         executor's thread fills the dicts (BackgroundExecutor)."""
         self.start_ns = 0
+        self.frozen = False
+        """Set when the launcher stops the graph: the trace is what was in by then (the spin thread goes on
+        taking messages during the shutdown; what the nodes publish then, a guard's 0 V after the supervisor
+        left, say, is no part of the run)."""
         self.lockstep = use_sim_time
         self.skipped: dict[str, int] = {}
         """Messages the launcher skipped, per stream: empty, short, non-finite, a force in another frame
@@ -124,6 +128,8 @@ class Monitor(Node):
         return float(msg.position[0])
 
     def on_force(self, msg: WrenchStamped) -> None:
+        if self.frozen:
+            return
         ns = stamp_ns(msg.header.stamp)
         f_n = msg.wrench.force.z
         if not math.isfinite(f_n) or msg.header.frame_id != itf.TOOL_FRAME:
@@ -139,6 +145,8 @@ class Monitor(Node):
             self.window_force += 1
 
     def on_desired(self, msg: JointState) -> None:
+        if self.frozen:
+            return
         value = self._first(msg)
         if value is None:
             self._skip('desired')
@@ -146,6 +154,8 @@ class Monitor(Node):
         self.desired[stamp_ns(msg.header.stamp)] = value
 
     def on_joint(self, msg: JointState) -> None:
+        if self.frozen:
+            return
         value = self._first(msg)
         if value is None:
             self._skip('joint')
@@ -153,6 +163,8 @@ class Monitor(Node):
         self.position[stamp_ns(msg.header.stamp)] = value
 
     def on_state(self, msg: JointState) -> None:
+        if self.frozen:
+            return
         if self.status != 'running':
             return
         if len(msg.position) <= max(PERIOD_I, LATENESS_I):
@@ -162,6 +174,8 @@ class Monitor(Node):
         self.lateness.append(msg.position[LATENESS_I])
 
     def on_command(self, msg: JointState) -> None:
+        if self.frozen:
+            return
         value = self._first(msg)
         if value is None:
             self._skip('command')
@@ -492,6 +506,7 @@ def run(args: argparse.Namespace) -> int:
     # Drain what is still queued (not after Ctrl-C), then stop the graph.
     with contextlib.suppress(KeyboardInterrupt):
         executor.spin_until_future_complete(Future(), timeout_sec=0.2)
+    monitor.frozen = True
     codes = graph.stop()
     if not executor.stop():
         print('[launch] warning: the monitor was still reading its backlog 5 s after the graph stopped; '
