@@ -187,7 +187,7 @@ def apply(settings: RealtimeSettings, warn: Callable[[str], None], system: Syste
     return got
 
 
-def leave_fifo(threads: Callable[[], list[int]] = _threads) -> int:
+def leave_fifo(system: System | None = None) -> int:
     """Put every SCHED_FIFO thread of this process back on the default scheduler; returns how many moved.
 
     For the teardown after the loop, which has no deadline: a middleware teardown that polls (Fast DDS
@@ -195,10 +195,11 @@ def leave_fifo(threads: Callable[[], list[int]] = _threads) -> int:
     must not do it at SCHED_FIFO, where it would take a whole core from every time-shared process of the
     machine (the launcher, the recorder, the other nodes' teardown). Never raises.
     """
+    sys_ = system or System()
     moved = 0
-    for tid in threads():
+    for tid in sys_.threads():
         try:
-            if os.sched_getscheduler(tid) & 0xff == os.SCHED_FIFO:
+            if sys_.fifo_priority(tid) > 0:
                 os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
                 moved += 1
         except OSError:

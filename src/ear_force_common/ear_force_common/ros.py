@@ -695,8 +695,8 @@ class BackgroundExecutor:
     graph after SIGINT. A timer on the node does not help, its event queues behind the backlog.
 
     So the executor spins here in a thread of its own (it inherits the creating thread's scheduling:
-    start it after the real-time settings), and :meth:`spin_until_future_complete` only waits on a
-    ``threading.Event`` in the caller's thread: it returns when the future is done, when its timeout
+    start it after the real-time settings), and :meth:`spin_until_future_complete` only waits in the
+    caller's thread: it returns within :data:`STOP_POLL_S` of the future being done, when its timeout
     has passed, or with KeyboardInterrupt within :data:`STOP_POLL_S` of SIGINT/SIGTERM
     (:func:`handle_sigterm`), whatever the executor's backlog. The node's callbacks run in the spin
     thread: what the main thread reads of them must be safe to read while they run (scalars, or
@@ -739,19 +739,16 @@ class BackgroundExecutor:
             KeyboardInterrupt: a stop was requested (SIGINT/SIGTERM), before or during the wait; the caller's
                 own wait loops (an operator action retried until its deadline, say) end with it.
         """
-        import threading
-
-        event = threading.Event()
-        future.add_done_callback(lambda _: event.set())
         deadline = None if timeout_sec is None else time.monotonic() + timeout_sec
-        # In slices of at most STOP_POLL_S: the SIGINT/SIGTERM handler only sets a flag (it must not take the
-        # event's lock, which this thread may hold when the handler runs), so the flag is looked at here.
+        # Polled in slices of at most STOP_POLL_S: the SIGINT/SIGTERM handler only sets a flag, and a done
+        # callback per call would pile up on the futures the launcher waits on again and again (its idle one).
         while not future.done():
             if STOP['requested']:
                 raise KeyboardInterrupt   # out of every wait loop of the caller (a service call, an operator action)
             left = STOP_POLL_S if deadline is None else min(STOP_POLL_S, deadline - time.monotonic())
-            if left <= 0 or event.wait(left):
+            if left <= 0:
                 return
+            time.sleep(left)
 
     def stop(self, timeout_s: float = 5.0) -> bool:
         """End the spin thread (it returns once the executor's queue is empty); True if it ended in time."""
@@ -826,6 +823,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     handle_sigterm()
     nodes: list[Node] = []
     ok = False
+    applied: dict[str, Any] = {}
     try:
         with _held_output() as held:
             try:
@@ -835,7 +833,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
             except (ParamError, InvalidParameterTypeException, InvalidParameterValueException):
                 held.discard = True      # a configuration that never runs: its start-up log would only mislead
                 raise
-        apply_realtime(nodes, executor_kind)
+        applied = apply_realtime(nodes, executor_kind)
         ok = spin(nodes, executor_kind)
     except (KeyboardInterrupt, ExternalShutdownException):
         ok = not FAILURE.failed
@@ -843,7 +841,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         print(f'error: {describe_start_error(exc, argv)}', flush=True)
         ok = False
     finally:
-        if any(getattr(node, 'realtime', {}).get('sched', 'other') != 'other' for node in nodes):
+        if applied.get('sched', 'other') != 'other':
             leave_fifo()                 # the teardown time-shared (realtime.leave_fifo)
         for node in nodes:
             close = getattr(node, 'close', None)
