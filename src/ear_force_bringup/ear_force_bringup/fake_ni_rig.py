@@ -38,8 +38,8 @@ tool may still press), ``clear`` (all off). Each prints ``event: fault NAME t=<m
 Wire format (AF_UNIX stream; fixed records, little-endian): a client sends 16-byte records
 ``(op u8, 7 pad, value f64)`` (:data:`RECORD`), the first one ``OP_HELLO`` with its role; the rig
 sends 16-byte records ``(k i64, value f64)`` (:data:`SAMPLE`): per edge k the count (counter
-clients) or the volts (AI clients); a negative k is an event (:data:`SAMPLE_EXPIRED`,
-:data:`SAMPLE_OVERRUN`). The client side is :mod:`ear_force_bringup.fake_nidaqmx`.
+clients) or the volts (AI clients); a negative k is an event (:data:`SAMPLE_EXPIRED`). The client side
+is :mod:`ear_force_bringup.fake_nidaqmx`.
 
 A test and demonstration tool: its numbers say nothing about the real device's.
 """
@@ -66,7 +66,7 @@ RECORD = struct.Struct('<B7xd')
 SAMPLE = struct.Struct('<qd')
 OP_HELLO, OP_WRITE, OP_START, OP_RESET, OP_STOP, OP_FAULT = 1, 2, 3, 4, 5, 6
 ROLE_AO, ROLE_CI, ROLE_AI, ROLE_WD, ROLE_CTL = 1, 2, 3, 4, 5
-SAMPLE_EXPIRED, SAMPLE_OVERRUN = -1, -2
+SAMPLE_EXPIRED = -1
 FAULTS = ('clear', 'encoder_freeze', 'force_saturate', 'force_open')
 AI_RANGE_V = 10.0
 AI_BITS = 16
@@ -158,7 +158,6 @@ class RigModel:
 class _Client:
     def __init__(self, sock: socket.socket) -> None:
         self.sock, self.role, self.buf, self.out = sock, 0, bytearray(), bytearray()
-        self.overrun = False
 
 
 class Rig:
@@ -331,6 +330,9 @@ def _c867(plant: Any) -> Any:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the rig until SIGINT/SIGTERM (or send one fault to a running rig)."""
+    from force_sensor.fake_sensor import DEFAULT_CALIBRATION
+    from usm_driver.units import ENCODER_RESOLUTION_M
+
     ap = argparse.ArgumentParser(prog='fake_ni_rig', description=__doc__.split('\n')[0])
     ap.add_argument('--socket', required=True, help='the rig listens here (export EAR_FORCE_FAKE_NI=PATH for the '
                     'nodes)')
@@ -338,9 +340,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--tcp-port', type=int, default=0, help="the C-867's GCS on 127.0.0.1:PORT (0: a free port; "
                     '-1: no C-867)')
     ap.add_argument('--seed', type=int, default=0, help="the plant's noise seed")
-    ap.add_argument('--calibration', default='calibration/fs1500ns_example.yaml',
+    ap.add_argument('--calibration', default=DEFAULT_CALIBRATION,
                     help="the FS1500NS calibration (relative: under config/), the force_sensor node's file")
-    ap.add_argument('--encoder-resolution-m', type=float, default=1e-7, help='metres per X4 count')
+    ap.add_argument('--encoder-resolution-m', type=float, default=ENCODER_RESOLUTION_M, help='metres per X4 count')
     ap.add_argument('--priority', type=int, default=0, choices=range(0, 99), metavar='0-98',
                     help='SCHED_FIFO priority of the rig (0: the default scheduler). The rig plays hardware: above '
                          "the graph's 50 it keeps its clock when the graph runs at SCHED_FIFO on the same cores")

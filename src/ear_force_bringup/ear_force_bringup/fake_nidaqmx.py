@@ -53,7 +53,6 @@ from .fake_ni_rig import (
     ROLE_WD,
     SAMPLE,
     SAMPLE_EXPIRED,
-    SAMPLE_OVERRUN,
 )
 
 __all__ = ['DaqError', 'Task', 'errors', 'system']
@@ -178,7 +177,6 @@ class Task:
         self._link: _Link | None = None
         self._queue: deque[float] = deque()
         self._pending_write: float | None = None
-        self.late = 0
         """Counter reads that found more than one edge waiting (the host was late)."""
 
     def _role(self, kind: int, channel: str, rng: tuple[float, float] | None) -> None:
@@ -205,9 +203,6 @@ class Task:
     def _fill(self, timeout_s: float) -> None:
         link = self._check(ROLE_AI)
         for k, v in link.records(timeout_s):
-            if k == SAMPLE_OVERRUN:
-                raise DaqError('fake nidaqmx: samples no longer available (input buffer overrun)',
-                               DAQmxErrors.SAMPLES_NO_LONGER_AVAILABLE.value)
             if k >= 0:
                 self._queue.append(v * self._scale)
 
@@ -236,7 +231,6 @@ class Task:
             if not got:
                 raise DaqError('fake nidaqmx: wait for the next sample clock timed out',
                                DAQmxErrors.SAMPLES_NOT_YET_AVAILABLE.value)
-            self.late += len(got) > 1
             return float(got[-1][1])
         n = 1 if number_of_samples_per_channel is None else int(number_of_samples_per_channel)
         deadline = time.monotonic() + timeout
@@ -264,14 +258,12 @@ class WatchdogTask:
     def __init__(self, device_name: str, task_name: str = '', timeout: float = 10.0) -> None:
         self.device, self.name, self.timeout = device_name, task_name, float(timeout)
         self._link: _Link | None = None
-        self.states: list[Any] = []
 
     def cfg_watchdog_ao_expir_states(self, expiration_states: list[Any]) -> None:
         for s in expiration_states:
             if float(getattr(s, 'expiration_state', 0.0)) != 0.0:
                 raise DaqError('fake nidaqmx: the fake rig expires to 0 V only',
                                DAQmxErrors.INVALID_ATTRIBUTE_VALUE.value)
-        self.states = list(expiration_states)
 
     def start(self) -> None:
         if self._link is None:

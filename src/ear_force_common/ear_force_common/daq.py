@@ -11,11 +11,14 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-from .params import ParamError
+from .params import ParamError, ParamSpec
 
 NIDAQMX_MODULES = ('nidaqmx', 'ear_force_bringup.fake_nidaqmx')
 NIDAQMX_MODULE_HELP = ("the nidaqmx API the daq backend uses: nidaqmx (NI's, the real board) or "
                        'ear_force_bringup.fake_nidaqmx (the fake NI rig of CI and the bench without hardware)')
+NIDAQMX_MODULE_SPEC = ParamSpec('daq.nidaqmx_module', 'nidaqmx', '-', NIDAQMX_MODULE_HELP, choices=NIDAQMX_MODULES,
+                                live=False)
+"""The ``daq.nidaqmx_module`` parameter of both drivers (usm_driver, force_sensor)."""
 
 
 def import_nidaqmx(name: str) -> ModuleType:

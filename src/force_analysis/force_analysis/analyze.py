@@ -64,7 +64,9 @@ def _profile(run: RunData, options: RunOptions, t_last: float | None) -> tuple[d
         notes.append(f'the run metadata names profile {recorded.get("profile", "?")!r}: --profile replaces it')
     kind = params['profile']
     if f'{kind}.duration_s' not in params:
-        end = float(params.get(f'{kind}.end_s', 1.6)) if kind == 'scurve' else 0.0
+        from trajectory_server.profiles import PROFILE_SCHEMA
+
+        end = float(params.get(f'{kind}.end_s', PROFILE_SCHEMA.defaults()['scurve.end_s'])) if kind == 'scurve' else 0.0
         length = max(t_last if t_last is not None else 0.0, end, itf.SAMPLE_TIME_NS * 1e-9)
         params[f'{kind}.duration_s'] = length
         notes.append(f'--profile {kind} without --duration-s: it lasts as long as the recording, {length:g} s')

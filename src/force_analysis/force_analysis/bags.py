@@ -131,8 +131,8 @@ WANTED = (F_WRENCH, F_DESIRED, F_JOINTS, F_COMMAND, F_STATE, F_STATUS)
 ROLES: dict[str, str] = {'force': F_WRENCH, 'desired': F_DESIRED, 'position': F_JOINTS, 'command': F_COMMAND}
 """The streams the analysis reads, by role, and the graph's own topic for each (``--topic ROLE=/NAME`` remaps them)."""
 
-T_WRENCH_STAMPED, T_WRENCH = 'geometry_msgs/msg/WrenchStamped', 'geometry_msgs/msg/Wrench'
-T_FLOAT64, T_JOINT_STATE = 'std_msgs/msg/Float64', 'sensor_msgs/msg/JointState'
+T_WRENCH_STAMPED, T_WRENCH = itf.WRENCH.type, 'geometry_msgs/msg/Wrench'
+T_FLOAT64, T_JOINT_STATE = 'std_msgs/msg/Float64', itf.JOINT_STATES.type
 
 
 def parse_topic_remaps(items: list[str] | None) -> dict[str, str]:

@@ -82,12 +82,7 @@ from typing import Any
 import numpy as np
 from scipy import fft, linalg, optimize, signal, stats
 
-NOMINAL_B = 248.4
-"""The paper's identified b_n [1/s], eq. (48)."""
-NOMINAL_K = 202.0
-"""The paper's identified k_n [1/s^2], eq. (48)."""
-NOMINAL_T = 4940.0
-"""The paper's identified T [mm/s^2 per V], eq. (48)."""
+from force_controller.core import NOMINAL_B, NOMINAL_K, NOMINAL_T  # the paper's eq. (48), in one place
 
 MIN_SAMPLES = 2000
 """Fewer aligned samples than this (2 s at 1 kHz) cannot show the slow pole k/b of eq. (48)."""
@@ -764,8 +759,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, BagReadError) as exc:
         print(f'identify: {exc}', file=sys.stderr)
         return 2
-    names = {'command': remaps.get('command', '/stage/command'), 'position': remaps.get('position',
-                                                                                          '/stage/joint_states')}
+    names = run.topics                    # the roles' topics as read, remaps applied
     missing = [f'{role} ({names[role]})' for role in ('command', 'position') if len(getattr(run, role)) == 0]
     if missing:
         print(f'identify: {run.path}: no {" and no ".join(missing)} messages in the bag (--topic ROLE=/NAME '

@@ -361,10 +361,12 @@ class ForceControllerNode(Node):
         t0 = time.perf_counter()
         if self.excitation is None:
             u = self.law.step(m) if self.enabled else 0.0
-        else:                              # an identification run: the file's voltage, not the law's
-            u = self.excitation.next() if self.enabled else 0.0
-            if self.excitation.just_finished:
+        elif self.enabled:                 # an identification run: the file's voltage, not the law's
+            u = self.excitation.next()
+            if self.excitation.just_finished:   # once: a disabled controller does not step the player
                 self.get_logger().info('excitation: finished, 0 V from now on')
+        else:
+            u = 0.0
         compute = time.perf_counter() - t0
         if not self.gate.output(u):       # belt and braces: the inputs are checked, the law should not do this
             self.throttled.log('error', 'output', f'{self.law.name}: command {u!r} V at {ns} ns: 0 V and the law '

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from ear_force_common.daq import NIDAQMX_MODULE_HELP, NIDAQMX_MODULES
+from ear_force_common.daq import NIDAQMX_MODULE_SPEC
 from ear_force_common.params import ParamSpec, Schema
 
 from .calibration import N_PER_GRAM_FORCE, Calibration
@@ -69,7 +69,7 @@ SCHEMA = Schema('force_sensor', (
               live=False),
     ParamSpec('daq.bridge_resistance_ohm', 5000.0, 'ohm', 'bridge channel: nominal bridge resistance',
               lo=1.0, live=False),
-    ParamSpec('daq.nidaqmx_module', 'nidaqmx', '-', NIDAQMX_MODULE_HELP, choices=NIDAQMX_MODULES, live=False),
+    NIDAQMX_MODULE_SPEC,
     ParamSpec('daq.buffer_s', 1.0, 's', 'DAQmx input buffer length', lo=0.01, hi=60.0, live=False),
     ParamSpec('filter.type', 'none', '-', 'low-pass on the force: none, first_order (Butterworth order 1) or '
               'biquad (Butterworth order 2)', choices=FILTERS, live=False),

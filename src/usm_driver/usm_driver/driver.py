@@ -35,7 +35,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from ear_force_common.daq import NIDAQMX_MODULE_HELP, NIDAQMX_MODULES
+from ear_force_common.daq import NIDAQMX_MODULE_SPEC
 from ear_force_common.params import ParamSpec, Schema
 from ear_force_safety.core import SAFETY_SCHEMA, CommandGuard
 
@@ -89,7 +89,7 @@ DRIVER_SCHEMA = Schema('usm_driver', (
     ParamSpec('daq.read_timeout_s', 0.05, 's', 'how long a counter read may wait for its sample clock edge before '
               'the loop faults (the clock runs at daq.rate_hz: 50 missed edges at 1 kHz)', lo=0.002, hi=5.0,
               live=False),
-    ParamSpec('daq.nidaqmx_module', 'nidaqmx', '-', NIDAQMX_MODULE_HELP, choices=NIDAQMX_MODULES, live=False),
+    NIDAQMX_MODULE_SPEC,
     ParamSpec('daq.gcs_supervision', True, '-', 'daq backend: also connect to the C-867 over GCS (identify, '
               'travel, #24 on stop); false only on a bench without the serial link', live=False),
 ))
