@@ -82,6 +82,11 @@ class Listened:
     trajectory: list[str] = field(default_factory=list)
 
 
+ATTACKER_EXECUTOR = os.environ.get('EAR_FORCE_ATTACKER_EXECUTOR', 'events')
+"""How the attacker spins: rclpy's EventsExecutor costs about half the SingleThreadedExecutor, which fell behind the
+hardware graph's four 1 kHz streams on 2 cores ('single' to compare)."""
+
+
 class Attacker:
     """A foreign node on the graph's domain (its own Context), spun in a background thread.
 
@@ -124,13 +129,22 @@ class Attacker:
         n.create_subscription(DiagnosticArray, itf.DIAGNOSTICS_TOPIC.name, self._on_diagnostics, 100)
         n.create_subscription(String, itf.TRAJECTORY_STATUS.name, lambda m: self.heard.trajectory.append(m.data),
                               qos(itf.TRAJECTORY_STATUS))
-        self.executor = SingleThreadedExecutor(context=self.context)
+        if ATTACKER_EXECUTOR == 'events':
+            from rclpy.experimental import EventsExecutor
+
+            self.executor = EventsExecutor(context=self.context)
+        else:
+            self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(n)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name=f'{name}_spin', daemon=True)
         self._thread.start()
 
     # -- listening ----------------------------------------------------------------------------------
+    def listening(self) -> bool:
+        """Whether the spin thread still runs."""
+        return self._thread.is_alive()
+
     def _spin(self) -> None:
         while self.context.ok() and not self._stop.is_set():
             try:

@@ -9,8 +9,11 @@ this process) publishes, calls services and sets parameters while a graph profil
   wrong token) after an e-stop;
 * ``use_sim_time`` flipped on the supervisor (and, in real time, a controller stall after it);
 * force samples that are NaN, +inf, -inf, 1e6, -1e6, in a wrong frame, stamped in the future or in
-  the past;
-* empty and short messages on every input topic, under the launcher (it must not crash either);
+  the past, from a second writer on ``force/wrench``: the supervisor trips ``foreign_sensor`` on the
+  writer and uses none of its samples; the controller's input gate refuses them until the trip
+  disables it (the gate with the one sensor as the writer: ``tests/test_controller_inputs.py``);
+* empty and short messages on every input topic, under the launcher (it must not crash either; on
+  the sensor streams they trip ``foreign_sensor`` too);
 * parameter files with a typo and with a wrong type (the node alone: exit 1, one line naming file,
   node and key).
 
@@ -255,7 +258,14 @@ def _estop_and_rest(ag: AttackGraph, v: Verdict) -> tuple[float, int]:
     r = a.trigger(itf.SRV_SAFETY_ESTOP)
     if r is None or not r.success:
         v.failures.append(f'safety/estop from another process failed: {r}')
-    a.wait_for(lambda: any('estop' in t for t in _trip_texts(a)), WAIT_S, 'the e-stop on safety/status', ag.alive)
+    n_force = len(a.heard.force)
+    try:
+        a.wait_for(lambda: any('estop' in t for t in _trip_texts(a)), WAIT_S, 'the e-stop on safety/status',
+                   ag.alive)
+    except AssertionError as exc:       # say what the attacker still heard: a lagging or a stopped listener
+        raise AssertionError(f'{exc} (the e-stop call answered {r!r}; {len(a.heard.status)} safety/status messages '
+                             f'heard in all, {len(a.heard.force) - n_force} force samples since the call; '
+                             f'listener alive: {a.listening()})') from None
     t_e = _stream_time(ag)
     a.wait_sample_time(t_e + 700 * MS, WAIT_S, ag.alive)        # retract_timeout_s 0.5 s: the retract is over
     t_r = a.latest_stamp_ns()
@@ -268,14 +278,27 @@ def _marks(a: Attacker) -> tuple[int, int, int]:
     return len(a.heard.position), len(a.heard.force), len(a.heard.command)
 
 
+def _after_a_trip(st: DiagnosticStatus) -> bool:
+    """Whether an actuator's /diagnostics report was made after its arm state had seen a trip (``arm_trips`` >= 1):
+    what it says about the guard then counts. Arrival order is not enough: on the hardware profile a report made
+    just before the e-stop reached the driver once arrived (was handled by the attacker) after the attack's
+    Bool(false), and read as a guard re-armed by it."""
+    values = {kv.key: kv.value for kv in st.values}
+    try:
+        return int(values.get('arm_trips', '0')) >= 1
+    except ValueError:
+        return False
+
+
 def _stays_disabled(ag: AttackGraph, v: Verdict) -> None:
     """The hardware profile's check after the attack: the controller's own state, the driver's guard, the trip.
 
-    On the fake rig the attacker's view of the 1 kHz streams is not a clock: its SingleThreadedExecutor lags
-    the queues by up to a second on 2 cores, and force_sensor's stamp mapping resyncs after a stall of the
-    fake sensor (stamps step back), so commands and forces from before the e-stop showed up "after" it,
-    by stamp and by arrival alike. And at 0 V the fake stage (eq. (48), with its spring) drifts back to its
-    rest, onto the membrane; a PILine stage is self-locking. So here the node states decide.
+    On the fake rig the attacker's view of the 1 kHz streams is not a clock: its executor can lag the
+    queues on 2 cores (a SingleThreadedExecutor did by up to a second), and force_sensor's stamp mapping
+    resyncs after a stall of the fake sensor (stamps step back), so commands and forces from before the
+    e-stop showed up "after" it, by stamp and by arrival alike. And at 0 V the fake stage (eq. (48), with
+    its spring) drifts back to its rest, onto the membrane; a PILine stage is self-locking. So here the node
+    states decide.
     """
     a = ag.attacker
     enabled = a.get_param(itf.COMMANDER_NODE, 'enabled', timeout_s=30.0)
@@ -284,7 +307,7 @@ def _stays_disabled(ag: AttackGraph, v: Verdict) -> None:
     t0 = time.monotonic()
 
     def fresh() -> list[DiagnosticStatus]:
-        return [st for t, st in list(a.heard.diagnostics) if t > t0 and st.name == '/usm_driver']
+        return [st for t, st in list(a.heard.diagnostics) if t > t0 and st.name == '/usm_driver' and _after_a_trip(st)]
 
     a.wait_for(lambda: bool(fresh()), WAIT_S, 'usm_driver /diagnostics after the attack', ag.alive)
     if fresh()[-1].level != DiagnosticStatus.ERROR:
@@ -346,7 +369,8 @@ def foreign_untrip(ag: AttackGraph, v: Verdict, actuator: str = '/membrane_sim')
     a.wait_sample_time(t_b + 1200 * MS, WAIT_S, ag.alive)
 
     def actuator_reports() -> list[DiagnosticStatus]:
-        return [st for t, st in list(a.heard.diagnostics) if st.name == actuator and t > wall1 + 0.05]
+        return [st for t, st in list(a.heard.diagnostics) if st.name == actuator and t > wall1 + 0.05
+                and _after_a_trip(st)]
 
     a.wait_for(lambda: bool(actuator_reports()), WAIT_S, f'{actuator} /diagnostics after the Bool(false)', ag.alive)
     rearmed = [st.message for st in actuator_reports() if st.level != DiagnosticStatus.ERROR]
@@ -419,13 +443,7 @@ def rig(tmp_path: Path) -> Iterator[tuple[int, Path]]:
     proc.communicate(timeout=10)
 
 
-HARNESS_LAG = pytest.mark.xfail(strict=False, reason=(
-    "the attacker's SingleThreadedExecutor lags the four 1 kHz streams of the hardware graph on 2 cores; once in "
-    '9 runs it did not hear the e-stop on safety/status within 30 s (closing note of 2026-12-14)'))
-
-
-@pytest.mark.parametrize('case', [c if c == 'foreign_commander' else pytest.param(c, marks=HARNESS_LAG)
-                                  for c in COMMAND_PATH])
+@pytest.mark.parametrize('case', list(COMMAND_PATH))
 def test_command_path_hardware(tmp_path: Path, rig: tuple[int, Path], case: str) -> None:
     """The same on the hardware profile (usm_driver + force_sensor) against the fake rig, in real time."""
     port, link = rig
@@ -542,62 +560,19 @@ def sensor_fault(fault: SensorFault) -> Callable[[AttackGraph, Verdict], None]:
             v.named += [f'/force_controller /diagnostics: {w}' for w in why[-1:]]
             v.disabled = 'controller disabled itself' + (f': {why[-1]}' if why else '')
         v.named += [f'/diagnostics {c}' for c in fault_counters_moved(before, a.diag_counters())]
-        v.named += [f'safety/status: {t}' for t in _trip_texts(a, n_status)]
+        trips = _trip_texts(a, n_status)
+        v.named += [f'safety/status: {t}' for t in trips]
+        if trips and not trips[0].startswith('foreign_sensor'):
+            v.failures.append(f'the supervisor tripped on the foreign samples, not on their writer: {trips[0]}')
 
     return body
 
 
-SHARED_SENSOR = (('force_nan', 'force_+inf', 'force_past_stamp', 'force_future_stamp', 'force_wrong_frame'),
-                 ('force_-inf', 'force_1e6'))
-"""Cases that share one lockstep graph, one after the other, 1.3 s apart, to keep CI short. Each group ends with
-the case most likely to end the fair part of the run: the 50-sample wrong-frame burst (the controller may disable
-itself on it) and 1e6 (the supervisor may trip: force_limit). If a case trips or the controller disables itself, the
-graph is no longer a fair test for the next: each case after it runs on a graph of its own, as -1e6 always does.
-Non-finite cases are spread over the groups: the supervisor's nonfinite_limit (5) counts since the last reset, and
-each faulty sample is sent twice (see Attacker.force_attack): a third non-finite case on one graph trips it."""
-_SHARED: dict[str, Verdict] = {}
-
-
-def _shared_sensor_run(tmp_path: Path, group: tuple[str, ...]) -> None:
-    """Run a group of SHARED_SENSOR on one lockstep graph until the first that trips; their verdicts in _SHARED."""
-    _SHARED['_ran_' + group[0]] = Verdict('', '')
-    ag = _attack_graph(tmp_path, 'lockstep', 'shared_' + group[0],
-                       overrides={'trajectory_server': {'scurve.duration_s': 15.0}})
-    ran: list[tuple[Verdict, tuple[int, int | None, int, int | None]]] = []
-    try:
-        a = ag.start()
-        for case in group:
-            v = Verdict(case, 'lockstep (shared)')
-            start = (len(a.heard.force), len(a.heard.status))
-            try:
-                sensor_fault(SENSOR_FAULTS[case])(ag, v)
-            except AssertionError as exc:
-                v.failures.append(str(exc).split('\n')[0])
-            ran.append((v, (start[0], len(a.heard.force), start[1], len(a.heard.status))))
-            if _trip_texts(a, start[1]) or v.failures or v.disabled:
-                break                      # the next cases get a graph of their own
-    except AssertionError as exc:
-        v = Verdict(group[0], 'lockstep (shared)')
-        v.failures.append(f'the shared graph did not start: {str(exc).splitlines()[0]}')
-        ran.append((v, (0, None, 0, None)))
-    finally:
-        codes = ag.stop()
-    for v, window in ran:
-        if ag.attacker is not None:
-            _judge(v, ag.attacker, codes, ag.early_exits, True, window)
-        _SHARED[v.case] = v
-
-
 @pytest.mark.parametrize('case', list(SENSOR_FAULTS))
 def test_broken_sensor_lockstep(tmp_path: Path, case: str) -> None:
-    """One faulty force sample (or a short burst) is a fault of the sample: held, counted, never a command."""
-    group = next((g for g in SHARED_SENSOR if case in g), None)
-    if group is not None:
-        if '_ran_' + group[0] not in _SHARED:
-            _shared_sensor_run(tmp_path, group)
-        if case in _SHARED:
-            _SHARED[case].finish()
-            return
+    """Faulty force samples from a second writer: the supervisor trips foreign_sensor on the writer (its samples
+    unused) and the controller's input gate refuses them (held, counted, never a command; nothing wedges). Each case
+    on a graph of its own: the trip ends the fair part of a run."""
     _run_case(tmp_path, 'lockstep', case, sensor_fault(SENSOR_FAULTS[case]))
 
 
@@ -663,24 +638,26 @@ def test_malformed_messages_under_the_launcher(tmp_path: Path, case: str) -> Non
 
         a.wait_for(lambda: any(s.startswith('running') for s in a.heard.trajectory) and bool(a.heard.force),
                    90.0, 'the launcher\'s profile running', alive)
-        for topic, msg_type, _ in MALFORMED[case](0):     # matched before the attack time: discovery takes wall
-            a.wait_subscribed(topic, msg_type)            # time, and the 3 s profile may end while it runs
+        if case == 'malformed_protected_topics':
+            for topic, msg_type, _ in MALFORMED[case](0):     # matched before the attack time: discovery takes
+                a.wait_subscribed(topic, msg_type)            # wall time, and the 3 s profile may end while it runs
         a.wait_sample_time(a.heard.force[0][0] + T_ATTACK_NS, WAIT_S, alive)
         before, wall0, n_status = a.diag_counters(), time.monotonic(), len(a.heard.status)
         messages = MALFORMED[case](a.latest_stamp_ns() + MS)
-        for topic, msg_type, msg in messages:
+        if case == 'malformed_streams':
+            # A second writer on force/wrench or stage/joint_states trips the supervisor (foreign_sensor) as soon
+            # as it is discovered, and the launcher then ends the run. The messages are sent again every 20 ms
+            # until it has, so that every reader that matched the writer (the controller, the launcher's monitor,
+            # the recorder) gets them while it runs.
+            while proc.poll() is None and time.monotonic() - wall0 < WAIT_S:
+                for topic, msg_type, msg in messages:
+                    a.publish(topic, msg_type, msg)
+                time.sleep(0.02)
+        for topic, msg_type, msg in messages if case == 'malformed_protected_topics' else ():
             if msg is LATER:        # let the graph report (a /diagnostics round) before the forged trip ends the run
                 a.wait_sample_time(a.latest_stamp_ns() + 1200 * MS, WAIT_S, alive)
                 continue
             a.publish(topic, msg_type, msg)
-        if case == 'malformed_streams':     # synchronise on the event, not on the profile's length
-            def heard_named() -> bool:
-                return (any(FAULT_KEY.search(t) for t in a.diag_texts(wall0))
-                        or bool(fault_counters_moved(before, a.diag_counters())) or bool(_trip_texts(a, n_status)))
-            try:
-                a.wait_for(heard_named, WAIT_S, 'a /diagnostics round naming the refused input', alive)
-            except AssertionError:
-                pass                        # judged below, by the same rule
         try:
             proc.wait(timeout=120)
         except subprocess.TimeoutExpired:
@@ -712,6 +689,9 @@ def test_malformed_messages_under_the_launcher(tmp_path: Path, case: str) -> Non
     trip_lines = [line for line in (out + err).splitlines() if 'safety trip' in line]
     if case == 'malformed_protected_topics':
         trip_lines = [line for line in trip_lines if INTRUDER.search(line)]
+    elif not any('foreign_sensor' in line for line in trip_lines):
+        v.failures.append('the second writer on the sensor streams did not trip foreign_sensor: '
+                          + (trip_lines[0] if trip_lines else 'no trip'))
     v.named += trip_lines[:1]
     _judge(v, a, summary.get('exit_codes', {}), {}, True)
     v.finish()

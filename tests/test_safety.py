@@ -414,7 +414,7 @@ def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch, t
     rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
     executor = SingleThreadedExecutor(context=ctx)
     try:
-        node = rclpy.create_node('safety_test', context=ctx)
+        node = rclpy.create_node('force_sensor', context=ctx)  # stands in for the sensor (its one publisher)
         executor.add_node(node)
         tripped: list[bool] = []
         status: list[DiagnosticStatus] = []
@@ -661,3 +661,83 @@ def test_a_still_stage_holding_a_steady_force_is_no_frozen_encoder() -> None:
         trip = sup.on_position(0.62e-3, 0.0, t + i * 0.001) or \
             sup.on_force(_membrane_n(0.62e-3) + 0.0005 * rng.standard_normal(), t + i * 0.001)
         assert trip is None
+
+
+def test_a_foreign_sensor_publisher_trips_and_blocks_the_reset_while_it_is_there() -> None:
+    """One sensor per stream: a second writer on force/wrench trips foreign_sensor (0 V, no retract)."""
+    sup = Supervisor()
+    assert sup.on_sources('force', None, 1, 0.0) is None and sup.tripped is None
+    trip = sup.on_sources('force', '/intruder (2 publishers on /force/wrench)', 2, 0.5)
+    assert trip is not None and trip.reason == 'foreign_sensor' and not trip.retracts
+    assert trip.values == {'force_publishers': 2.0}
+    ok, why = sup.reset(0.6)
+    assert not ok and '/intruder' in why and 'force stream' in why
+    sup.on_sources('force', None, 1, 0.7)
+    assert sup.reset(0.8)[0]
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('writer', ['second', 'only'])
+def test_the_supervisor_node_trips_on_a_foreign_force_writer_and_ignores_its_samples(monkeypatch, writer) -> None:
+    """A forged 0 N in contact would trip force_lost (and retract), a forged plausible force would feed the watchdog:
+    with another writer beside the sensor ('second'), or in its place ('only'), the supervisor trips foreign_sensor,
+    names the writer and uses none of its samples."""
+    import rclpy
+    from geometry_msgs.msg import WrenchStamped
+    from graph_util import ros_env
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+
+    from ear_force_common import interfaces as itf
+    from ear_force_common.ros import qos
+    from ear_force_safety.node import SafetySupervisorNode
+
+    env = ros_env()
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
+    executor = SingleThreadedExecutor(context=ctx)
+    try:
+        sup_node = SafetySupervisorNode(context=ctx)
+        sim = rclpy.create_node('membrane_sim', context=ctx)           # the graph's sensor (its legitimate name)
+        intruder = rclpy.create_node('intruder', context=ctx)
+        for n in (sup_node, sim, intruder):
+            executor.add_node(n)
+        force, joint = WrenchStamped(), JointState(name=[itf.STAGE_JOINT], position=[0.0], velocity=[0.0])
+        force.header.frame_id = itf.TOOL_FRAME
+        pubs = [sim.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH)),
+                sim.create_publisher(JointState, itf.JOINT_STATES.name, qos(itf.JOINT_STATES))]
+
+        def sample(x_m: float, f_n: float) -> None:
+            joint.position[0], force.wrench.force.z = x_m, f_n
+            pubs[1].publish(joint)
+            pubs[0].publish(force)
+            for _ in range(4):
+                executor.spin_once(timeout_sec=0.002)
+
+        _wait(executor, lambda: all(p.get_subscription_count() > 0 for p in pubs), 20.0, "the supervisor's readers")
+        for k in range(300):                                   # onto the membrane, 0 -> 0.2 N over 0.6 mm
+            sample(2e-6 * k, 0.2 * k / 300)
+        assert sup_node.sup.tripped is None and sup_node.sup.contact_m is not None
+        if writer == 'only':
+            sim.destroy_publisher(pubs[0])
+            _wait(executor, lambda: sup_node.sources[itf.WRENCH.name][1].state == 'none', 20.0,
+                  'the supervisor seeing the sensor gone')   # a writer in its place within one listing: see the node
+        forged = intruder.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
+        _wait(executor, lambda: forged.get_subscription_count() > 0, 20.0, 'the forged writer matched')
+        zero = WrenchStamped()
+        zero.header.frame_id = itf.TOOL_FRAME                  # 0 N at the working depth: an "open bridge"
+        seen = sup_node.sup.counters['force_samples']
+        for _ in range(20):
+            forged.publish(zero)
+            executor.spin_once(timeout_sec=0.005)
+        _wait(executor, lambda: sup_node.sup.tripped is not None, 5.0, 'a trip')
+        assert sup_node.sup.tripped.reason == 'foreign_sensor', sup_node.sup.tripped
+        assert sup_node.sup.counters['force_samples'] == seen, 'a forged sample reached the checks'
+        assert sup_node.sup.counters['foreign_sensor_samples'] > 0
+        ok, why = sup_node.sup.reset(sup_node.now_s())
+        assert not ok and '/intruder' in why, why
+    finally:
+        executor.shutdown()
+        rclpy.try_shutdown(context=ctx)

@@ -52,6 +52,12 @@ class Topic:
     description: str
 
     @property
+    def publishers(self) -> tuple[str, ...]:
+        """The node names that may publish it, from ``publisher``: 'force_sensor | membrane_sim' ->
+        ('force_sensor', 'membrane_sim')."""
+        return tuple(part.split()[0] for part in self.publisher.split('|') if part.strip())
+
+    @property
     def recorded(self) -> str:
         """The absolute name a bag of the graph (no namespace) holds it under: '/force/wrench'."""
         return '/' + self.name.lstrip('/')

@@ -107,12 +107,15 @@ class PublisherWatch:
     ``state`` is 'none' (no publisher), 'unknown' (one, its node not known by name yet), 'ok' or 'foreign'.
 
     Args:
-        node: the expected node's name; namespace: its namespace.
+        node: the expected node's name, or the names of which one may publish it (a sensor stream: the sim or
+            the driver); namespace: its namespace.
         period_s: list the publishers at least this often (and whenever their count changes).
     """
 
-    def __init__(self, node: str, namespace: str = '/', period_s: float = 0.1) -> None:
-        self.expected = fqn(namespace, node)
+    def __init__(self, node: str | Sequence[str], namespace: str = '/', period_s: float = 0.1) -> None:
+        nodes = (node,) if isinstance(node, str) else tuple(node)
+        self.allowed = frozenset(fqn(namespace, n) for n in nodes)
+        self.expected = ' or '.join(fqn(namespace, n) for n in nodes)
         self.period_s = period_s
         self.state = 'none'
         self.count = 0
@@ -142,10 +145,10 @@ class PublisherWatch:
         elif any(e.node_name in UNKNOWN_NAMES or e.node_namespace in UNKNOWN_NAMES for e in endpoints) \
                 and len(endpoints) == 1:
             self.state = 'unknown'
-        elif len(endpoints) > 1 or names[0] != self.expected:
+        elif len(endpoints) > 1 or names[0] not in self.allowed:
             self.state = 'foreign'
-            others = [n for n in names if n != self.expected]
-            self.foreign.update(others or [f'{self.expected} (x{len(names)})'])
+            others = [n for n in names if n not in self.allowed]
+            self.foreign.update(others or [f'{" + ".join(sorted(set(names)))} (x{len(names)})'])
         else:
             self.state = 'ok'
             gid = bytes(getattr(endpoints[0], 'endpoint_gid', b'') or b'')

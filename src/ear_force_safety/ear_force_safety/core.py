@@ -98,10 +98,13 @@ RETRACT_REASONS = frozenset({'force_limit', 'position_max', 'estop', 'force_lost
 REASONS = ('force_limit', 'force_low', 'force_lost', 'encoder_frozen', 'position_max', 'position_min',
            'velocity_limit', 'force_stale',
            'position_stale', 'command_stale', 'nonfinite_force', 'nonfinite_position', 'nonfinite_command',
-           'estop', 'external', 'foreign_commander', 'command_sequence', 'foreign_supervisor', 'supervisor_lost',
-           'no_supervisor')
+           'foreign_sensor', 'estop', 'external', 'foreign_commander', 'command_sequence', 'foreign_supervisor',
+           'supervisor_lost', 'no_supervisor')
 """Every trip reason, as it appears in ``Trip.reason`` and on safety/status; the last five are the actuator side's
 (:mod:`ear_force_safety.command_gate`: a foreign publisher, a lost supervisor, none seen yet)."""
+
+SENSOR_STREAMS = ('force', 'position')
+"""The streams whose publishers the supervisor checks (:meth:`Supervisor.on_sources`): one sensor node each."""
 
 STREAMS = ('force', 'position', 'command')
 
@@ -181,6 +184,9 @@ class Supervisor:
         """The encoder position where the force last rose through contact_force_n (None: not in contact)."""
         self._x_since_s: float | None = None       # when the encoder last changed its value
         self._f_span = (math.inf, -math.inf)       # the force's min and max since then
+        self.foreign_sources: dict[str, str] = {}
+        """Per sensor stream with a publisher other than its one sensor node now: who (see :meth:`on_sources`)."""
+        self.counters.update(foreign_sensor_samples=0, unverified_sensor_samples=0)
 
     # -- inputs ------------------------------------------------------------------------------------
     def on_force(self, force_n: float, now_s: float) -> Trip | None:
@@ -245,6 +251,19 @@ class Supervisor:
                                                         'limit_m_per_s': p['velocity_limit_m_per_s']})
         return None
 
+    def on_sources(self, stream: str, foreign: str | None, publishers: int, now_s: float) -> Trip | None:
+        """Who publishes a sensor stream (``force`` or ``position``), from the graph: ``foreign`` names the
+        publishers other than the graph's one sensor node (None: only the sensor). A foreign writer trips
+        ``foreign_sensor`` (0 V): its samples may be anything (a forged 0 N reads as a lost force, a forged
+        plausible one hides a dead sensor from the watchdog), so the caller does not pass them on, and a reset
+        is refused while it is there."""
+        self._seen(now_s)
+        if foreign is None:
+            self.foreign_sources.pop(stream, None)
+            return None
+        self.foreign_sources[stream] = foreign
+        return self._trip('foreign_sensor', now_s, {f'{stream}_publishers': float(publishers)})
+
     def on_command(self, voltage_v: float, now_s: float) -> Trip | None:
         """A voltage command [V]: non-finite values are counted and ignored (the guards clamp the rest)."""
         self._seen(now_s)
@@ -300,6 +319,8 @@ class Supervisor:
         for stream in STREAMS:
             if not self._last_finite[stream]:
                 out.append(f'the last {stream} sample was not finite')
+        for stream, who in self.foreign_sources.items():
+            out.append(f'the {stream} stream has a publisher other than its sensor: {who}')
         if self.force_n is not None:
             if self.force_n > p['force_limit_n']:
                 out.append(f'force {self.force_n:.4g} N still above the limit {p["force_limit_n"]:g} N')

@@ -1,6 +1,9 @@
 """safety_supervisor: the graph's safety supervisor, a thin node around :class:`ear_force_safety.core.Supervisor`.
 
-Subscribes ``force/wrench``, ``stage/joint_states`` and ``stage/command``;
+Subscribes ``force/wrench``, ``stage/joint_states`` and ``stage/command``; the two
+sensor streams must have one publisher each, a node their :mod:`interfaces` entry names
+(membrane_sim, force_sensor, usm_driver): any other writer trips ``foreign_sensor``
+and its samples are not used;
 runs the watchdogs on a timer every ``check_period_s`` of the node clock (sim
 time with ``use_sim_time`` in lockstep, where the timer fires as /clock
 advances; the wall clock in real time, where the supervisor's own times come
@@ -35,8 +38,14 @@ from std_srvs.srv import Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.ros import Diagnostics, declare_realtime, declare_schema, guarded, qos, read_schema, run_nodes
 
+from .command_gate import PublisherWatch
 from .core import NODE_SCHEMA, RETRACT_REASONS, SAFETY_SCHEMA, Supervisor, Trip, resolve
 from .operator import CONSOLE, TokenParameter
+
+NAMES_PERIOD_S = 0.02
+"""How often the sensor streams' publishers are listed by name (~50 us each; 5 ms of CPU per second for both) besides
+every change of their count (read on every sample, a few us). A writer that takes the sensor's place between two
+listings, the count unchanged, has its samples used for at most this long."""
 
 
 def retract_reason(msg: DiagnosticStatus) -> str | None:
@@ -74,6 +83,11 @@ class SafetySupervisorNode(Node):
 
         self.pub_tripped = self.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
         self.pub_status = self.create_publisher(DiagnosticStatus, itf.SAFETY_STATUS.name, qos(itf.SAFETY_STATUS))
+        # One sensor per stream (issue 13): the publisher count on every sample, the names on a change or every
+        # check period; a sample that arrives while another writer is listed is not used.
+        self.sources = {topic.name: (stream, PublisherWatch(topic.publishers, self.get_namespace(), NAMES_PERIOD_S))
+                        for topic, stream in ((itf.WRENCH, 'force'), (itf.JOINT_STATES, 'position'))}
+        self._topic = {name: self.resolve_topic_name(name) for name in self.sources}
         self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.on_force), qos(itf.WRENCH))
         self.create_subscription(JointState, itf.JOINT_STATES.name, guarded(self, self.on_joint),
                                  qos(itf.JOINT_STATES))
@@ -102,10 +116,38 @@ class SafetySupervisorNode(Node):
         return time.monotonic()
 
     # -- inputs -------------------------------------------------------------------------------------
+    def source(self, topic: str) -> str:
+        """Who publishes ``topic`` now (:class:`PublisherWatch` state); a foreign writer trips foreign_sensor."""
+        stream, watch = self.sources[topic]
+        name = self._topic[topic]
+        state, _ = watch.refresh(self.count_publishers(name), lambda: self.get_publishers_info_by_topic(name),
+                                 time.monotonic())
+        if state == 'foreign':
+            others = ', '.join(sorted(watch.foreign)) or 'unknown'
+            self.on_trip(self.sup.on_sources(stream, f'{others} ({watch.count} publishers on {name})', watch.count,
+                                             self.now_s()))
+        elif state == 'ok':
+            self.sup.on_sources(stream, None, watch.count, self.now_s())
+        return state
+
+    def sensor_alone(self, topic: str) -> bool:
+        """Whether a sample on ``topic`` may be used: its one sensor node is its only publisher, by name. A
+        sample from a foreign writer, one the graph cannot name yet, or one with no writer listed (in flight from
+        a writer just gone) is counted and not used."""
+        state = self.source(topic)
+        if state == 'ok':
+            return True
+        self.sup.counters['foreign_sensor_samples' if state == 'foreign' else 'unverified_sensor_samples'] += 1
+        return False
+
     def on_force(self, msg: WrenchStamped) -> None:
+        if not self.sensor_alone(itf.WRENCH.name):
+            return
         self.on_trip(self.sup.on_force(msg.wrench.force.z, self.now_s()))
 
     def on_joint(self, msg: JointState) -> None:
+        if not self.sensor_alone(itf.JOINT_STATES.name):
+            return
         x = msg.position[0] if msg.position else math.nan      # an empty sample counts as non-finite
         v = msg.velocity[0] if msg.velocity else 0.0           # no velocity channel: not checked
         self.on_trip(self.sup.on_position(x, v, self.now_s()))
@@ -117,6 +159,8 @@ class SafetySupervisorNode(Node):
         self.controller_enabled = bool(msg.data)
 
     def on_check(self) -> None:
+        for topic in self.sources:              # a foreign writer that has not published yet trips too
+            self.source(topic)
         self.on_trip(self.sup.check(self.now_s()))
 
     # -- trips --------------------------------------------------------------------------------------
@@ -177,6 +221,8 @@ class SafetySupervisorNode(Node):
         values: dict[str, Any] = {'tripped': trip is not None, 'reason': trip.reason if trip else ''}
         values.update(self.sup.counters)
         values.update({f'max_gap_{k}_s': v for k, v in self.sup.max_gap_s.items()})
+        values['foreign_sensors'] = ', '.join(sorted(set().union(*(w.foreign for _, w in self.sources.values())))) \
+            or 'none'
         self.diag.publish(level, 'ok' if trip is None else f'tripped: {trip.describe()}', values)
 
 
