@@ -97,20 +97,11 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         wrench_pub = node.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
         change = node.create_client(ChangeState, '/usm_driver/change_state')
         get_state = node.create_client(GetState, '/usm_driver/get_state')
-        estop = node.create_client(Trigger, itf.SRV_SAFETY_ESTOP)
+        estop = node.create_client(Trigger, itf.SRV_DRIVER_ESTOP)
         ok_status = DiagnosticStatus(level=DiagnosticStatus.OK, name='safety', values=[KeyValue(key='reason')])
         tripped_pub.publish(Bool(data=False))                # the supervisor's latched start state
         status_pub.publish(ok_status)
         enabled_pub.publish(Bool(data=True))
-        # The supervisor serves safety/estop too: one call must reach both servers.
-        supervisor_estops: list[float] = []
-
-        def supervisor_estop(request: Any, response: Any) -> Any:
-            supervisor_estops.append(time.monotonic())
-            response.success, response.message = True, 'e-stop: stand-in'
-            return response
-
-        supervisor.create_service(Trigger, itf.SRV_SAFETY_ESTOP, supervisor_estop)
         spinner.start()
 
         def call(client: Any, request: Any, what: str) -> Any:
@@ -245,10 +236,13 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         for _ in range(20):
             publish_command(wrong)
         _wait(lambda: driver.gate.rejected['channel'] >= n + 20, 5.0, 'the wrong channel refused')
-        response = call(estop, Trigger.Request(), 'e-stop')
+        # The supervisor's e-stop (its safety/estop latches 'estop' on safety/status): #24 at the controller.
+        status_pub.publish(DiagnosticStatus(level=DiagnosticStatus.ERROR, name='safety', message='tripped: estop',
+                                            values=[KeyValue(key='reason', value='estop')]))
+        _wait(lambda: fake.counts.get('#24') == 1 and driver.driver.estopped, 5.0, '#24 on the supervisor\'s e-stop')
+        response = call(estop, Trigger.Request(), 'e-stop')   # usm_driver/estop: #24 again, at once
         assert response.success
-        _wait(lambda: fake.counts.get('#24') == 1 and len(supervisor_estops) == 1, 5.0,
-              'the e-stop at both servers (driver: #24 at the fake; the supervisor stand-in)')
+        _wait(lambda: fake.counts.get('#24') == 2, 5.0, '#24 on usm_driver/estop')
         assert smo not in command_for(0.05, 0.6)             # after an e-stop: no command passes
         assert fake.smo == 0
         _wait(lambda: any(d.level == b'\x02' and 'tripped' in d.message for d in diags), 5.0,

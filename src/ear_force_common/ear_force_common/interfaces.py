@@ -141,7 +141,8 @@ SRV_SIM_START = 'membrane_sim/start'          # std_srvs/Trigger: lockstep start
 SRV_SIM_RESET = 'membrane_sim/reset'          # std_srvs/Trigger: fresh plant (seed parameter); lockstep: pause
 SRV_CTRL_RESET = 'force_controller/reset'     # std_srvs/Trigger: the active law from scratch, current parameters
 SRV_SAFETY_RESET = 'safety/reset'             # std_srvs/Trigger: refused; a reset needs the operator token
-SRV_SAFETY_ESTOP = 'safety/estop'             # std_srvs/Trigger: trip at once (drivers: GCS #24, 0 V)
+SRV_SAFETY_ESTOP = 'safety/estop'             # std_srvs/Trigger: the supervisor trips at once (usm_driver: #24 on it)
+SRV_DRIVER_ESTOP = 'usm_driver/estop'         # std_srvs/Trigger: #24 at the C-867 directly (the rig's own stop)
 SRV_TARE = 'force_sensor/tare'                # std_srvs/Trigger: zero the force at rest
 
 SAMPLE_TIME_NS = 1_000_000
@@ -182,8 +183,11 @@ def markdown() -> str:
               f'| `{SRV_SAFETY_RESET}` | `std_srvs/srv/Trigger` | refused: clearing a latched trip needs the operator '
               'token (parameter `reset_token`, `python -m ear_force_safety.operator reset`; refused while its cause '
               'persists or the controller is enabled) |',
-              f'| `{SRV_SAFETY_ESTOP}` | `std_srvs/srv/Trigger` | trip at once: 0 V everywhere, the C-867 stops '
-              '(`#24`) |',
+              f'| `{SRV_SAFETY_ESTOP}` | `std_srvs/srv/Trigger` | the supervisor trips at once (`estop`): 0 V '
+              'everywhere, the guards retract, usm_driver sends the C-867 `#24` on the trip |',
+              f'| `{SRV_DRIVER_ESTOP}` | `std_srvs/srv/Trigger` | usm_driver: `#24` to the C-867 at once, 0 V apart '
+              "from the guard's retract until the next activate (without the supervisor's hop; it does not latch a "
+              'trip at the supervisor) |',
               f'| `{SRV_TARE}` | `std_srvs/srv/Trigger` | force_sensor: zero the force from samples at rest '
               '(refused in contact or while the signal moves) |']
     return '\n'.join(lines) + '\n'

@@ -26,8 +26,11 @@ Safety: ``safety/tripped`` true trips the driver's guard (0 V; a retract when
 ``safety/status`` names a retracting reason). ``force/wrench`` feeds the guard's
 own force limit (a trip and retract on the first sample over it, without the
 supervisor's DDS delay) and gives the newest force stamp that commands are
-checked against. The ``safety/estop`` service is served here too: ``#24`` to
-the controller at once.
+checked against. An ``estop`` on ``safety/status`` (the supervisor's
+``safety/estop``) sends ``#24`` to the controller; ``usm_driver/estop`` does so
+directly. (One service name served by two nodes is a race: a fresh client that
+found the first server sent its call before it had matched the second, and
+only one of them stopped.)
 
 The same gate as membrane_sim's (:mod:`ear_force_safety.command_gate`): a
 command is applied only from the one commander (``commander``; another
@@ -184,7 +187,7 @@ class UsmDriverNode(LifecycleNode):
                                  qos(itf.SAFETY_STATUS))
         self.create_subscription(Bool, itf.CONTROLLER_ENABLED.name, guarded(self, self.on_enabled),
                                  qos(itf.CONTROLLER_ENABLED))
-        self.create_service(Trigger, itf.SRV_SAFETY_ESTOP, guarded(self, self.on_estop))
+        self.create_service(Trigger, itf.SRV_DRIVER_ESTOP, guarded(self, self.on_estop))
         self.diag = Diagnostics(self, hardware_id=f'PI C-867 ({self.p["backend"]})')
         self.create_timer(1.0, guarded(self, self.report))
         self.create_timer(0.02, guarded(self, self.watch_fault))
@@ -431,21 +434,28 @@ class UsmDriverNode(LifecycleNode):
         reason = retract_reason(msg)
         if reason is not None:
             self._decide(self.arm.note_trip(reason))
+        if reason == 'estop' and self.driver is not None and not self.driver.estopped:
+            self._estop('safety/status')           # the supervisor's e-stop: #24 at the controller too
         name = itf.SAFETY_STATUS.name
         self._decide(self.arm.on_status(msg.level == DiagnosticStatus.OK, self.count_publishers(self._topic[name]),
                                         self._lookup[name], time.monotonic(), self.gate.clear))
 
     def on_estop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        if self.driver is None:
-            response.success, response.message = False, f'usm_driver not configured ({self.fault or "no link"})'
-            return response
-        try:
-            response.message = self.driver.estop()
-            response.success = True
-            self.get_logger().error('E-STOP: ' + response.message)
-        except Exception as exc:  # noqa: BLE001 - the link may be dead: say so
-            response.success, response.message = False, f'e-stop failed: {exc}'
+        """usm_driver/estop: ``#24`` now (anyone may stop the stage)."""
+        response.success, response.message = self._estop(itf.SRV_DRIVER_ESTOP)
         return response
+
+    def _estop(self, source: str) -> tuple[bool, str]:
+        """``#24`` to the controller, 0 V but the guard's retract until the next activate; (done, what)."""
+        if self.driver is None:
+            return False, f'usm_driver not configured ({self.fault or "no link"})'
+        try:
+            message = self.driver.estop()
+        except Exception as exc:  # noqa: BLE001 - the link may be dead: say so
+            self.get_logger().error(f'E-STOP ({source}) failed: {exc}')
+            return False, f'e-stop failed: {exc}'
+        self.get_logger().error(f'E-STOP ({source}): {message}')
+        return True, message
 
     # -- diagnostics --------------------------------------------------------------------------
     def report(self) -> None:
