@@ -41,7 +41,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import load_ros_params
-from ear_force_common.ros import STOP, handle_sigterm
+from ear_force_common.ros import STOP, BackgroundExecutor, handle_sigterm
 from ear_force_safety import operator
 
 from .graph import RECORDER, Graph, GraphSpec, lockstep_readers
@@ -91,8 +91,13 @@ class Session:
         from rclpy.logging import LoggingSeverity
 
         self.monitor.get_logger().set_level(LoggingSeverity.WARN)      # the progress bar says what runs
-        self.executor = EventsExecutor()
+        # In a thread of its own, as the launcher's: a main-thread EventsExecutor that fell behind the 1 kHz
+        # streams never returned from a 0.05 s spin (it looks at its timeout only with an empty queue), and a
+        # 30-minute soak's first cell hung 2 minutes in its trajectory_server/start call while the enabled law
+        # wound the idle stage back into position_min.
+        self.executor = BackgroundExecutor(EventsExecutor())
         self.executor.add_node(self.monitor)
+        self.executor.start()
         self.sim = any(e.node == 'membrane_sim' for e in self.spec.nodes)
         if self.mode == 'lockstep' and not self.sim:
             raise RuntimeError(f'graph {self.spec.profile}: lockstep needs membrane_sim')
@@ -116,6 +121,7 @@ class Session:
             self.recorder = None
         codes = self.graph.stop()
         if self.monitor is not None:
+            self.executor.stop()
             self.executor.remove_node(self.monitor)
             self.monitor.destroy_node()
         rclpy.try_shutdown()
@@ -213,7 +219,7 @@ class Session:
         mon.recorder = ''
         for stream in (mon.force, mon.desired, mon.position, mon.command):
             stream.clear()
-        mon.status, mon.start_ns = '', -1
+        mon.status, mon.start_ns, mon.first_force_ns, mon.latest_command_ns = '', -1, None, -1
         self.recorder.start()
         deadline = time.monotonic() + WAIT_S
         while mon.recorder != 'recording':
@@ -253,7 +259,7 @@ class Session:
 
         end_ns = mon.start_ns + int(round(make_profile(traj).duration_s * 1e9))
         deadline = time.monotonic() + 5.0
-        while max(mon.command, default=-1) < end_ns and time.monotonic() < deadline:
+        while mon.latest_command_ns < end_ns and time.monotonic() < deadline:
             self._spin(0.02)
         codes = self._stop_cell()
         if codes.get('recorder', 1) != 0:
