@@ -15,6 +15,17 @@
   <exec_depend>force_analysis</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>force_sensor</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>usm_driver</exec_depend>
+  <!-- No rosdep key (rosdistro has none): pip install nidaqmx==1.7.0 -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -10,6 +10,15 @@
   <exec_depend>ear_force_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>force_analysis</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <!-- No rosdep key (rosdistro has none): pip install mcap==1.6.0 -->
   <!-- rosbags (PyPI) writes the bags; see requirements.txt -->
   <test_depend>python3-pytest</test_depend>
 

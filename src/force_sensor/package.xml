@@ -17,8 +17,9 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <!-- No rosdep key (rosdistro has none): pip install nidaqmx==1.7.0 -->
 
-  <!-- From pip, no rosdep key: nidaqmx (NI); pinned in requirements.txt. -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -17,8 +17,10 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-serial</exec_depend>
+  <exec_depend>python3-pipython-pip</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <!-- No rosdep key (rosdistro has none): pip install nidaqmx==1.7.0 -->
 
-  <!-- From pip, no rosdep key: PIPython (PI), nidaqmx (NI); pinned in requirements.txt. -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

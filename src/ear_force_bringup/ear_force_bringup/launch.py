@@ -64,6 +64,27 @@ def _deep(topic: itf.Topic) -> QoSProfile:
     return profile
 
 
+def monitor_realtime(mode: str, priority: int, executor_kind: str, tag: str = 'launch') -> None:
+    """Put this process (the graph's observer: the launcher, an experiment session) at SCHED_FIFO ``priority``
+    in real time with the events executor; one warning where the OS refuses. Call it before starting the
+    observer's spin thread (it inherits the setting).
+
+    The observer keeps up with the 1 kHz streams above every time-shared process, below the loop (the graph's
+    nodes start on the default scheduler, SCHED_RESET_ON_FORK, and set their own). A time-shared observer falls
+    behind a FIFO graph on 2 cores: the graph's reliable writers then resend to it, at FIFO, and a soak's
+    session (time-shared until 2026-12-15) got no answer from trajectory_server while its FIFO processes held
+    both cores. Not with the single executor: its nodes stay time-shared (ear_force_common.ros.apply_realtime),
+    and an observer above them starved them (the stage guard did not arm within 60 s).
+    """
+    if mode != 'realtime' or priority <= 0 or executor_kind != 'events':
+        return
+    got = realtime_apply(RealtimeSettings(priority=priority, reset_on_fork=True),
+                         lambda why: print(f'[{tag}] warning: {why}', file=sys.stderr, flush=True))
+    if got['sched'] != 'other':
+        print(f'[{tag}] monitor at SCHED_FIFO {priority} (the graph\'s 1 kHz nodes ask for {LOOP_PRIORITY})',
+              flush=True)
+
+
 class Monitor(Node):
     """The launcher's node: watches the graph's topics and records what it needs."""
 
@@ -402,16 +423,7 @@ def run(args: argparse.Namespace) -> int:
 
     executor = BackgroundExecutor(EventsExecutor())
     executor.add_node(monitor)
-    if args.mode == 'realtime' and args.monitor_priority > 0 and args.executor == 'events':
-        # The monitor keeps up with the 1 kHz streams above every time-shared process, below the loop (its nodes
-        # start on the default scheduler: SCHED_RESET_ON_FORK, and set their own). Not with the single executor:
-        # its nodes stay time-shared (ear_force_common.ros.apply_realtime), and a monitor above them starved
-        # them (the stage guard did not arm within 60 s).
-        got = realtime_apply(RealtimeSettings(priority=args.monitor_priority, reset_on_fork=True),
-                             lambda why: print(f'[launch] warning: {why}', file=sys.stderr, flush=True))
-        if got['sched'] != 'other':
-            print(f'[launch] monitor at SCHED_FIFO {args.monitor_priority} (the graph\'s 1 kHz nodes ask for '
-                  f'{LOOP_PRIORITY})', flush=True)
+    monitor_realtime(args.mode, args.monitor_priority, args.executor)
     executor.start()       # after the real-time settings: the spin thread inherits them
     status, reason = 1, ''
     t_wall0 = time.monotonic()
