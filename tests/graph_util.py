@@ -7,6 +7,8 @@ import json
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -105,3 +107,23 @@ def start_fake_rig(tmp_path: Path) -> tuple[int, Path, subprocess.Popen]:
     line = proc.stdout.readline()
     assert line.startswith('fake rig ready: tcp 127.0.0.1:'), line + proc.stderr.read()
     return int(line.split('127.0.0.1:', 1)[1].split(',', 1)[0]), link, proc
+
+
+@contextmanager
+def private_rclpy(monkeypatch: Any) -> Iterator[tuple[Any, Any]]:
+    """An rclpy Context of its own on this run's DDS domain (discovery on localhost) and a SingleThreadedExecutor on
+    it, for nodes built in the test's process; both shut down after."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    env = ros_env()
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
+    executor = SingleThreadedExecutor(context=ctx)
+    try:
+        yield ctx, executor
+    finally:
+        executor.shutdown()
+        rclpy.try_shutdown(context=ctx)

@@ -517,9 +517,7 @@ def test_node_in_lockstep_answers_every_sample_stamp_and_never_wedges(monkeypatc
     stamp (so lockstep time goes on), a far-future one is not answered and blocks nothing."""
     import rclpy
     from geometry_msgs.msg import WrenchStamped
-    from graph_util import ros_env
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from graph_util import private_rclpy
     from rclpy.parameter import Parameter
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
@@ -529,12 +527,7 @@ def test_node_in_lockstep_answers_every_sample_stamp_and_never_wedges(monkeypatc
     from ear_force_common.ros import qos
     from force_controller.node import ForceControllerNode
 
-    env = ros_env()
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
-    executor = SingleThreadedExecutor(context=ctx)
-    try:
+    with private_rclpy(monkeypatch) as (ctx, executor):
         ctrl = ForceControllerNode(context=ctx, parameter_overrides=[
             Parameter('sync', value='stamp'), Parameter('use_sim_time', value=True)])
         sim = rclpy.create_node('fake_sim', context=ctx)
@@ -597,6 +590,3 @@ def test_node_in_lockstep_answers_every_sample_stamp_and_never_wedges(monkeypatc
         for k in range(22, 30):
             good(k, 0.03)
         assert ctrl.held == 2 and ctrl.enabled and not ros.FAILURE.failed
-    finally:
-        executor.shutdown()
-        rclpy.try_shutdown(context=ctx)

@@ -517,9 +517,7 @@ def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch, t
 def test_supervisor_watchdog_runs_on_sim_time(monkeypatch) -> None:
     """Lockstep: with use_sim_time the watchdog counts /clock time; a stopped clock is no trip."""
     import rclpy
-    from graph_util import ros_env
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from graph_util import private_rclpy
     from rclpy.parameter import Parameter
     from rosgraph_msgs.msg import Clock
 
@@ -527,12 +525,7 @@ def test_supervisor_watchdog_runs_on_sim_time(monkeypatch) -> None:
     from ear_force_common.ros import qos
     from ear_force_safety.node import SafetySupervisorNode
 
-    env = ros_env()
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
-    executor = SingleThreadedExecutor(context=ctx)
-    try:
+    with private_rclpy(monkeypatch) as (ctx, executor):
         sup_node = SafetySupervisorNode(context=ctx, parameter_overrides=[Parameter('use_sim_time', value=True)])
         clock_node = rclpy.create_node('clock_source', context=ctx)
         for n in (sup_node, clock_node):
@@ -564,9 +557,6 @@ def test_supervisor_watchdog_runs_on_sim_time(monkeypatch) -> None:
         assert trip.values['age_s'] == pytest.approx(0.051, abs=1e-12)
         sup_node.destroy_node()
         clock_node.destroy_node()
-    finally:
-        executor.shutdown()
-        rclpy.try_shutdown(context=ctx)
 
 
 def test_no_topic_or_service_string_is_repeated() -> None:
@@ -684,21 +674,14 @@ def test_the_supervisor_node_trips_on_a_foreign_force_writer_and_ignores_its_sam
     names the writer and uses none of its samples."""
     import rclpy
     from geometry_msgs.msg import WrenchStamped
-    from graph_util import ros_env
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from graph_util import private_rclpy
     from sensor_msgs.msg import JointState
 
     from ear_force_common import interfaces as itf
     from ear_force_common.ros import qos
     from ear_force_safety.node import SafetySupervisorNode
 
-    env = ros_env()
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
-    executor = SingleThreadedExecutor(context=ctx)
-    try:
+    with private_rclpy(monkeypatch) as (ctx, executor):
         sup_node = SafetySupervisorNode(context=ctx)
         sim = rclpy.create_node('membrane_sim', context=ctx)           # the graph's sensor (its legitimate name)
         intruder = rclpy.create_node('intruder', context=ctx)
@@ -738,6 +721,3 @@ def test_the_supervisor_node_trips_on_a_foreign_force_writer_and_ignores_its_sam
         assert sup_node.sup.counters['foreign_sensor_samples'] > 0
         ok, why = sup_node.sup.reset(sup_node.now_s())
         assert not ok and '/intruder' in why, why
-    finally:
-        executor.shutdown()
-        rclpy.try_shutdown(context=ctx)
