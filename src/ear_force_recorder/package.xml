@@ -19,7 +19,6 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <!-- No rosdep key (rosdistro has none): pip install mcap==1.6.0 -->
-  <!-- rosbags (PyPI) writes the bags; see requirements.txt -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

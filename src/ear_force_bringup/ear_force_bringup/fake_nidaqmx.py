@@ -177,7 +177,6 @@ class Task:
         self._link: _Link | None = None
         self._queue: deque[float] = deque()
         self._pending_write: float | None = None
-        """Counter reads that found more than one edge waiting (the host was late)."""
 
     def _role(self, kind: int, channel: str, rng: tuple[float, float] | None) -> None:
         if self.kind:

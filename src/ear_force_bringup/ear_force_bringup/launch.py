@@ -70,11 +70,11 @@ def monitor_realtime(mode: str, priority: int, executor_kind: str, tag: str = 'l
     observer's spin thread (it inherits the setting).
 
     The observer keeps up with the 1 kHz streams above every time-shared process, below the loop (the graph's
-    nodes start on the default scheduler, SCHED_RESET_ON_FORK, and set their own). A time-shared observer falls
-    behind a FIFO graph on 2 cores: the graph's reliable writers then resend to it, at FIFO, and a soak's
-    session (time-shared until 2026-12-15) got no answer from trajectory_server while its FIFO processes held
-    both cores. Not with the single executor: its nodes stay time-shared (ear_force_common.ros.apply_realtime),
-    and an observer above them starved them (the stage guard did not arm within 60 s).
+    nodes start on the default scheduler, SCHED_RESET_ON_FORK, and set their own). The experiment session runs
+    so too since 2026-12-15, as the launcher's monitor did; it did not cure the real-time soak's stalls
+    (docs/safety.md, "Real-time soak"). Not with the single executor: its nodes stay time-shared
+    (ear_force_common.ros.apply_realtime), and an observer above them starved them (the stage guard did not
+    arm within 60 s).
     """
     if mode != 'realtime' or priority <= 0 or executor_kind != 'events':
         return
@@ -260,6 +260,12 @@ class Monitor(Node):
 
     def flowing(self) -> bool:
         return all((self.force, self.desired, self.position, self.command))
+
+    def clear_trace(self) -> None:
+        """Forget the streams heard so far and what is derived from them (a session's next cell)."""
+        for stream in (self.force, self.desired, self.position, self.command):
+            stream.clear()
+        self.status, self.start_ns, self.first_force_ns, self.latest_command_ns = '', -1, None, -1
 
     def trace(self) -> dict[str, np.ndarray]:
         """The aligned trace of what the launcher received (see force_analysis.traces.align)."""

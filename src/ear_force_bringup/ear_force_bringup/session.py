@@ -219,9 +219,7 @@ class Session:
         empty = GraphSpec(self.spec.profile, [], self.spec.modes, self.spec.root)
         self.recorder = Graph(empty, self.mode, log_dir, overrides=rec_over, standalone=[RECORDER])
         mon.recorder = ''
-        for stream in (mon.force, mon.desired, mon.position, mon.command):
-            stream.clear()
-        mon.status, mon.start_ns, mon.first_force_ns, mon.latest_command_ns = '', -1, None, -1
+        mon.clear_trace()
         self.recorder.start()
         deadline = time.monotonic() + WAIT_S
         while mon.recorder != 'recording':

@@ -103,9 +103,6 @@ REASONS = ('force_limit', 'force_low', 'force_lost', 'encoder_frozen', 'position
 """Every trip reason, as it appears in ``Trip.reason`` and on safety/status; the last five are the actuator side's
 (:mod:`ear_force_safety.command_gate`: a foreign publisher, a lost supervisor, none seen yet)."""
 
-SENSOR_STREAMS = ('force', 'position')
-"""The streams whose publishers the supervisor checks (:meth:`Supervisor.on_sources`): one sensor node each."""
-
 STREAMS = ('force', 'position', 'command')
 
 TIME_EPS_S = 1e-9

@@ -88,6 +88,8 @@ class SafetySupervisorNode(Node):
         self.sources = {topic.name: (stream, PublisherWatch(topic.publishers, self.get_namespace(), NAMES_PERIOD_S))
                         for topic, stream in ((itf.WRENCH, 'force'), (itf.JOINT_STATES, 'position'))}
         self._topic = {name: self.resolve_topic_name(name) for name in self.sources}
+        self._lookup = {name: (lambda resolved=self._topic[name]: self.get_publishers_info_by_topic(resolved))
+                        for name in self.sources}
         self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.on_force), qos(itf.WRENCH))
         self.create_subscription(JointState, itf.JOINT_STATES.name, guarded(self, self.on_joint),
                                  qos(itf.JOINT_STATES))
@@ -120,8 +122,7 @@ class SafetySupervisorNode(Node):
         """Who publishes ``topic`` now (:class:`PublisherWatch` state); a foreign writer trips foreign_sensor."""
         stream, watch = self.sources[topic]
         name = self._topic[topic]
-        state, _ = watch.refresh(self.count_publishers(name), lambda: self.get_publishers_info_by_topic(name),
-                                 time.monotonic())
+        state, _ = watch.refresh(self.count_publishers(name), self._lookup[topic], time.monotonic())
         if state == 'foreign':
             others = ', '.join(sorted(watch.foreign)) or 'unknown'
             self.on_trip(self.sup.on_sources(stream, f'{others} ({watch.count} publishers on {name})', watch.count,
