@@ -22,9 +22,10 @@ from force_analysis.bags import read_run
 pytestmark = pytest.mark.ros
 
 SHARED_MACHINE = [# The fake FS1500NS is a process on the same 2 cores: its frames stalled 671 ms once at start-up (a
-                  # fresh-clone CI run, force_sensor exited on its 0.5 s stale timeout); 2 s for the force stream, as
-                  # tests/test_attacks.py has. The position stream keeps 0.5 s: the power-loss case trips on it.
-                  '--set', 'force_sensor.stale_timeout_s=2.0', '--set', 'safety_supervisor.force_timeout_s=2.0',
+                  # fresh-clone CI run, force_sensor exited on its own 0.5 s stale timeout). The node's timeout at
+                  # 2 s, as tests/test_attacks.py has; the supervisor's watchdogs stay at 0.5 s (the stalled-force
+                  # case trips force_stale there, the power-loss case position_stale).
+                  '--set', 'force_sensor.stale_timeout_s=2.0', '--set', 'safety_supervisor.force_timeout_s=0.5',
                   '--set', 'safety_supervisor.position_timeout_s=0.5',
                   '--set', 'safety_supervisor.command_trip_timeout_s=0.5',
                   '--set', 'usm_driver.safety.command_timeout_s=0.1',
