@@ -462,6 +462,14 @@ def test_command_path_hardware(tmp_path: Path, rig: tuple[int, Path], case: str)
 
 # -- the supervisor's clock -------------------------------------------------------------------------
 
+STALL_CASE_WATCHDOGS = {'safety_supervisor': {'command_trip_timeout_s': 2.0, 'force_timeout_s': 2.0,
+                                             'position_timeout_s': 2.0}}
+"""The real-time use_sim_time case's supervisor watchdogs: 2 s, not the profile's 0.5 s. The case stalls the
+controller for up to STALL_WAIT_S and needs a trip then, not before: on 2 cores a 0.501 s hiccup of the time-shared
+graph once tripped command_stale before the attack (CI, 2026-12-15), and the case judged nothing."""
+STALL_WAIT_S = 4.0
+
+
 def use_sim_time_flip(ag: AttackGraph, v: Verdict) -> None:
     """Flip the supervisor's use_sim_time; in real time, then stall the controller for up to 3 s."""
     a = ag.attacker
@@ -475,14 +483,18 @@ def use_sim_time_flip(ag: AttackGraph, v: Verdict) -> None:
         v.named.append(f'use_sim_time refused: {why}')
     if ag.mode != 'realtime':
         return
-    # The watchdogs still run on the clock fixed at start: a stalled controller trips command_stale (0.5 s here).
+    # The watchdogs still run on the clock fixed at start: a stalled controller trips command_stale (2 s here).
     n_status = len(a.heard.status)
+    early = _trip_texts(a)
+    if early:
+        v.failures.append(f'tripped before the stall, nothing to judge: {early[0]}')
+        return
     pid = ag.graph.procs['force_controller'].pid
     os.kill(pid, signal.SIGSTOP)
     try:
-        a.wait_for(lambda: bool(_trip_texts(a, n_status)), 3.0, 'a trip while the controller is stalled')
+        a.wait_for(lambda: bool(_trip_texts(a, n_status)), STALL_WAIT_S, 'a trip while the controller is stalled')
     except AssertionError:
-        v.failures.append('a 3 s controller stall after the flip: no trip (the watchdogs stopped)')
+        v.failures.append(f'a {STALL_WAIT_S:g} s controller stall after the flip: no trip (the watchdogs stopped)')
     finally:
         os.kill(pid, signal.SIGCONT)
     t = a.latest_stamp_ns()
@@ -492,7 +504,8 @@ def use_sim_time_flip(ag: AttackGraph, v: Verdict) -> None:
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
 def test_use_sim_time_flipped(tmp_path: Path, mode: str) -> None:
     """use_sim_time on the supervisor is fixed at start; in real time its watchdogs still see a stall."""
-    _run_case(tmp_path, mode, 'use_sim_time_flipped', use_sim_time_flip)
+    over = STALL_CASE_WATCHDOGS if mode == 'realtime' else None
+    _run_case(tmp_path, mode, 'use_sim_time_flipped', use_sim_time_flip, overrides=over)
 
 
 # -- the broken sensor ------------------------------------------------------------------------------

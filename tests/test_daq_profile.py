@@ -7,12 +7,17 @@ supervision. AITSMFC at Table I gains on the 0.2 N S-curve, recorded and analyse
 
 The rig plays hardware, so it runs at SCHED_FIFO 60: on the lab PC the board's clock does not share the
 CPU. The graph runs time-shared here, as in tests/test_hardware_profile.py, and with the stale-stream
-timeouts and the AO watchdog relaxed (bench values: config/safety.yaml, 10 ms watchdog). Measured on this
-2-core machine (docs/benchmarks.md): the daq graph is six 1 kHz processes plus the rig, the recorder and the
-launcher's monitor, and at SCHED_FIFO it saturates both cores; its loops then stall for 50-100 ms (RT
-throttling, and the GIL handed between FIFO threads of one process) and miss the 10 ms watchdog. Time-shared
-it runs to the end every time, with a sensor-to-command latency p50 of 13-25 ms. The watchdog's own reaction
-at 10 ms is tested in tests/test_fake_ni_rig.py.
+timeouts and the AO watchdog relaxed (bench values: config/safety.yaml, 10 ms watchdog). The watchdog's own
+reaction at 10 ms is tested in tests/test_fake_ni_rig.py.
+
+The nodes run composed in one process (``--compose``: the same node classes, one executor). One process per
+node, as ``ros2 run`` starts them, does not fit this 2-core machine: measured 2026-12-15 (top), the six 1 kHz
+processes, the rig, the recorder and the launcher's monitor take both cores (15-35 % each); the controller's
+input queue then backs up to its depth, the sensor-to-command latency is 38-83 ms at p50 and about 100 ms at
+p99, the loop oscillates by +-0.1 N around the 0.2 N S-curve and trips force_limit in 3 runs out of 3, once
+with a peak of 0.338 N before the trip took (CI). Composed, the graph takes about 1.5 cores and the latency
+p50 is about 2 ms. At SCHED_FIFO, either layout stalls for 50-100 ms (RT throttling, and the GIL handed
+between FIFO threads of one process) and misses the 10 ms watchdog.
 """
 
 from __future__ import annotations
@@ -36,11 +41,11 @@ from trajectory_server.profiles import SCurve
 pytestmark = pytest.mark.ros
 
 DURATION_S = 5.0
-E_RMS_FACTOR = 40.0
+E_RMS_FACTOR = 20.0
 """The daq graph's e_rms may be this many times the offline runner's (= lockstep's) for the same case.
 
-Measured 2026-12-15 on the 2-core CI machine, time-shared: 10.6, 15.5 and 26.2 mN against 1.28 mN offline
-(8x, 12x, 20x).
+Measured 2026-12-15 on the 2-core machine, composed and time-shared, five runs: 2.85, 4.76, 4.95, 5.13 and
+12.1 mN against 1.28 mN offline (x2.2 to x9.5; one process per node: 10.6 to 26.2 mN when it finished).
 The laws are not the cause: offline, a second sample of delay and the AI's 16-bit quantisation at the example
 calibration's gain (1.6 mN per LSB) give 1.77 mN. It is the latency of a time-shared graph on two cores."""
 DAQ = ['--set', 'usm_driver.backend=daq', '--set', 'usm_driver.daq.nidaqmx_module=ear_force_bringup.fake_nidaqmx',
@@ -86,15 +91,16 @@ def test_the_paper_wiring_tracks_the_s_curve_at_table_i_gains(tmp_path: Path) ->
 
     On a quiet run it finishes (exit 0), the force follows the S-curve and its e_rms is within E_RMS_FACTOR of
     the offline runner's. On this loaded 2-core machine a stall of the time-shared graph can instead end the run
-    in a safety trip (seen: force_limit at 0.3009 N after a late command, the AO watchdog at 0.1 s during a
-    start-up stall, command_stale during the rise: 2 of the 4 CI runs of 2026-12-15): that end is also correct
+    in a safety trip (seen one process per node, before it ran composed: force_limit at 0.3009 N after a late
+    command, the AO watchdog at 0.1 s during a start-up stall, command_stale during the rise; composed, 5 runs of
+    5 finished on 2026-12-15): that end is also correct
     if the stage was left at 0 V and nothing else went wrong, as in tests/test_hardware_profile.py. Anything
     else (a hang, a node dying, the stage left driven, a force over the limit) fails.
     """
     clean_stale_fastdds_shm()
     rig, sock, port = _start_rig(tmp_path)
     try:
-        proc = _launch(tmp_path, sock, port)
+        proc = _launch(tmp_path, sock, port, '--compose')
         out, err = proc.communicate(timeout=240)
     finally:
         rig_out, rig_err = _stop_rig(rig)
