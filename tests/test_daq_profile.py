@@ -23,9 +23,11 @@ between FIFO threads of one process) and misses the 10 ms watchdog.
 from __future__ import annotations
 
 import json
+import math
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -136,12 +138,38 @@ def test_the_paper_wiring_tracks_the_s_curve_at_table_i_gains(tmp_path: Path) ->
     assert row['e_rms'] < E_RMS_FACTOR * offline.e_rms, (row, offline)
 
 
-def test_a_driver_that_stops_writing_is_cut_off_by_the_board_watchdog(tmp_path: Path) -> None:
-    """Daq fault 1 with the real node: usm_driver (as ``ros2 run`` starts it, bench watchdog of 10 ms) frozen by
-    SIGSTOP; the board forces 0 V at the first edge past the timeout, whatever the host does. The node alone, so
-    that the machine's load cannot stall it first; the force-carrying case is tests/test_fake_ni_rig.py's."""
+class _Lines:
+    """A process's stdout lines, read by a thread as they come; ``wait(text)`` for the first line holding text."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.lines: list[str] = []
+        self.cond = threading.Condition()
+        self.thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
+        self.thread.start()
+
+    def _read(self, proc: subprocess.Popen) -> None:
+        for line in proc.stdout:
+            with self.cond:
+                self.lines.append(line)
+                self.cond.notify_all()
+
+    def wait(self, text: str, timeout_s: float) -> bool:
+        with self.cond:
+            return self.cond.wait_for(lambda: any(text in line for line in self.lines), timeout_s)
+
+    def text(self) -> str:
+        self.thread.join(timeout=30)
+        return ''.join(self.lines)
+
+
+def _stop_a_driver(tmp_path: Path) -> tuple[float, float, str]:
+    """Start usm_driver on the rig, SIGSTOP it 0.5 s after it armed the watchdog; (ms since its last write at the
+    expiry, ms from the SIGSTOP to the expiry, the driver's output after it resumed)."""
+    tmp_path.mkdir(parents=True, exist_ok=True)
     rig, sock, port = _start_rig(tmp_path)
     node = None
+    lines: list[str] = []
+    t_stop = math.inf
     try:
         exe = ROOT / 'install' / 'usm_driver' / 'lib' / 'usm_driver' / 'usm_driver'
         cmd = [sys.executable, str(exe), '--ros-args', '--params-file', str(ROOT / 'config' / 'usm_driver.yaml'),
@@ -149,7 +177,7 @@ def test_a_driver_that_stops_writing_is_cut_off_by_the_board_watchdog(tmp_path: 
                '-p', 'gcs.interface:=tcp', '-p', f'gcs.tcp_port:={port}']
         node = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
                                 env=dict(ros_env(), EAR_FORCE_FAKE_NI=sock))
-        lines = []
+        node_lines = _Lines(node)
         for line in rig.stdout:                      # the rig says when the driver armed its watchdog
             lines.append(line)
             if 'watchdog armed' in line:
@@ -163,16 +191,40 @@ def test_a_driver_that_stops_writing_is_cut_off_by_the_board_watchdog(tmp_path: 
             if 'watchdog expired' in line:
                 break
     finally:
+        node_out = ''
         if node is not None:
             node.send_signal(signal.SIGCONT)
+            node_lines.wait('fault', 10.0)                    # resumed, its next write fails: wait for it, then stop
             node.terminate()
-            node_out = node.communicate(timeout=30)[0]
-        rig_out, rig_err = _stop_rig(rig)
+            node.wait(timeout=30)
+            node_out = node_lines.text()
+        _stop_rig(rig)
     expiry = next(line for line in lines if 'watchdog expired' in line)
     since_reset_ms = float(expiry.split('since_reset_ms=')[1].split()[0])
-    t_exp = float(expiry.rsplit('t=', 1)[1])
+    t_exp = float(expiry.rsplit('t=', 1)[1])          # the rig's time.monotonic(): the same clock as t_stop
+    return since_reset_ms, (t_exp - t_stop) * 1e3, node_out
+
+
+STOP_ATTEMPTS = 3
+"""The driver is started again (at most this often) when its watchdog expired before the SIGSTOP: a stall of its
+Python loop of over 10 ms on this shared machine (seen 1 in 28 starts once usm_driver.node.main set
+IO_SWITCH_INTERVAL_S, 4 in 14 before), which is the watchdog doing its job but not the case under test."""
+
+
+def test_a_driver_that_stops_writing_is_cut_off_by_the_board_watchdog(tmp_path: Path) -> None:
+    """Daq fault 1 with the real node: usm_driver (as ``ros2 run`` starts it, bench watchdog of 10 ms) frozen by
+    SIGSTOP; the board forces 0 V at the first edge past the timeout, whatever the host does. The node alone, so
+    that the machine's load cannot stall it first; the force-carrying case is tests/test_fake_ni_rig.py's."""
+    early = []
+    for attempt in range(STOP_ATTEMPTS):
+        since_reset_ms, after_stop_ms, node_out = _stop_a_driver(tmp_path / f'attempt{attempt}')
+        if after_stop_ms >= 0:
+            break
+        early.append(f'{-after_stop_ms:.0f} ms before')
     print(f'\nusm_driver stopped: the board put 0 V out {since_reset_ms:.2f} ms after its last write '
-          f'({(t_exp - t_stop) * 1e3:.1f} ms after the SIGSTOP)')
-    assert 10.0 <= since_reset_ms < 10.0 + 5.0, expiry           # the rig at SCHED_FIFO keeps its 1 ms edges
+          f'({after_stop_ms:.1f} ms after the SIGSTOP; earlier attempts expired before it: {early or "none"})')
+    assert after_stop_ms >= 0, f'the watchdog expired before the SIGSTOP in {STOP_ATTEMPTS} starts: {early}'
+    assert 10.0 <= since_reset_ms < 10.0 + 5.0, since_reset_ms    # the rig at SCHED_FIFO keeps its 1 ms edges
+    assert after_stop_ms < 10.0 + 5.0, after_stop_ms              # and that is the SIGSTOP's doing
     assert 'fault' in node_out and 'watchdog' in node_out, node_out[-2000:]   # resumed: the driver saw it
 
