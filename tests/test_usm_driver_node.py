@@ -16,6 +16,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -341,3 +342,36 @@ def test_usm_driver_process_against_the_standalone_fake() -> None:
             node.kill()
         rclpy.try_shutdown(context=ctx)
     assert "'#24': 1" in err and fake.returncode == 0, err
+
+
+def test_usm_driver_has_no_safety_limits_without_its_file(monkeypatch: pytest.MonkeyPatch) -> None:
+    """No config/safety.yaml found: an error, not the schema's defaults (issue 11: they were taken silently)."""
+    import usm_driver.node as node
+    from ear_force_common.params import ParamError
+
+    def missing(name: str) -> None:
+        raise ParamError(f'config/{name} not found (looked in nowhere)')
+
+    monkeypatch.setattr(node, 'find_config', missing)
+    with pytest.raises(ParamError, match=r'usm_driver: its safety limits: config/safety.yaml not found'):
+        node.safety_schema()
+
+
+def test_usm_driver_stops_at_a_typo_in_the_safety_file(tmp_path: Path) -> None:
+    """The node as `ros2 run` starts it, with a safety file whose force limit is not a number: exit 1, one line."""
+    import subprocess
+    import sys
+
+    from graph_util import ROOT, ros_env
+
+    cfg = tmp_path / 'config'
+    cfg.mkdir()
+    text = (ROOT / 'config' / 'safety.yaml').read_text()
+    assert 'force_limit_n: 0.30' in text
+    (cfg / 'safety.yaml').write_text(text.replace('force_limit_n: 0.30', 'force_limit_n: 0.3O'))
+    exe = ROOT / 'install' / 'usm_driver' / 'lib' / 'usm_driver' / 'usm_driver'
+    proc = subprocess.run([sys.executable, str(exe)], capture_output=True, text=True, timeout=60, cwd=tmp_path,
+                          env=dict(ros_env(), EAR_FORCE_CONFIG_DIR=str(cfg)))
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    lines = [line for line in (proc.stdout + proc.stderr).splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith('error: ') and 'force_limit_n' in lines[0], lines

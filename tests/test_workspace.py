@@ -100,3 +100,81 @@ def test_ros2_run_finds_every_executable(pkg, exe):
 
     path = Path(get_package_prefix(pkg)) / 'lib' / pkg / exe
     assert path.is_file() and os.access(path, os.X_OK), f'{path} is missing or not executable'
+
+
+def test_config_is_installed_and_found_through_the_ament_index():
+    """config/ goes to share/ear_force_common/config (issue 11): a plain `colcon build` runs from any directory."""
+    require_install()
+    from ear_force_common.params import installed_config_dir
+
+    share = installed_config_dir()
+    assert share is not None, 'share/ear_force_common/config is not in the ament index: config/ was not installed'
+    src = sorted(p.relative_to(ROOT / 'config') for p in (ROOT / 'config').rglob('*.yaml'))
+    assert src and sorted(p.relative_to(share) for p in share.rglob('*.yaml')) == src
+    for rel in src:
+        assert (share / rel).read_bytes() == (ROOT / 'config' / rel).read_bytes(), rel
+
+
+def test_find_config_outside_the_workspace_takes_the_installed_copy(tmp_path, monkeypatch):
+    """From a directory with no config/ above it and no source tree around the module (an installed package), the
+    ament index finds the file; without that either, one line says where it looked."""
+    require_install()
+    import ear_force_common.params as params
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv('EAR_FORCE_CONFIG_DIR', raising=False)
+    monkeypatch.setattr(params, '__file__', str(tmp_path / 'site-packages' / 'ear_force_common' / 'params.py'))
+    share = params.installed_config_dir()
+    assert params.find_config('safety.yaml') == share / 'safety.yaml'
+    assert params.find_config('calibration/fs1500ns_example.yaml') == share / 'calibration' / 'fs1500ns_example.yaml'
+    monkeypatch.setattr(params, 'installed_config_dir', lambda: None)
+    with pytest.raises(params.ParamError, match=r'config/safety.yaml not found .*the ament index') as err:
+        params.find_config('safety.yaml')
+    assert '\n' not in str(err.value)
+
+
+def _env_of_install(install: Path) -> dict[str, str]:
+    """ros_env() with this workspace's install/ and config/ taken out: only the venv's wheels are left to find."""
+    from graph_util import ros_env
+
+    env = ros_env()
+    ours = str(INSTALL)
+    for key in ('PYTHONPATH', 'AMENT_PREFIX_PATH', 'COLCON_PREFIX_PATH', 'PATH'):
+        parts = [p for p in env.get(key, '').split(os.pathsep) if p and not p.startswith(ours)]
+        env[key] = os.pathsep.join(parts)
+    env['AMENT_PREFIX_PATH'] = env['VIRTUAL_ENV']
+    env.pop('EAR_FORCE_CONFIG_DIR', None)
+    env['COLCON_CURRENT_PREFIX'] = str(install)
+    return env
+
+
+@pytest.mark.ros
+def test_a_plain_colcon_build_runs_a_lockstep_graph_from_its_install(tmp_path):
+    """Issue 11: `colcon build` without --symlink-install, in a folder of its own, as the lab PC builds; then the
+    launcher and the graph from that install alone, started from a directory with no config/ above it and with
+    no source tree around the installed modules. The config comes through the ament index."""
+    import json
+    import subprocess
+
+    build = subprocess.run(['colcon', '--log-base', str(tmp_path / 'log'), 'build', '--base-paths', str(ROOT / 'src'),
+                            '--build-base', str(tmp_path / 'build'), '--install-base', str(tmp_path / 'install')],
+                           cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
+    install = tmp_path / 'install'
+    assert not (install / 'ear_force_common' / 'share' / 'ear_force_common' / 'config' / 'safety.yaml').is_symlink()
+    env = _env_of_install(install)
+    run = tmp_path / 'elsewhere'
+    run.mkdir()
+    probe = ('import ear_force_common.params as p, force_controller.node as n; print(p.__file__); '
+             "print(n.__file__); print(p.find_config('safety.yaml'))")
+    where = subprocess.run(['bash', '-c', f'. {install}/local_setup.sh && python -c "{probe}"'],
+                           cwd=run, env=env, capture_output=True, text=True, timeout=60)
+    assert where.returncode == 0, where.stderr
+    for line in where.stdout.split():
+        assert line.startswith(str(install)), where.stdout     # modules and config from the new install only
+    cmd = (f'. {install}/local_setup.sh && exec python -m ear_force_bringup.launch --mode lockstep --law aitsmfc '
+           f'--run-dir {run / "run"} --set trajectory_server.scurve.duration_s=2.0')
+    proc = subprocess.run(['bash', '-c', cmd], cwd=run, env=env, capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    summary = json.loads((run / 'run' / 'summary.json').read_text())
+    assert summary['end'] == 'finished' and set(summary['exit_codes'].values()) == {0}, summary

@@ -1,6 +1,12 @@
+from glob import glob
+from pathlib import Path
+
 from setuptools import find_packages, setup
 
 package_name = 'ear_force_common'
+CONFIG = Path('..', '..', 'config')
+"""The workspace's config/ (one copy for every package): installed as share/ear_force_common/config, where
+ear_force_common.params.find_config finds it through the ament index after a plain `colcon build`."""
 
 setup(
     name=package_name,
@@ -9,6 +15,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        *((str(Path('share', package_name, 'config', d.relative_to(CONFIG))), sorted(glob(str(d / '*.yaml'))))
+          for d in sorted({CONFIG, *(p for p in CONFIG.rglob('*') if p.is_dir())})),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

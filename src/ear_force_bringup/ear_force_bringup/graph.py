@@ -32,7 +32,7 @@ from typing import Any
 
 import yaml
 
-from ear_force_common.params import ParamError
+from ear_force_common.params import ParamError, find_config
 
 MODES = ('lockstep', 'realtime')
 
@@ -52,6 +52,25 @@ class NodeEntry:
 
 RECORDER = NodeEntry('ear_force_recorder', 'recorder', 'recorder', 'ear_force_recorder.node:RecorderNode', ())
 """The recorder, added by ``launch --record``."""
+
+
+def resolve_profile(graph: str | Path, root: str | Path | None = None) -> tuple[Path, Path]:
+    """The graph profile file and the root its relative parameter files hang off.
+
+    ``graph`` as given if it is a file. Else a relative path (``config/graph_sim.yaml``, or the bare name) is
+    found like every config file (:func:`~ear_force_common.params.find_config`): after a plain ``colcon build``,
+    from any directory, the installed ``share/ear_force_common/config``. ``root`` defaults to the current
+    directory for a profile found there, else to the profile's folder's parent (the install's share folder).
+
+    Raises:
+        ParamError: no such profile anywhere (the message lists where it looked).
+    """
+    path = Path(graph)
+    if path.is_file() or path.is_absolute():
+        return path, Path(root if root is not None else '.').resolve()
+    rel = Path(*path.parts[1:]) if path.parts[:1] == ('config',) else path
+    found = find_config(str(rel))
+    return found, Path(root).resolve() if root is not None else found.parent.parent
 
 
 @dataclass

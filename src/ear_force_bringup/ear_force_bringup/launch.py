@@ -50,7 +50,7 @@ from ear_force_safety import operator
 from ear_force_safety.token import TOKEN_ENV, token_path
 from force_analysis.traces import align, paper_case, stats_window
 
-from .graph import MODES, RECORDER, Graph, GraphSpec, lockstep_readers
+from .graph import MODES, RECORDER, Graph, GraphSpec, lockstep_readers, resolve_profile
 
 PERIOD_I = itf.STATE_CHANNELS.index('period_s')
 LATENESS_I = itf.STATE_CHANNELS.index('lateness_s')
@@ -366,8 +366,8 @@ def operator_call(executor: Any, node: Node, action: Any, graph: Graph | None = 
 
 def run(args: argparse.Namespace) -> int:
     """Run one experiment; returns the exit status."""
-    root = Path(args.root).resolve()
-    spec = GraphSpec.from_yaml(args.graph, root=root)
+    graph_file, root = resolve_profile(args.graph, args.root)
+    spec = GraphSpec.from_yaml(graph_file, root=root)
     overrides: dict[str, dict[str, Any]] = {}
     origins: dict[tuple[str, str], str] = {}       # where each override came from, for a node's error
     for item in args.set or []:
@@ -734,7 +734,8 @@ def _print_summary(s: dict[str, Any]) -> None:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog='launch_graph', description=__doc__.split('\n')[0])
     ap.add_argument('--graph', default='config/graph_sim.yaml', help='graph profile (default: sim)')
-    ap.add_argument('--root', default='.', help='workspace root (relative paths in the profile)')
+    ap.add_argument('--root', help='workspace root (relative paths in the profile; default: the current directory, '
+                    'or for a profile found in the installed share/ear_force_common/config, that share folder)')
     ap.add_argument('--mode', choices=MODES, default='lockstep')
     ap.add_argument('--law', help='force_controller law (pi, mb_itsmfc, mf_itsmfc, aitsmfc)')
     ap.add_argument('--seed', type=int, help='membrane_sim noise seed')

@@ -292,14 +292,33 @@ def load_ros_params(path: str | Path, node_name: str) -> dict[str, Any]:
     return params
 
 
-def find_config(name: str) -> Path:
-    """Locate ``config/<name>`` of this workspace.
+CONFIG_PACKAGE = 'ear_force_common'
+"""The package that installs the workspace's config/ (as share/<it>/config; src/ear_force_common/setup.py)."""
 
-    Looks in ``$EAR_FORCE_CONFIG_DIR`` if set, then walks up from the current
-    directory and from this file (a source checkout or a ``--symlink-install``).
+
+def installed_config_dir() -> Path | None:
+    """share/ear_force_common/config from the ament index (a sourced install), or None (no index, not installed)."""
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+    except ImportError:
+        return None
+    try:
+        path = Path(get_package_share_directory(CONFIG_PACKAGE)) / 'config'
+    except (PackageNotFoundError, ValueError, LookupError):
+        return None
+    return path if path.is_dir() else None
+
+
+def find_config(name: str) -> Path:
+    """Locate ``config/<name>``.
+
+    In this order: ``$EAR_FORCE_CONFIG_DIR`` if set; a ``config/`` above the current directory (a
+    workspace the user runs from); the installed copy, ``share/ear_force_common/config`` through the
+    ament index (a plain ``colcon build`` on the lab PC, from any directory); a ``config/`` above
+    this file (a source checkout or a ``--symlink-install``).
 
     Raises:
-        ParamError: no such file in any of those places.
+        ParamError: no such file in any of those places (the message lists them).
     """
     import os
 
@@ -307,12 +326,19 @@ def find_config(name: str) -> Path:
     env = os.environ.get('EAR_FORCE_CONFIG_DIR')
     if env:
         candidates.append(Path(env) / name)
-    for start in (Path.cwd(), Path(__file__).resolve()):
-        for parent in (start, *start.parents):
-            candidates.append(parent / 'config' / name)
+    cwd = Path.cwd()
+    candidates += [parent / 'config' / name for parent in (cwd, *cwd.parents)]
+    share = installed_config_dir()
+    if share is not None:
+        candidates.append(share / name)
+    here = Path(__file__).resolve()
+    candidates += [parent / 'config' / name for parent in here.parents]
     for cand in candidates:
         if cand.is_file():
             return cand
+    where = 'EAR_FORCE_CONFIG_DIR, ' if env else ''
     raise ParamError(
-        f'config/{name} not found (set EAR_FORCE_CONFIG_DIR or run from the workspace)'
+        f'config/{name} not found (looked in {where}config/ above {cwd}, '
+        f'{share if share is not None else "the ament index (share/" + CONFIG_PACKAGE + "/config: not installed)"}'
+        f' and config/ above {here.parent}; set EAR_FORCE_CONFIG_DIR, source the install, or run from the workspace)'
     )

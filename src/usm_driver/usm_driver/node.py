@@ -98,12 +98,15 @@ SAFETY_FILE, SAFETY_NODE = 'safety.yaml', 'safety_supervisor'
 def safety_schema() -> Schema:
     """SAFETY_SCHEMA with config/safety.yaml's values as defaults: driver and supervisor read one file.
 
-    Without the file (an installed package run elsewhere) the schema's own defaults stand.
+    Raises:
+        ParamError: the file is not found (find_config: the workspace, or the installed copy through the ament
+            index) or holds a bad value. No fallback to the schema's own defaults: the limits that guard the
+            stage are the lab's file or nothing.
     """
     try:
         path = find_config(SAFETY_FILE)
-    except ParamError:
-        return SAFETY_SCHEMA
+    except ParamError as exc:
+        raise ParamError(f'usm_driver: its safety limits: {exc}') from None
     values = SAFETY_SCHEMA.resolve(load_ros_params(path, SAFETY_NODE), strict=False)   # a bad value raises
     return Schema(SAFETY_SCHEMA.name, tuple(dataclasses.replace(s, default=values[s.name])
                                             for s in SAFETY_SCHEMA.specs))
