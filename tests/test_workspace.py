@@ -178,3 +178,20 @@ def test_a_plain_colcon_build_runs_a_lockstep_graph_from_its_install(tmp_path):
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     summary = json.loads((run / 'run' / 'summary.json').read_text())
     assert summary['end'] == 'finished' and set(summary['exit_codes'].values()) == {0}, summary
+
+
+def test_the_readme_lists_every_executable():
+    """The lab-PC section's table (package, executable) is exactly what the packages' setup.py install."""
+    text = (ROOT / 'README.md').read_text()
+    head = '| package | executable | what it does |'
+    assert head in text, 'README.md has no executable table'
+    rows = []
+    for line in text.split(head, 1)[1].splitlines()[2:]:
+        if not line.startswith('|'):
+            break
+        cells = [c.strip().strip('`') for c in line.strip('|').split('|')]
+        assert len(cells) == 3 and cells[2], line
+        rows.append((cells[0], cells[1]))
+    assert len(rows) == len(set(rows)), rows
+    missing, extra = sorted(set(EXECUTABLES) - set(rows)), sorted(set(rows) - set(EXECUTABLES))
+    assert not missing and not extra, f'not in the README: {missing}; in the README, not installed: {extra}'
