@@ -148,21 +148,30 @@ def _env_of_install(install: Path) -> dict[str, str]:
     return env
 
 
+@pytest.fixture(scope='module')
+def plain_install(tmp_path_factory):
+    """`colcon build` without --symlink-install, in a folder of its own, as the lab PC builds: (install, env)."""
+    import subprocess
+
+    ws = tmp_path_factory.mktemp('plain_ws')
+    build = subprocess.run(['colcon', '--log-base', str(ws / 'log'), 'build', '--base-paths', str(ROOT / 'src'),
+                            '--build-base', str(ws / 'build'), '--install-base', str(ws / 'install')],
+                           cwd=ws, capture_output=True, text=True, timeout=600)
+    assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
+    install = ws / 'install'
+    assert not (install / 'ear_force_common' / 'share' / 'ear_force_common' / 'config' / 'safety.yaml').is_symlink()
+    return install, _env_of_install(install)
+
+
 @pytest.mark.ros
-def test_a_plain_colcon_build_runs_a_lockstep_graph_from_its_install(tmp_path):
-    """Issue 11: `colcon build` without --symlink-install, in a folder of its own, as the lab PC builds; then the
-    launcher and the graph from that install alone, started from a directory with no config/ above it and with
-    no source tree around the installed modules. The config comes through the ament index."""
+def test_a_plain_colcon_build_runs_a_lockstep_graph_from_its_install(plain_install, tmp_path):
+    """Issue 11: the launcher and the graph from a plain build's install alone, started from a directory with no
+    config/ above it and with no source tree around the installed modules. The config comes through the ament
+    index."""
     import json
     import subprocess
 
-    build = subprocess.run(['colcon', '--log-base', str(tmp_path / 'log'), 'build', '--base-paths', str(ROOT / 'src'),
-                            '--build-base', str(tmp_path / 'build'), '--install-base', str(tmp_path / 'install')],
-                           cwd=tmp_path, capture_output=True, text=True, timeout=600)
-    assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
-    install = tmp_path / 'install'
-    assert not (install / 'ear_force_common' / 'share' / 'ear_force_common' / 'config' / 'safety.yaml').is_symlink()
-    env = _env_of_install(install)
+    install, env = plain_install
     run = tmp_path / 'elsewhere'
     run.mkdir()
     probe = ('import ear_force_common.params as p, force_controller.node as n; print(p.__file__); '
@@ -178,6 +187,72 @@ def test_a_plain_colcon_build_runs_a_lockstep_graph_from_its_install(tmp_path):
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     summary = json.loads((run / 'run' / 'summary.json').read_text())
     assert summary['end'] == 'finished' and set(summary['exit_codes'].values()) == {0}, summary
+
+
+CLI_TOOLS = {'launch_graph', 'compose', 'experiment', 'player', 'operator', 'reproduce_paper'}
+"""Executables that are command-line tools: they answer --help."""
+REFUSE_BARE = {'recorder': 'bag_path', 'usm_driver': 'cannot connect'}
+"""Nodes that cannot run without arguments or hardware: exit 1, a last line naming what is missing (usm_driver logs
+the failed configure first)."""
+
+
+def _start_and_stop(exe: Path, env: dict[str, str], cwd: Path) -> tuple[int, list[str]]:
+    """Start a node as `ros2 run` does, without arguments; SIGINT once it says it runs (or ended); (rc, lines)."""
+    import signal
+    import subprocess
+    import threading
+
+    proc = subprocess.Popen([str(exe)], cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    started = threading.Event()
+
+    def read() -> None:
+        for line in proc.stdout:
+            lines.append(line.rstrip())
+            if 'real time:' in line or line.startswith('error:'):
+                started.set()
+        started.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    started.wait(30)
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        rc = proc.wait(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    reader.join(5)
+    return rc, lines
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('pkg, exe', EXECUTABLES)
+def test_every_installed_executable_answers_or_starts_and_stops(plain_install, tmp_path, pkg, exe):
+    """Issue 11: each executable of the plain install, as `ros2 run <pkg> <exe>` starts it (install/<pkg>/lib/<pkg>/),
+    from a directory with no config/ above it: a tool answers --help; a node starts and stops on SIGINT with exit 0,
+    or, with nothing to drive, refuses in one line."""
+    import subprocess
+
+    install, env = plain_install
+    path = install / pkg / 'lib' / pkg / exe
+    assert path.is_file() and os.access(path, os.X_OK), path
+    env = dict(env, AMENT_PREFIX_PATH=os.pathsep.join([*(str(p) for p in sorted(install.iterdir()) if p.is_dir()),
+                                                         env['AMENT_PREFIX_PATH']]))
+    env['PYTHONPATH'] = os.pathsep.join([*(str(p) for p in sorted(install.glob('*/lib/python3*/site-packages'))),
+                                         env.get('PYTHONPATH', '')])
+    if exe in CLI_TOOLS:
+        proc = subprocess.run([str(path), '--help'], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 0 and 'usage' in proc.stdout.lower(), proc.stdout[-2000:] + proc.stderr[-2000:]
+        return
+    rc, lines = _start_and_stop(path, env, tmp_path)
+    if exe in REFUSE_BARE:
+        assert rc == 1 and lines and lines[-1].startswith('error: ') and REFUSE_BARE[exe] in lines[-1], lines
+        assert len(lines) <= 2 and not any('Traceback' in line for line in lines), lines
+    else:
+        assert rc == 0 and any('real time:' in line for line in lines), (rc, lines)
+        assert not any('Traceback' in line for line in lines), lines
 
 
 def test_the_readme_lists_every_executable():

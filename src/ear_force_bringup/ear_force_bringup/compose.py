@@ -33,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
     split = argv.index('--ros-args') if '--ros-args' in argv else len(argv)
+    if any(a in ('-h', '--help') for a in argv[:split]):
+        print(__doc__.strip())
+        return 0
     classes = [load_class(a) for a in argv[:split]]
     if not classes:
         raise SystemExit('compose: name at least one package.module:Class')
