@@ -49,7 +49,14 @@ from rclpy.task import Future
 
 from .interfaces import DIAGNOSTICS_TOPIC, QosSpec, Topic
 from .params import ParamError, Schema, read_param_file
-from .realtime import LOOP_PRIORITY, REALTIME_SCHEMA, RealtimeSettings, leave_fifo, realtime_schema
+from .realtime import (
+    IO_SWITCH_INTERVAL_S,
+    LOOP_PRIORITY,
+    REALTIME_SCHEMA,
+    RealtimeSettings,
+    leave_fifo,
+    realtime_schema,
+)
 from .realtime import apply as realtime_apply
 
 EXECUTORS = ('events', 'single')
@@ -816,6 +823,11 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     """
     executor_kind = executor_kind or os.environ.get('EAR_FORCE_EXECUTOR', 'events')
     argv = list(sys.argv if args is None else args)
+    if any(getattr(f, 'HARDWARE_IO', False) for f in factories):
+        # Before the nodes exist, time-shared too: with Python's 5 ms, the start-up (parameter checks, the real-time
+        # settings, the executor) held usm_driver's daq loop off the GIL for over 10 ms right after activation in
+        # 4 of 14 starts on the fake NI rig, and the board's 10 ms watchdog cut the output (1 in 28 with it).
+        sys.setswitchinterval(IO_SWITCH_INTERVAL_S)
     why = init_checked(argv)
     if why:
         print(f'error: {why}', flush=True)

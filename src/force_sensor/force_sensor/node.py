@@ -244,6 +244,8 @@ class ForceSensorNode(LifecycleNode):
         return TransitionCallbackReturn.FAILURE
 
     # -- reading (its own thread) -----------------------------------------------------------------
+    HARDWARE_IO = True
+    """A hardware I/O thread runs in this node: run_nodes shortens the process's GIL switch interval for it."""
     io_priority = 0
     """SCHED_FIFO priority of the reader thread, once run_nodes applied the node's (0: not in real time)."""
 

@@ -47,7 +47,6 @@ stays at 0 V until :meth:`UsmDriverNode.operator_rearm`.
 from __future__ import annotations
 
 import dataclasses
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -64,7 +63,7 @@ from std_srvs.srv import Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.daq import import_nidaqmx
 from ear_force_common.params import ParamError, Schema, find_config, load_ros_params
-from ear_force_common.realtime import IO_SWITCH_INTERVAL_S, io_thread_priority
+from ear_force_common.realtime import io_thread_priority
 from ear_force_common.ros import (
     Diagnostics,
     check_parameters,
@@ -201,6 +200,8 @@ class UsmDriverNode(LifecycleNode):
             if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
                 raise ValueError(f'usm_driver: autostart: {self.fault}')
 
+    HARDWARE_IO = True
+    """A hardware I/O thread runs in this node: run_nodes shortens the process's GIL switch interval for it."""
     io_priority = 0
     """SCHED_FIFO priority of the driver's sample loop, once run_nodes applied the node's (0: not in real time)."""
 
@@ -492,14 +493,7 @@ class UsmDriverNode(LifecycleNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    """``ros2 run usm_driver usm_driver``.
-
-    The process's GIL switch interval is IO_SWITCH_INTERVAL_S from the start, time-shared too: with Python's 5 ms,
-    the start-up (parameter checks, the real-time settings, the executor) held the sample loop off the GIL for
-    over 10 ms right after activation in 4 of 14 starts on the fake NI rig, and the board's 10 ms watchdog cut
-    the output (1 in 16 with it, and that one later in the run).
-    """
-    sys.setswitchinterval(IO_SWITCH_INTERVAL_S)
+    """``ros2 run usm_driver usm_driver``."""
     return run_nodes([UsmDriverNode], args)
 
 
