@@ -18,6 +18,11 @@ safety_supervisor:
     force_timeout_s: 0.05
     position_timeout_s: 0.05
     command_trip_timeout_s: 0.05
+    # Supervisor [s]: trip sample_late (latched, 0 V) when a force or encoder sample is checked this
+    # long after its stamp: a supervisor that runs behind checks the force limit late (docs/safety.md,
+    # "A late supervisor": 60-100 ms behind, 0.53 N). The same budget as the watchdogs: a sample this
+    # old is as good as none. Off on sim time.
+    sample_age_limit_s: 0.05
     # Driver guard [s]: 0 V while the last command is older than this (not latched).
     command_timeout_s: 0.005
     # Driver guard clamp [V]: the C-867 takes +-10 V; the paper's laws commanded -1.6..+3.5 V,

@@ -103,9 +103,10 @@ def test_the_paper_wiring_tracks_the_s_curve_at_table_i_gains(tmp_path: Path) ->
     5 finished on 2026-12-15): that end is also correct
     if the stage was left at 0 V, the force stopped rising once the trip acted (STOP_S) and nothing else went
     wrong, as in tests/test_hardware_profile.py. Anything else (a hang, a node dying, the stage left driven, a
-    force still rising after the trip) fails. The peak itself is not bounded here: a graph that runs 60-100 ms
-    behind on this machine checks the force limit that late, and peaks of 0.318-0.527 N were seen (8th session).
-    That is docs/safety.md's "A late supervisor", open.
+    force still rising after the trip) fails. A graph that runs 60-100 ms behind on this machine checked the force
+    limit that late, and peaked at 0.318-0.527 N (8th session, docs/safety.md's "A late supervisor"); the
+    supervisor's sample_late trip (sample_age_limit_s, left at its 50 ms here) now stops such a graph first: the
+    next 3 runs tripped it before contact, the force at most 0.005 N.
     """
     clean_stale_fastdds_shm()
     rig, sock, port = _start_rig(tmp_path)
@@ -124,7 +125,7 @@ def test_the_paper_wiring_tracks_the_s_curve_at_table_i_gains(tmp_path: Path) ->
     if not finished:
         # The safety layer stopped the stage once it acted: the force peaks within STOP_S of the last command. How
         # far over the limit it got before that depends on how far behind the graph ran, which is
-        # this machine's: up to 0.53 N in the 8th session, an open safety finding (docs/safety.md, "A late
+        # this machine's: up to 0.53 N in the 8th session before sample_late existed (docs/safety.md, "A late
         # supervisor").
         t = (run.force.stamps - run.start_ns) * 1e-9
         t_cmd = (run.command.stamps - run.start_ns) * 1e-9

@@ -28,6 +28,7 @@ SHARED_MACHINE = [# The fake FS1500NS is a process on the same 2 cores: its fram
                   '--set', 'force_sensor.stale_timeout_s=2.0', '--set', 'safety_supervisor.force_timeout_s=0.5',
                   '--set', 'safety_supervisor.position_timeout_s=0.5',
                   '--set', 'safety_supervisor.command_trip_timeout_s=0.5',
+                  '--set', 'safety_supervisor.sample_age_limit_s=0.5',
                   '--set', 'usm_driver.safety.command_timeout_s=0.1',
                   # The command gate's freshness bound (5 ms on the bench) for the same stalls: a command stamped
                   # up to 0.5 s before the newest force sample still counts here. force_sensor delivers the fake

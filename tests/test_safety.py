@@ -116,6 +116,40 @@ def test_force_limit_trips_on_the_first_sample_over_it_and_latches() -> None:
     assert sup.counters['trips'] == 1 and sup.counters['force_samples'] == 6
 
 
+def test_a_sample_checked_late_trips_sample_late_and_holds_zero_volts() -> None:
+    """A supervisor that runs behind (docs/safety.md, "A late supervisor"): a sample checked more than
+    sample_age_limit_s (50 ms) after its stamp trips, whatever its value, once its stream has been current; up to the
+    limit, without an age, or before the stream was ever current (a start-up backlog), not."""
+    limit = DEFAULTS['sample_age_limit_s']
+    assert limit == 0.05
+    sup = Supervisor(DEFAULTS)
+    assert sup.on_force(0.1, 0.000, age_s=0.001) is None                # current: the check is armed
+    assert sup.on_force(0.1, 0.001, age_s=limit) is None                # at the limit: not above it
+    assert sup.on_force(0.1, 0.002, age_s=None) is None                 # no stamp to judge (sim time)
+    assert sup.on_force(0.1, 0.003, age_s=-5.0) is None                 # stamped ahead: the controller's case
+    assert sup.on_position(0.0, 0.0, 0.004, age_s=0.049) is None
+    trip = sup.on_force(0.1, 0.005, age_s=0.062)
+    assert trip == Trip('sample_late', 0.005, {'force_age_s': 0.062, 'limit_s': limit}) and not trip.retracts
+    assert sup.tripped is trip
+    fresh = Supervisor(DEFAULTS)
+    assert fresh.on_position(0.0, 0.0, 0.0, age_s=0.2) is None            # a start-up backlog: not armed yet
+    assert fresh.counters['late_samples_before_current'] == 1
+    assert fresh.on_position(0.0, 0.0, 0.001, age_s=0.01) is None         # current: armed from here on
+    late_x = fresh.on_position(0.0, 0.0, 0.002, age_s=0.2)
+    assert late_x is not None and late_x.reason == 'sample_late' and late_x.values['position_age_s'] == 0.2
+
+
+def test_a_late_sample_over_the_force_limit_trips_force_limit() -> None:
+    """The more specific trip wins: over the limit and late is force_limit (with its retract), not sample_late."""
+    trip = Supervisor(DEFAULTS).on_force(0.34, 0.0, age_s=0.08)
+    assert trip is not None and trip.reason == 'force_limit' and trip.retracts
+
+
+def test_sample_age_limit_zero_turns_the_check_off() -> None:
+    sup = Supervisor({**DEFAULTS, 'sample_age_limit_s': 0.0})
+    assert sup.on_force(0.1, 0.0, age_s=10.0) is None and sup.on_position(0.0, 0.0, 0.001, age_s=10.0) is None
+
+
 def test_reset_is_refused_while_the_force_is_over_the_limit_and_accepted_after() -> None:
     sup = Supervisor(DEFAULTS)
     feed_force(sup, [0.1, 0.35])
@@ -397,7 +431,7 @@ def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch, t
     from std_srvs.srv import Trigger
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import qos
+    from ear_force_common.ros import qos, to_stamp
     from ear_force_safety.token import TOKEN_ENV, read_token
 
     clean_stale_fastdds_shm()
@@ -439,13 +473,14 @@ def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch, t
         msg = WrenchStamped()
 
         def pump() -> None:                               # the force stream keeps flowing during service calls
+            msg.header.stamp = to_stamp(time.time_ns())   # stamped now, as a sensor does (sample_age_limit_s)
             pub.publish(msg)
 
         def publish_for(force_n: float, seconds: float, until: Callable[[], bool] = lambda: False) -> None:
             msg.wrench.force.z = force_n
             deadline = time.monotonic() + seconds
             while time.monotonic() < deadline and not until():
-                pub.publish(msg)
+                pump()
                 executor.spin_once(timeout_sec=0.005)
 
         publish_for(0.1, 0.3)
@@ -678,7 +713,7 @@ def test_the_supervisor_node_trips_on_a_foreign_force_writer_and_ignores_its_sam
     from sensor_msgs.msg import JointState
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import qos
+    from ear_force_common.ros import qos, to_stamp
     from ear_force_safety.node import SafetySupervisorNode
 
     with private_rclpy(monkeypatch) as (ctx, executor):
@@ -694,6 +729,7 @@ def test_the_supervisor_node_trips_on_a_foreign_force_writer_and_ignores_its_sam
 
         def sample(x_m: float, f_n: float) -> None:
             joint.position[0], force.wrench.force.z = x_m, f_n
+            joint.header.stamp = force.header.stamp = to_stamp(time.time_ns())
             pubs[1].publish(joint)
             pubs[0].publish(force)
             for _ in range(4):

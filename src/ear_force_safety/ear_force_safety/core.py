@@ -44,6 +44,9 @@ SAFETY_SCHEMA = Schema('safety', (
               'long (once armed)', lo=0.0, hi=10.0, lo_open=True, live=False),
     ParamSpec('position_timeout_s', 0.05, 's', _S + 'supervisor: trip when no finite encoder sample arrived for '
               'this long (once armed)', lo=0.0, hi=10.0, lo_open=True, live=False),
+    ParamSpec('sample_age_limit_s', 0.05, 's', _S + 'supervisor: trip sample_late (latched, 0 V) when a force or '
+              'encoder sample is checked this long after its stamp (0: off; off on sim time): a supervisor that runs '
+              'behind checks the force limit late, and the force rises meanwhile', lo=0.0, hi=10.0, live=False),
     ParamSpec('command_timeout_s', 0.005, 's', _S + 'driver guard: 0 V while the last finite command is older than '
               'this (not latched: commands resume the output)', lo=0.0, hi=10.0, lo_open=True, live=False),
     ParamSpec('command_trip_timeout_s', 0.05, 's', _S + 'supervisor: trip (latched) when no finite command arrived '
@@ -96,7 +99,7 @@ RETRACT_REASONS = frozenset({'force_limit', 'position_max', 'estop', 'force_lost
 """Trips after which the guard retracts; every other trip holds 0 V."""
 
 REASONS = ('force_limit', 'force_low', 'force_lost', 'encoder_frozen', 'position_max', 'position_min',
-           'velocity_limit', 'force_stale',
+           'velocity_limit', 'force_stale', 'sample_late',
            'position_stale', 'command_stale', 'nonfinite_force', 'nonfinite_position', 'nonfinite_command',
            'foreign_sensor', 'estop', 'external', 'foreign_commander', 'command_sequence', 'foreign_supervisor',
            'supervisor_lost', 'no_supervisor')
@@ -183,11 +186,14 @@ class Supervisor:
         self._f_span = (math.inf, -math.inf)       # the force's min and max since then
         self.foreign_sources: dict[str, str] = {}
         """Per sensor stream with a publisher other than its one sensor node now: who (see :meth:`on_sources`)."""
-        self.counters.update(foreign_sensor_samples=0, unverified_sensor_samples=0)
+        self.counters.update(foreign_sensor_samples=0, unverified_sensor_samples=0, late_samples_before_current=0)
+        self._current: set[str] = set()
+        """The sensor streams that have had a sample within sample_age_limit_s: their age check is armed."""
 
     # -- inputs ------------------------------------------------------------------------------------
-    def on_force(self, force_n: float, now_s: float) -> Trip | None:
-        """A force sample [N]: non-finite values are counted and ignored; outside the limits: trip."""
+    def on_force(self, force_n: float, now_s: float, age_s: float | None = None) -> Trip | None:
+        """A force sample [N], checked ``age_s`` after its stamp (None: unknown): non-finite values are counted and
+        ignored; outside the limits, or checked later than ``sample_age_limit_s``: trip."""
         self._seen(now_s)
         self.counters['force_samples'] += 1
         if not _finite(force_n):
@@ -199,7 +205,22 @@ class Supervisor:
             return self._trip('force_limit', now_s, {'force_n': force_n, 'limit_n': p['force_limit_n']})
         if force_n < p['force_min_n']:
             return self._trip('force_low', now_s, {'force_n': force_n, 'min_n': p['force_min_n']})
-        return self._consistency(self.force_n, previous, now_s)
+        return self._late('force', age_s, now_s) or self._consistency(self.force_n, previous, now_s)
+
+    def _late(self, stream: str, age_s: float | None, now_s: float) -> Trip | None:
+        """Trip sample_late when this sample was checked later than sample_age_limit_s after its stamp, once the
+        stream has been current (a sample within the limit): a sensor's start-up backlog (force_sensor publishes the
+        samples its ADC buffered during the tare, up to 0.5 s old on the fake NI rig) is not a lagging supervisor."""
+        limit = self.p['sample_age_limit_s']
+        if limit <= 0 or age_s is None or not _finite(age_s):
+            return None
+        if age_s <= limit + TIME_EPS_S:
+            self._current.add(stream)
+            return None
+        if stream not in self._current:
+            self.counters['late_samples_before_current'] += 1
+            return None
+        return self._trip('sample_late', now_s, {f'{stream}_age_s': age_s, 'limit_s': limit})
 
     def _consistency(self, f: float, previous: float | None, now_s: float) -> Trip | None:
         """Force against encoder, through the membrane that couples them (the two checks' descriptions)."""
@@ -227,8 +248,10 @@ class Supervisor:
                                                         'span_limit_n': p['encoder_frozen_force_n']})
         return None
 
-    def on_position(self, position_m: float, velocity_m_per_s: float, now_s: float) -> Trip | None:
-        """An encoder sample [m, m/s]: non-finite samples are counted and ignored; outside the soft limits: trip."""
+    def on_position(self, position_m: float, velocity_m_per_s: float, now_s: float,
+                    age_s: float | None = None) -> Trip | None:
+        """An encoder sample [m, m/s], checked ``age_s`` after its stamp (None: unknown): non-finite samples are
+        counted and ignored; outside the soft limits, or checked later than ``sample_age_limit_s``: trip."""
         self._seen(now_s)
         self.counters['position_samples'] += 1
         if not _finite(position_m, velocity_m_per_s):
@@ -246,7 +269,7 @@ class Supervisor:
         if abs(velocity_m_per_s) > p['velocity_limit_m_per_s']:
             return self._trip('velocity_limit', now_s, {'velocity_m_per_s': velocity_m_per_s,
                                                         'limit_m_per_s': p['velocity_limit_m_per_s']})
-        return None
+        return self._late('position', age_s, now_s)
 
     def on_sources(self, stream: str, foreign: str | None, publishers: int, now_s: float) -> Trip | None:
         """Who publishes a sensor stream (``force`` or ``position``), from the graph: ``foreign`` names the

@@ -141,17 +141,24 @@ class SafetySupervisorNode(Node):
         self.sup.counters['foreign_sensor_samples' if state == 'foreign' else 'unverified_sensor_samples'] += 1
         return False
 
+    def age_s(self, stamp: Any) -> float | None:
+        """How long after its stamp a sample is checked, on the ROS system clock (None on sim time: the stamps are
+        the /clock's, and the supervisor is not in the lockstep loop)."""
+        if self.sim_time:
+            return None
+        return (time.time_ns() - (stamp.sec * 1_000_000_000 + stamp.nanosec)) * 1e-9
+
     def on_force(self, msg: WrenchStamped) -> None:
         if not self.sensor_alone(itf.WRENCH.name):
             return
-        self.on_trip(self.sup.on_force(msg.wrench.force.z, self.now_s()))
+        self.on_trip(self.sup.on_force(msg.wrench.force.z, self.now_s(), self.age_s(msg.header.stamp)))
 
     def on_joint(self, msg: JointState) -> None:
         if not self.sensor_alone(itf.JOINT_STATES.name):
             return
         x = msg.position[0] if msg.position else math.nan      # an empty sample counts as non-finite
         v = msg.velocity[0] if msg.velocity else 0.0           # no velocity channel: not checked
-        self.on_trip(self.sup.on_position(x, v, self.now_s()))
+        self.on_trip(self.sup.on_position(x, v, self.now_s(), self.age_s(msg.header.stamp)))
 
     def on_command(self, msg: JointState) -> None:
         self.on_trip(self.sup.on_command(msg.position[0] if msg.position else math.nan, self.now_s()))
