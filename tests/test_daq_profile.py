@@ -120,8 +120,8 @@ def test_the_paper_wiring_tracks_the_s_curve_at_table_i_gains(tmp_path: Path) ->
     end = summary.get('end', '')
     finished = (proc.returncode, end) == (0, 'finished')
     never_up = end.startswith('the graph did not come up')
-    assert finished or (proc.returncode == 1 and (end.startswith('safety trip') or never_up)), \
-        out + err + rig_out + rig_err
+    assert finished or (proc.returncode == 1 and ('safety trip' in end or never_up)), \
+        out + err + rig_out + rig_err      # 'safety trip: ...', or 'enable refused: ... a safety trip is latched'
     assert "'#24': 1" in rig_err and 'last output 0 V' in rig_err, rig_err   # stopped, the stage left at 0 V
     if never_up:
         # A start-up stall (CI, 8th session: 0.69 s, position_stale, the AO watchdog at 100 ms, the driver
@@ -130,6 +130,9 @@ def test_the_paper_wiring_tracks_the_s_curve_at_table_i_gains(tmp_path: Path) ->
         return
     run = read_run(summary['bag'])
     assert run.meta['graph'] == 'hardware' and run.meta['law'] == 'aitsmfc'
+    if not finished and (not run.force.values.size or not run.command.values.size):
+        print(f'\ndaq path, AITSMFC: {end!r} before the run (a trip accepted on this machine), stopped at 0 V')
+        return
     if not finished:
         # The safety layer stopped the stage once it acted: the force peaks within STOP_S of the last command. How
         # far over the limit it got before that depends on how far behind the graph ran, which is

@@ -462,6 +462,8 @@ def run(args: argparse.Namespace) -> int:
                 executor.spin_until_future_complete(idle, timeout_sec=0.05)
                 if graph.failed():
                     raise RuntimeError(f'node exited during start-up: {graph.failure_report()}')
+                if monitor.safety:               # tripped before the run: latched, the guard cannot arm without a reset
+                    raise RuntimeError(f'safety trip: {monitor.safety}')
                 if time.monotonic() > deadline:
                     raise RuntimeError(f'the stage guard did not arm within {args.startup_timeout_s:g} s (see '
                                        'membrane_sim/usm_driver diagnostics: arm_state)')
