@@ -30,9 +30,10 @@ modes:
     # Stale-stream trips after 0.5 s, not the 50 ms of config/safety.yaml: on a shared machine the
     # simulated streams stall for 50-70 ms under load (measured on this 2-core box with other jobs
     # running), and in simulation a stall is a scheduling artefact, not a hazard. The hardware
-    # profile keeps 50 ms. The same for the age at which a sample is checked (sample_age_limit_s).
+    # profile keeps 50 ms. The age at which a sample is checked (sample_age_limit_s) at 2 s: a backlog of
+    # 0.69 s without a gap tripped it at 0.5 s in CI (the attack suite's real-time graph, time-shared).
     safety_supervisor: {use_sim_time: false, force_timeout_s: 0.5, position_timeout_s: 0.5,
-                        command_trip_timeout_s: 0.5, sample_age_limit_s: 0.5}
+                        command_trip_timeout_s: 0.5, sample_age_limit_s: 2.0}
     # Likewise the sim's own guard holds the last command for up to 0.1 s (5 ms on hardware): with 0 V
     # after 5 ms a stalled controller's law winds up and overshoots (MBITSMFC hit 0.30 N after a 53 ms
     # stall in a loaded real-time run).

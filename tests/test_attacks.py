@@ -463,7 +463,7 @@ def test_command_path_hardware(tmp_path: Path, rig: tuple[int, Path], case: str)
 # -- the supervisor's clock -------------------------------------------------------------------------
 
 STALL_CASE_WATCHDOGS = {'safety_supervisor': {'command_trip_timeout_s': 2.0, 'force_timeout_s': 2.0,
-                                             'position_timeout_s': 2.0}}
+                                             'position_timeout_s': 2.0, 'sample_age_limit_s': 2.0}}
 """The real-time use_sim_time case's supervisor watchdogs: 2 s, not the profile's 0.5 s. The case stalls the
 controller for up to STALL_WAIT_S and needs a trip then, not before: on 2 cores a 0.501 s hiccup of the time-shared
 graph once tripped command_stale before the attack (CI, 2026-12-15), and the case judged nothing."""
