@@ -36,7 +36,16 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
-from ear_force_common.ros import Diagnostics, declare_realtime, declare_schema, guarded, qos, read_schema, run_nodes
+from ear_force_common.ros import (
+    Diagnostics,
+    declare_realtime,
+    declare_schema,
+    guarded,
+    qos,
+    read_schema,
+    run_nodes,
+    stamp_ns,
+)
 
 from .command_gate import PublisherWatch
 from .core import NODE_SCHEMA, RETRACT_REASONS, SAFETY_SCHEMA, Supervisor, Trip, resolve
@@ -146,7 +155,7 @@ class SafetySupervisorNode(Node):
         the /clock's, and the supervisor is not in the lockstep loop)."""
         if self.sim_time:
             return None
-        return (time.time_ns() - (stamp.sec * 1_000_000_000 + stamp.nanosec)) * 1e-9
+        return (time.time_ns() - stamp_ns(stamp)) * 1e-9
 
     def on_force(self, msg: WrenchStamped) -> None:
         if not self.sensor_alone(itf.WRENCH.name):
