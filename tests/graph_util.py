@@ -7,7 +7,8 @@ import json
 import os
 import subprocess
 import sys
-from collections.abc import Iterator
+import threading
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -127,3 +128,36 @@ def private_rclpy(monkeypatch: Any) -> Iterator[tuple[Any, Any]]:
     finally:
         executor.shutdown()
         rclpy.try_shutdown(context=ctx)
+
+
+class OutputLines:
+    """A process's stdout lines (text mode), read by a thread as they come: wait for a line without a sleep."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.lines: list[str] = []
+        self.ended = False
+        """The process closed its stdout (it exited)."""
+        self._cond = threading.Condition()
+        self._thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
+        self._thread.start()
+
+    def _read(self, proc: subprocess.Popen) -> None:
+        for line in proc.stdout:
+            with self._cond:
+                self.lines.append(line.rstrip('\n'))
+                self._cond.notify_all()
+        with self._cond:
+            self.ended = True
+            self._cond.notify_all()
+
+    def wait(self, match: str | Callable[[str], bool], timeout_s: float) -> bool:
+        """Until a line holds ``match`` (a substring, or a predicate on the line) or the output ends; True: matched."""
+        hit = (lambda line: match in line) if isinstance(match, str) else match
+        with self._cond:
+            self._cond.wait_for(lambda: self.ended or any(hit(line) for line in self.lines), timeout_s)
+            return any(hit(line) for line in self.lines)
+
+    def text(self, timeout_s: float = 30.0) -> str:
+        """Every line, once the process's output ended (or after ``timeout_s``)."""
+        self._thread.join(timeout=timeout_s)
+        return '\n'.join(self.lines)

@@ -27,13 +27,12 @@ import math
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from graph_util import ROOT, clean_stale_fastdds_shm, ros_env
+from graph_util import ROOT, OutputLines, clean_stale_fastdds_shm, ros_env
 
 from force_analysis.bags import read_run
 from force_analysis.metrics import error_stats
@@ -167,30 +166,6 @@ def test_the_paper_wiring_tracks_the_s_curve_at_table_i_gains(tmp_path: Path) ->
     assert row['e_rms'] < E_RMS_FACTOR * offline.e_rms, (row, offline)
 
 
-class _Lines:
-    """A process's stdout lines, read by a thread as they come; ``wait(text)`` for the first line holding text."""
-
-    def __init__(self, proc: subprocess.Popen) -> None:
-        self.lines: list[str] = []
-        self.cond = threading.Condition()
-        self.thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
-        self.thread.start()
-
-    def _read(self, proc: subprocess.Popen) -> None:
-        for line in proc.stdout:
-            with self.cond:
-                self.lines.append(line)
-                self.cond.notify_all()
-
-    def wait(self, text: str, timeout_s: float) -> bool:
-        with self.cond:
-            return self.cond.wait_for(lambda: any(text in line for line in self.lines), timeout_s)
-
-    def text(self) -> str:
-        self.thread.join(timeout=30)
-        return ''.join(self.lines)
-
-
 def _stop_a_driver(tmp_path: Path) -> tuple[float, float, str]:
     """Start usm_driver on the rig, SIGSTOP it 0.5 s after it armed the watchdog; (ms since its last write at the
     expiry, ms from the SIGSTOP to the expiry, the driver's output after it resumed)."""
@@ -206,7 +181,7 @@ def _stop_a_driver(tmp_path: Path) -> tuple[float, float, str]:
                '-p', 'gcs.interface:=tcp', '-p', f'gcs.tcp_port:={port}']
         node = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
                                 env=dict(ros_env(), EAR_FORCE_FAKE_NI=sock))
-        node_lines = _Lines(node)
+        node_lines = OutputLines(node)
         for line in rig.stdout:                      # the rig says when the driver armed its watchdog
             lines.append(line)
             if 'watchdog armed' in line:

@@ -200,22 +200,12 @@ def _start_and_stop(exe: Path, env: dict[str, str], cwd: Path) -> tuple[int, lis
     """Start a node as `ros2 run` does, without arguments; SIGINT once it says it runs (or ended); (rc, lines)."""
     import signal
     import subprocess
-    import threading
+
+    from graph_util import OutputLines
 
     proc = subprocess.Popen([str(exe)], cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines: list[str] = []
-    started = threading.Event()
-
-    def read() -> None:
-        for line in proc.stdout:
-            lines.append(line.rstrip())
-            if 'real time:' in line or line.startswith('error:'):
-                started.set()
-        started.set()
-
-    reader = threading.Thread(target=read, daemon=True)
-    reader.start()
-    started.wait(30)
+    out = OutputLines(proc)
+    out.wait(lambda line: 'real time:' in line or line.startswith('error:'), 30.0)
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
     try:
@@ -223,8 +213,8 @@ def _start_and_stop(exe: Path, env: dict[str, str], cwd: Path) -> tuple[int, lis
     finally:
         if proc.poll() is None:
             proc.kill()
-    reader.join(5)
-    return rc, lines
+    out.text(5.0)
+    return rc, out.lines
 
 
 @pytest.mark.ros
