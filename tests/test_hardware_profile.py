@@ -9,11 +9,11 @@ the profile's own values stay as config/safety.yaml has them.
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 from graph_util import ROOT, clean_stale_fastdds_shm, launch, ros_env, start_fake_rig
 
@@ -147,6 +147,16 @@ def _trips(bag: str) -> list[tuple[int, dict[str, str]]]:
     return out
 
 
+def _received(bag: str, topic: str) -> list[tuple[int, object]]:
+    """(receive time [ns], message) of every message on ``topic`` in a bag, in receive order."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    with AnyReader([Path(bag)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        return [(t_ns, reader.deserialize(raw, conn.msgtype)) for conn, t_ns, raw in reader.messages(connections=conns)]
+
+
 def test_a_stalled_force_stream_ends_in_the_safe_state(tmp_path: Path, rig) -> None:
     """The sensor stops mid-profile: force_stale trips within its timeout, the stage is left at 0 V, clean stop."""
     import signal
@@ -173,9 +183,19 @@ def test_a_controller_power_loss_ends_in_the_safe_state(tmp_path: Path, rig) -> 
     assert all(code == 0 for code in summary['exit_codes'].values()), summary['exit_codes']
     log = (tmp_path / 'run' / 'usm_driver.log').read_text()
     assert 'fault' in log, log[-2000:]
-    run = read_run(summary['bag'])
+    assert read_run(summary['bag']).state      # the bag reads, with the controller's states
     trips = _trips(summary['bag'])
     assert trips and trips[0][1]['reason'] == 'position_stale', trips
-    state = run.state
-    after = run.state_stamps > trips[0][0]
-    assert after.any() and np.all(state['enabled'][after] == 0.0)   # the controller disabled itself (0 V)
+    # The controller disabled itself (0 V). Judged on receive times: a state's stamp is its force sample's, which
+    # on this loaded machine lags the wall clock by up to hundreds of ms (the fake sensor's bursts), so states
+    # stepped after the trip carry stamps from before it (CI: 3673 states, none stamped after the trip).
+    enabled = _received(summary['bag'], '/force_controller/enabled')
+    off = [t for t, msg in enabled if not msg.data and t > trips[0][0]]
+    assert off and not enabled[-1][1].data, [(t, m.data) for t, m in enabled]
+    # One publisher's messages arrive in order: the states' enabled flag runs 0 ... (before the launcher's
+    # enable) 1 ... 0 ... (the zeros may be none when the graph stopped before the next step), one enabled
+    # stretch only: nothing enabled the controller again after the trip.
+    states = [msg for _, msg in _received(summary['bag'], '/force_controller/state')]
+    column = list(states[0].name).index('enabled')
+    runs = [(flag, len(list(group))) for flag, group in itertools.groupby(msg.position[column] for msg in states)]
+    assert [flag for flag, _ in runs if flag != 0.0] == [1.0], runs
