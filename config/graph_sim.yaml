@@ -38,8 +38,10 @@ modes:
     # after 5 ms a stalled controller's law winds up and overshoots (MBITSMFC hit 0.30 N after a 53 ms
     # stall in a loaded real-time run).
     # And it applies a command answering a force sample up to 50 ms old (5 ms on hardware), for the same
-    # stalls; an older one is refused (counted in its diagnostics) and the hold above applies.
-    membrane_sim: {mode: realtime, use_sim_time: false, safety.command_timeout_s: 0.1, command_max_age_s: 0.05}
+    # stalls; an older one is refused (counted in its diagnostics) and the hold above applies. A command
+    # stamped more than sample_age_limit_s before now is refused too: 2 s, as the supervisor's above.
+    membrane_sim: {mode: realtime, use_sim_time: false, safety.command_timeout_s: 0.1, command_max_age_s: 0.05,
+                   safety.sample_age_limit_s: 2.0}
     trajectory_server: {sync: timer, autostart: false, use_sim_time: false}
     # The controller steps on samples up to 0.1 s old (50 ms by default), the same allowance as the sim's
     # command hold; an older backlog after a stall is still dropped, never stepped.

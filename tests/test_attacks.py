@@ -426,7 +426,8 @@ def test_command_path_realtime(tmp_path: Path, case: str) -> None:
 SHARED_MACHINE = {'force_sensor': {'stale_timeout_s': 2.0},
                   'safety_supervisor': {'force_timeout_s': 2.0, 'position_timeout_s': 2.0,
                                         'command_trip_timeout_s': 2.0, 'sample_age_limit_s': 2.0},
-                  'usm_driver': {'safety.command_timeout_s': 0.1, 'command_max_age_s': 0.5},
+                  'usm_driver': {'safety.command_timeout_s': 0.1, 'command_max_age_s': 0.5,
+                                 'safety.sample_age_limit_s': 2.0},
                   'force_controller': {'inputs.max_age_s': 0.5}, 'trajectory_server': {}}
 """Timeouts for this shared 2-core machine (the profile's own stay as they are): tests/test_hardware_profile.py's,
 with the stale-stream ones at 2 s, not 0.5 s: the attacker listens to four 1 kHz streams through a

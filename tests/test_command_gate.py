@@ -139,6 +139,25 @@ def test_the_stamp_must_be_fresh_against_the_newest_force_sample() -> None:
     assert _admit(lockstep, graph, stamp_ns=newest - 1_000_000, newest_ns=newest).reason == 'stale'
 
 
+def test_in_real_time_a_command_answering_an_old_sample_is_refused_however_fresh_against_the_force() -> None:
+    """A graph that runs behind: the command answers the newest force sample the actuator knows (fresh against it),
+    but that sample is 60 ms old on the wall clock (docs/safety.md, "A late supervisor"): refused as 'late', so the
+    guard's watchdog gives 0 V at the actuator before the supervisor, itself behind, trips sample_late."""
+    graph = Graph()
+    graph.pubs[itf.COMMAND.name] = [Ep('force_controller')]
+    gate = CommandGate(max_age_ns=5_000_000, max_late_ns=50_000_000)
+    stamp = 1_000_000_000_000
+    topic = itf.COMMAND.name
+    def admit(g: CommandGate, now_ns: int | None):
+        return g.admit(graph.count(topic), graph.lookup(topic), 0.0, V, (1.0,), stamp, stamp, None, now_ns)
+    assert admit(gate, stamp + 50_000_000).applied                                 # at the limit: applied
+    v = admit(gate, stamp + 60_000_000)
+    assert not v.applied and v.reason == 'late' and v.trip is None and gate.rejected['late'] == 1
+    assert gate.counters()['rejected_late'] == 1
+    assert admit(gate, None).applied                                               # no clock given: not checked
+    assert admit(CommandGate(max_late_ns=0), stamp + 10_000_000_000).applied      # 0: off (lockstep, sim time)
+
+
 def test_a_sequence_number_that_does_not_increase_means_a_second_writer() -> None:
     graph, gate = Graph(), CommandGate()
     graph.pubs[itf.COMMAND.name] = [Ep('force_controller', endpoint_gid=b'\x01')]
@@ -418,6 +437,18 @@ def test_membrane_sim_in_real_time_admits_one_commander_and_rearms_only_from_the
         latest['malformed'] = False
         n = sim.guard.counters['commands']
         _spin_until(executor, lambda: sim.guard.counters['commands'] > n + 100, 10.0, 'commands again')
+
+        # A graph that runs behind: commands stamped longer ago than sample_age_limit_s (50 ms by default, read from
+        # the guard's safety.* parameters; the commands above, on the wall clock, passed it) are refused as 'late',
+        # not applied: the guard's watchdog gives 0 V. Here the limit is shrunk to 1 us, so every command is late.
+        assert sim.gate.max_late_ns == 50_000_000
+        sim.gate.max_late_ns = 1_000
+        late0, n = sim.gate.rejected['late'], sim.guard.counters['commands']
+        _spin_until(executor, lambda: sim.gate.rejected['late'] >= late0 + 50, 10.0, 'late commands refused')
+        assert sim.guard.counters['commands'] == n, 'a late command reached the guard'
+        assert sim.guard.tripped is None and sim.arm.armed               # no command (0 V), not a trip
+        sim.gate.max_late_ns = 50_000_000
+        _spin_until(executor, lambda: sim.guard.counters['commands'] > n + 100, 10.0, 'commands after the lag')
 
         # A foreign commander beside the legitimate one: +5 V stamped like the real commands.
         pre_peak = max(forces[-200:])

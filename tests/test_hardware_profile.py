@@ -35,6 +35,9 @@ SHARED_MACHINE = [# The fake FS1500NS is a process on the same 2 cores: its fram
                   # sensor's frames in bursts on a loaded machine (sensor-to-command latency p50 180 ms seen), and
                   # at 50 ms the early commands of a burst were refused: the tool never reached the membrane.
                   '--set', 'usm_driver.command_max_age_s=0.5',
+                  # Its gate refuses a command stamped more than sample_age_limit_s before now: 0.5 s, as the
+                  # supervisor's above (the bursts above are 180 ms behind the wall clock).
+                  '--set', 'usm_driver.safety.sample_age_limit_s=0.5',
                   # And the controller's: it steps on samples up to 0.5 s old (50 ms on the bench); the GCS poll
                   # loop of the fake C-867 stalls for hundreds of ms on a loaded machine.
                   '--set', 'force_controller.inputs.max_age_s=0.5',

@@ -46,6 +46,7 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
+    from rclpy.time import Time
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Bool
     from std_srvs.srv import Trigger
@@ -178,6 +179,22 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         _wait(lambda: driver.arm.armed, 10.0, "the supervisor's cleared state")
         command_until(0.05, smo)                            # the command reaches the fake as SMO
         dt = _wait(lambda: fake.smo == 0, 1.0, 'SMO 0 after the commands stop')   # stale -> 0 V
+        # A graph that runs behind: force and command stamped 100 ms ago, more than sample_age_limit_s (50 ms, from
+        # config/safety.yaml) before now. Refused as 'late' at the driver, never an SMO. (The gate's bound against the
+        # newest force sample is widened for this, or the 'stale' check would refuse them first.)
+        assert driver.gate.max_late_ns == int(driver.safety['sample_age_limit_s'] * 1e9) == 50_000_000
+        driver.gate.max_age_ns, late0 = 10**9, driver.gate.rejected['late']
+        i = len(fake.log)
+        old = JointState(name=[itf.COMMAND_CHANNEL], position=[0.05])
+        end = time.monotonic() + 10.0
+        while driver.gate.rejected['late'] < late0 + 50:
+            assert time.monotonic() < end, f'late commands not refused as such: {driver.gate.rejected}'
+            force.header.stamp = old.header.stamp = Time(nanoseconds=time.time_ns() - 100_000_000).to_msg()
+            wrench_pub.publish(force)
+            pub.publish(old)
+            time.sleep(0.002)
+        assert smo not in fake.log[i:] and fake.smo == 0
+        driver.gate.max_age_ns = int(driver.get_parameter('command_max_age_s').value * 1e9)
         command_until(0.05, smo)
         assert transition('deactivate') and state() == 'inactive'
         assert fake.smo == 0 and fake.servo is False

@@ -10,7 +10,11 @@ their :class:`ear_force_safety.core.CommandGuard` (issue 13):
   (``foreign_commander``, 0 V). Per message: ``name == ['voltage_v']`` and one
   position; a stamp no newer than the newest force sample the actuator knows
   and at most ``command_max_age_s`` older (lockstep: exactly the current
-  sample); and, where the executor passes it (:func:`sequence_numbers_available`),
+  sample); in real time, stamped at most ``sample_age_limit_s`` before now
+  (the safety parameter the supervisor's ``sample_late`` trip uses: a command
+  that answers an old sample comes from a graph that runs behind, and the
+  force has moved since; the gate refuses it at the actuator itself, before
+  the supervisor, which runs behind too, trips); and, where the executor passes it (:func:`sequence_numbers_available`),
   a publication sequence number that increases (a repeat or a step back means
   a second writer: trip ``command_sequence``). A rejected command is counted
   by reason and treated as no command: the guard's command watchdog gives 0 V.
@@ -70,10 +74,11 @@ HOLD_REASON = 'no_supervisor'
 TRIP_REASONS = ('foreign_commander', 'command_sequence', 'foreign_supervisor', 'supervisor_lost')
 """Trips the gate and the arm state cause (none retracts: the guard holds 0 V)."""
 
-REJECT_REASONS = ('unverified', 'foreign', 'channel', 'shape', 'sequence', 'no_force_sample', 'future', 'stale')
+REJECT_REASONS = ('unverified', 'foreign', 'channel', 'shape', 'sequence', 'no_force_sample', 'future', 'stale',
+                  'late')
 """Why a command was not applied (counted per reason): publisher not yet known by name, a foreign publisher on the
 topic, wrong channel name, not exactly one position, a sequence number that did not increase, no force sample yet,
-stamped after the newest force sample, stamped too long before it."""
+stamped after the newest force sample, stamped too long before it, stamped too long before now (real time)."""
 
 UNKNOWN_NAMES = frozenset({'', '_NODE_NAME_UNKNOWN_', '_NODE_NAMESPACE_UNKNOWN_'})
 """What the ROS graph reports for a writer whose node it does not know yet."""
@@ -173,12 +178,14 @@ class CommandGate:
         commander: the commander node's name; namespace: the actuator's (and the commander's) namespace.
         max_age_ns: how much older than the newest force sample a command may be stamped (0: the same sample).
         period_s: the publisher list's refresh period.
+        max_late_ns: how long before now a command may be stamped (0: not checked; lockstep and sim time).
     """
 
     def __init__(self, commander: str = itf.COMMANDER_NODE, namespace: str = '/', max_age_ns: int = 5_000_000,
-                 period_s: float = 0.1) -> None:
+                 period_s: float = 0.1, max_late_ns: int = 0) -> None:
         self.watch = PublisherWatch(commander, namespace, period_s)
         self.max_age_ns = int(max_age_ns)
+        self.max_late_ns = int(max_late_ns)
         self.rejected: dict[str, int] = dict.fromkeys(REJECT_REASONS, 0)
         self.applied = 0
         self.trips: dict[str, int] = {'foreign_commander': 0, 'command_sequence': 0}
@@ -196,7 +203,8 @@ class CommandGate:
         return self._anomaly_s is None or self._now_s is None or self._now_s - self._anomaly_s >= self.watch.period_s
 
     def admit(self, count: int, lookup: Callable[[], Sequence[Endpoint]], now_s: float, names: Sequence[str],
-              positions: Sequence[float], stamp_ns: int, newest_ns: int | None, seq: int | None = None) -> Verdict:
+              positions: Sequence[float], stamp_ns: int, newest_ns: int | None, seq: int | None = None,
+              now_ns: int | None = None) -> Verdict:
         """Decide one command.
 
         Args:
@@ -205,6 +213,7 @@ class CommandGate:
             names, positions: the JointState's ``name`` and ``position``.
             stamp_ns: its stamp; newest_ns: the newest force sample's stamp the actuator knows (None: none yet).
             seq: the message's publication sequence number (None or 0: not available).
+            now_ns: now on the stamps' clock (the ROS system clock in real time); None: not checked.
         """
         self._now_s = now_s
         was = self.watch.state
@@ -226,6 +235,8 @@ class CommandGate:
             return self._reject('future')
         if newest_ns - stamp_ns > self.max_age_ns:
             return self._reject('stale')
+        if self.max_late_ns and now_ns is not None and now_ns - stamp_ns > self.max_late_ns:
+            return self._reject('late')
         # Only a command that would be applied takes part: a departed writer's queued (stale) messages are
         # refused above without a trip; two live writers interleave their numbers here.
         if seq:

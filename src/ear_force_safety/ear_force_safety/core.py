@@ -46,7 +46,9 @@ SAFETY_SCHEMA = Schema('safety', (
               'this long (once armed)', lo=0.0, hi=10.0, lo_open=True, live=False),
     ParamSpec('sample_age_limit_s', 0.05, 's', _S + 'supervisor: trip sample_late (latched, 0 V) when a force or '
               'encoder sample is checked this long after its stamp (0: off; off on sim time): a supervisor that runs '
-              'behind checks the force limit late, and the force rises meanwhile', lo=0.0, hi=10.0, live=False),
+              'behind checks the force limit late, and the force rises meanwhile; the actuators\' command gate, in '
+              'real time: a command answering a sample older than this is not applied (0 V after command_timeout_s)',
+              lo=0.0, hi=10.0, live=False),
     ParamSpec('command_timeout_s', 0.005, 's', _S + 'driver guard: 0 V while the last finite command is older than '
               'this (not latched: commands resume the output)', lo=0.0, hi=10.0, lo_open=True, live=False),
     ParamSpec('command_trip_timeout_s', 0.05, 's', _S + 'supervisor: trip (latched) when no finite command arrived '
