@@ -109,10 +109,11 @@ def test_config_is_installed_and_found_through_the_ament_index():
 
     share = installed_config_dir()
     assert share is not None, 'share/ear_force_common/config is not in the ament index: config/ was not installed'
-    src = sorted(p.relative_to(ROOT / 'config') for p in (ROOT / 'config').rglob('*.yaml'))
-    assert src and sorted(p.relative_to(share) for p in share.rglob('*.yaml')) == src
-    for rel in src:
-        assert (share / rel).read_bytes() == (ROOT / 'config' / rel).read_bytes(), rel
+    for pattern in ('*.yaml', '*.json'):                     # the parameter files, the Foxglove layout
+        src = sorted(p.relative_to(ROOT / 'config') for p in (ROOT / 'config').rglob(pattern))
+        assert src and sorted(p.relative_to(share) for p in share.rglob(pattern)) == src
+        for rel in src:
+            assert (share / rel).read_bytes() == (ROOT / 'config' / rel).read_bytes(), rel
 
 
 def test_find_config_outside_the_workspace_takes_the_installed_copy(tmp_path, monkeypatch):
@@ -194,9 +195,11 @@ CLI_TOOLS = {'launch_graph', 'compose', 'experiment', 'player', 'operator', 'rep
 REFUSE_BARE = {'recorder': 'bag_path', 'usm_driver': 'cannot connect'}
 """Nodes that cannot run without arguments or hardware: exit 1, a last line naming what is missing (usm_driver logs
 the failed configure first)."""
+RUNNING = {'live': 'live view: ws://127.0.0.1:8765'}
+"""What a node says once it runs, where it is not the real-time line (the live view asks for no real-time settings)."""
 
 
-def _start_and_stop(exe: Path, env: dict[str, str], cwd: Path) -> tuple[int, list[str]]:
+def _start_and_stop(exe: Path, env: dict[str, str], cwd: Path, running: str = 'real time:') -> tuple[int, list[str]]:
     """Start a node as `ros2 run` does, without arguments; SIGINT once it says it runs (or ended); (rc, lines)."""
     import signal
     import subprocess
@@ -205,7 +208,7 @@ def _start_and_stop(exe: Path, env: dict[str, str], cwd: Path) -> tuple[int, lis
 
     proc = subprocess.Popen([str(exe)], cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     out = OutputLines(proc)
-    out.wait(lambda line: 'real time:' in line or line.startswith('error:'), 30.0)
+    out.wait(lambda line: running in line or line.startswith('error:'), 30.0)
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
     try:
@@ -236,12 +239,13 @@ def test_every_installed_executable_answers_or_starts_and_stops(plain_install, t
         proc = subprocess.run([str(path), '--help'], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
         assert proc.returncode == 0 and 'usage' in proc.stdout.lower(), proc.stdout[-2000:] + proc.stderr[-2000:]
         return
-    rc, lines = _start_and_stop(path, env, tmp_path)
+    running = RUNNING.get(exe, 'real time:')
+    rc, lines = _start_and_stop(path, env, tmp_path, running)
     if exe in REFUSE_BARE:
         assert rc == 1 and lines and lines[-1].startswith('error: ') and REFUSE_BARE[exe] in lines[-1], lines
         assert len(lines) <= 2 and not any('Traceback' in line for line in lines), lines
     else:
-        assert rc == 0 and any('real time:' in line for line in lines), (rc, lines)
+        assert rc == 0 and any(running in line for line in lines), (rc, lines)
         assert not any('Traceback' in line for line in lines), lines
 
 

@@ -25,6 +25,7 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>usm_driver</exec_depend>
+  <exec_depend>ear_force_live</exec_depend>
   <!-- No rosdep key (rosdistro has none): pip install nidaqmx==1.7.0 -->
   <test_depend>python3-pytest</test_depend>
 

@@ -2,13 +2,15 @@
 
 Usage::
 
-    python -m ear_force_bringup.benchmark [--seconds 10] [--out docs/benchmarks-graph.md]
+    python -m ear_force_bringup.benchmark [--seconds 10] [--out docs/benchmarks-graph.md] [--live]
 
 First the machine's floor (a bare Python 1 kHz loop on absolute deadlines, with the default
 scheduler and with SCHED_FIFO + a frozen gc), then the launcher for every combination; prints
 (and with ``--out`` writes) a Markdown table: in real time the share of controller steps on time (gap
 <= 1.5 ms), sensor-to-command latency p50/p99, CPU of the whole graph; in
-lockstep the steps per wall second. A benchmark, not a test: it asserts
+lockstep the steps per wall second. ``--live``: each graph row once more with the live view serving
+(``launch --live``) and a Foxglove client subscribed to every channel (``ear_force_live.client``), right
+after the row without it, so the two read against each other. A benchmark, not a test: it asserts
 nothing, its numbers depend on the machine and its load.
 """
 
@@ -24,18 +26,44 @@ import time
 from pathlib import Path
 
 
-def _run(mode: str, compose: bool, executor: str, seconds: float, extra: list[str]) -> dict:
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return int(s.getsockname()[1])
+
+
+def _run(mode: str, compose: bool, executor: str, seconds: float, extra: list[str], live: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, '-m', 'ear_force_bringup.launch', '--mode', mode, '--executor', executor,
                '--run-dir', tmp, '--set', f'trajectory_server.scurve.duration_s={seconds}', *extra]
         if compose:
             cmd.append('--compose')
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        client = None
+        if live:
+            from ear_force_live.channels import CHANNELS
+            from ear_force_live.client import FoxgloveClient
+
+            port = _free_port()
+            cmd += ['--live', '--set', f'live.port={port}']
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        if live:
+            client = FoxgloveClient(f'ws://127.0.0.1:{port}', [c.topic for c in CHANNELS])
+        try:
+            _, err = proc.communicate(timeout=300)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _, err = proc.communicate()
         summary = Path(tmp) / 'summary.json'
         if not summary.is_file():
-            return {'error': proc.stderr[-500:]}
+            return {'error': err[-500:]}
         out = json.loads(summary.read_text())
         out['exit'] = proc.returncode
+        if client is not None:
+            client.thread.join(timeout=10)
+            out['live_messages'] = sum(len(v) for v in client.received.values())
+            out['live_error'] = repr(client.error) if client.error else ''
         return out
 
 
@@ -92,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
                     '(repeatable; the floor rows always run)')
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
                     help='passed to the launcher for every graph row (e.g. force_controller.realtime.priority=0)')
+    ap.add_argument('--live', action='store_true',
+                    help='each graph row also with the live view serving a subscribed Foxglove client')
     args = ap.parse_args(argv)
     only = None if args.only is None else {tuple(o.split(':')) for o in args.only}
     rows = [f'{time.strftime("%Y-%m-%d")}, {os.cpu_count()} cores, AITSMFC on a {args.seconds:g} s S-curve, '
@@ -117,28 +147,35 @@ def main(argv: list[str] | None = None) -> int:
                 # node refuses an override it does not declare (one line, exit 1).
                 if only is not None and (mode, 'one' if compose else 'nodes', executor) not in only:
                     continue
-                sets = [a for kv in args.set for a in ('--set', kv)]
-                s = _run(mode, compose, executor, args.seconds, (extra if mode == 'realtime' else []) + sets)
-                layout = 'one process' if compose else 'one process per node'
-                if 'error' in s:
-                    rows.append(f'| {mode} | {layout} | {executor} | failed: {s["error"][-120:]!r} | | | | | |')
+                for live in (False, True) if args.live else (False,):
+                    sets = [a for kv in args.set for a in ('--set', kv)]
+                    s = _run(mode, compose, executor, args.seconds, (extra if mode == 'realtime' else []) + sets,
+                             live)
+                    layout = 'one process' if compose else 'one process per node'
+                    if live:
+                        layout += (f' + live view ({s.get("live_messages", 0)} messages to the client'
+                                   f'{", " + s["live_error"][:60] if s.get("live_error") else ""})')
+                    rows.append(_row(mode, layout, executor, s))
                     print(rows[-1], flush=True)
-                    continue
-                t = s.get('timing') or {}
-                on_time = f'{100 * t["on_time_fraction"]:.2f} %' if t else '—'
-                gaps = str(t.get('gaps_over_1.5ms', '—')) if t else '—'
-                lat = (f'{t["latency_p50_ms"]:.2f} / {t["latency_p99_ms"]:.2f} / {t["latency_max_ms"]:.1f}'
-                       if t else '—')
-                cpu = f'{s.get("cpu_percent_graph", float("nan")):.0f}'
-                rows.append(f'| {mode} | {layout} | {executor} | {on_time} | {gaps} | {lat} | {cpu} | '
-                            f'{s.get("steps_per_wall_s", 0):.0f} | {s["exit"]}'
-                            + (f' ({str(s.get("end", ""))[:90]})' if s['exit'] else '') + ' |')
-                print(rows[-1], flush=True)
     text = '\n'.join(rows) + '\n'
     if args.out:
         Path(args.out).write_text(text)
     print(text)
     return 0
+
+
+def _row(mode: str, layout: str, executor: str, s: dict) -> str:
+    """One graph row of the table from a run's summary."""
+    if 'error' in s:
+        return f'| {mode} | {layout} | {executor} | failed: {s["error"][-120:]!r} | | | | | |'
+    t = s.get('timing') or {}
+    on_time = f'{100 * t["on_time_fraction"]:.2f} %' if t else '—'
+    gaps = str(t.get('gaps_over_1.5ms', '—')) if t else '—'
+    lat = f'{t["latency_p50_ms"]:.2f} / {t["latency_p99_ms"]:.2f} / {t["latency_max_ms"]:.1f}' if t else '—'
+    cpu = f'{s.get("cpu_percent_graph", float("nan")):.0f}'
+    return (f'| {mode} | {layout} | {executor} | {on_time} | {gaps} | {lat} | {cpu} | '
+            f'{s.get("steps_per_wall_s", 0):.0f} | {s["exit"]}'
+            + (f' ({str(s.get("end", ""))[:90]})' if s['exit'] else '') + ' |')
 
 
 if __name__ == '__main__':

@@ -105,6 +105,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--graph', default='config/graph_sim.yaml', help='graph profile (one running graph)')
     ap.add_argument('--set', action='append', metavar='NODE.PARAM=VALUE',
                     help='a node parameter for the whole session, e.g. usm_driver.gcs.device=/dev/ttyUSB1')
+    ap.add_argument('--live', action='store_true',
+                    help='serve the runs to the Foxglove app on ws://127.0.0.1:8765 (ear_force_live; '
+                         '--set live.port=N)')
     args = ap.parse_args(argv)
     try:
         name, mode, cells = load_matrix(args.matrix)
@@ -162,11 +165,11 @@ def _run_live(args: argparse.Namespace, mode: str, cells: list[Cell], stamp: str
         base: dict[str, dict[str, object]] = {}
         for item in args.set or []:
             node, key, value = _parse_set(item)
-            check_set_node(spec, node, f'--set {item}', True)      # the session records every cell
+            check_set_node(spec, node, f'--set {item}', True, bool(args.live))   # the session records every cell
             base.setdefault(node, {})[key] = value
         codes = run_cells(spec, mode, cells,
                           lambda c: Path(args.bag_dir) / f'{stamp}_{c.law}_{c.case}_s{c.seed}_{mode}',
-                          logs, args.compose, done, base)
+                          logs, args.compose, done, base, live=bool(args.live))
     bad = {n: c for n, c in codes.items() if c != 0}
     if bad:
         failed.append(f'graph node exit codes {bad} (logs {logs / "graph"})')
@@ -188,6 +191,8 @@ def _run_fresh(args: argparse.Namespace, mode: str, cells: list[Cell], stamp: st
             run_dir.mkdir(parents=True, exist_ok=True)
             cmd = [sys.executable, '-m', 'ear_force_bringup.launch',
                    *_launch_args(cell, mode, run_name, Path(args.bag_dir), run_dir, args.compose)]
+            if args.live:                              # a new view per cell, with the session's live.* settings
+                cmd += ['--live', *(a for item in args.set or [] if item.startswith('live.') for a in ('--set', item))]
             with (run_dir / 'launch.out').open('w') as out:
                 rc = subprocess.call(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
             bag = Path(args.bag_dir) / run_name

@@ -52,6 +52,8 @@ class NodeEntry:
 
 RECORDER = NodeEntry('ear_force_recorder', 'recorder', 'recorder', 'ear_force_recorder.node:RecorderNode', ())
 """The recorder, added by ``launch --record``."""
+LIVE = NodeEntry('ear_force_live', 'live', 'live', 'ear_force_live.node:LiveNode', ())
+"""The live view (Foxglove WebSocket), added by ``launch --live``."""
 
 
 def resolve_profile(graph: str | Path, root: str | Path | None = None) -> tuple[Path, Path]:
@@ -110,8 +112,8 @@ class GraphSpec:
         return spec
 
     def node_names(self) -> list[str]:
-        """The profile's node names, and the recorder's (``launch --record``)."""
-        return [*(e.node for e in self.nodes), RECORDER.node]
+        """The profile's node names, and the recorder's and the live view's (``launch --record``, ``--live``)."""
+        return [*(e.node for e in self.nodes), RECORDER.node, LIVE.node]
 
     def check_node(self, node: str, what: str) -> None:
         """Raise ParamError (``what`` names the option or entry) unless ``node`` is a node of this profile.
@@ -136,16 +138,17 @@ class GraphSpec:
         return files
 
 
-def lockstep_readers(spec: GraphSpec, recorder: bool) -> dict[str, int]:
+def lockstep_readers(spec: GraphSpec, recorder: bool, live: bool = False) -> dict[str, int]:
     """Each lockstep writer's ``min_subscribers``: every reader its first sample must reach.
 
     membrane_sim's force/encoder and the controller's command are read by the controller (or
     membrane_sim), the launcher's monitor, a recorder and the safety supervisor; the desired force by
     the controller, the monitor and a recorder. A writer that starts with fewer matched loses sample 0
-    for the others (the monitor then saw every run one sample late).
+    for the others (the monitor then saw every run one sample late). The live view (``live``) reads every one
+    of them too (best effort): with it the run starts once the view has matched, so it shows the whole run.
     """
     supervisor = int(any(e.node == 'safety_supervisor' for e in spec.nodes))
-    base = 2 + int(recorder)
+    base = 2 + int(recorder) + int(live)
     return {'membrane_sim': base + supervisor, 'trajectory_server': base, 'force_controller': base + supervisor}
 
 

@@ -50,7 +50,7 @@ from ear_force_safety import operator
 from ear_force_safety.token import TOKEN_ENV, token_path
 from force_analysis.traces import align, paper_case, stats_window
 
-from .graph import MODES, RECORDER, Graph, GraphSpec, lockstep_readers, resolve_profile
+from .graph import LIVE, MODES, RECORDER, Graph, GraphSpec, lockstep_readers, resolve_profile
 
 PERIOD_I = itf.STATE_CHANNELS.index('period_s')
 LATENESS_I = itf.STATE_CHANNELS.index('lateness_s')
@@ -296,7 +296,7 @@ def _parse_set(item: str) -> tuple[str, str, Any]:
     return node, name, _parse_value(value)
 
 
-def check_set_node(spec: GraphSpec, node: str, what: str, record: bool) -> None:
+def check_set_node(spec: GraphSpec, node: str, what: str, record: bool, live: bool = False) -> None:
     """Refuse (ParamError naming ``what``) an override for a node the graph will not run.
 
     The parameter names themselves are checked by each node at its start (run_nodes); the
@@ -305,6 +305,8 @@ def check_set_node(spec: GraphSpec, node: str, what: str, record: bool) -> None:
     spec.check_node(node, what)
     if node == RECORDER.node and not record:
         raise ParamError(f'{what}: the recorder runs only with --record')
+    if node == LIVE.node and not live:
+        raise ParamError(f'{what}: the live view runs only with --live')
 
 
 def _parse_at(item: str) -> Scheduled:
@@ -372,7 +374,7 @@ def run(args: argparse.Namespace) -> int:
     origins: dict[tuple[str, str], str] = {}       # where each override came from, for a node's error
     for item in args.set or []:
         node, name, value = _parse_set(item)
-        check_set_node(spec, node, f'--set {item}', bool(args.record))
+        check_set_node(spec, node, f'--set {item}', bool(args.record), bool(args.live))
         overrides.setdefault(node, {})[name] = value
         origins[(node, name)] = f'--set {item}'
     if args.law:
@@ -383,10 +385,10 @@ def run(args: argparse.Namespace) -> int:
         origins[('membrane_sim', 'seed')] = f'--seed {args.seed}'
     schedule = [_parse_at(a) for a in args.at or []]
     for item, sched in zip(args.at or [], schedule, strict=True):
-        check_set_node(spec, sched.node, f'--at {item}', bool(args.record))
+        check_set_node(spec, sched.node, f'--at {item}', bool(args.record), bool(args.live))
     if args.mode == 'lockstep':
         # Every writer waits for all its readers (node, launcher, recorder, supervisor) before the first sample.
-        for node, n in lockstep_readers(spec, bool(args.record)).items():
+        for node, n in lockstep_readers(spec, bool(args.record), bool(args.live)).items():
             overrides.setdefault(node, {}).setdefault('min_subscribers', n)
     # The profile the trajectory_server will run: its parameter file plus our overrides.
     traj_files = [e for e in spec.nodes if e.node == 'trajectory_server']
@@ -414,6 +416,12 @@ def run(args: argparse.Namespace) -> int:
                                  'run_metadata': json.dumps(meta, sort_keys=True, default=str),
                                  'use_sim_time': args.mode == 'lockstep'}
         standalone.append(RECORDER)
+    if args.live:
+        standalone.append(LIVE)
+        overrides['live'] = {'use_sim_time': args.mode == 'lockstep', **overrides.get('live', {})}
+        live = overrides['live']
+        print(f'[launch] live view: ws://{live.get("host", "127.0.0.1")}:{live.get("port", 8765)} (Foxglove app: '
+              'Open connection, Foxglove WebSocket; layout config/foxglove/ear_force_live.json)', flush=True)
     token_file = use_run_token(run_dir)
     graph = Graph(spec, args.mode, run_dir, compose=args.compose, executor=args.executor, overrides=overrides,
                   standalone=standalone, origins=origins)
@@ -752,6 +760,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--executor', choices=('events', 'single'), default='events')
     ap.add_argument('--run-dir', help='run folder (default log/graph/<date>_<law>_<profile>_<mode>)')
     ap.add_argument('--record', action='store_true', help='record every topic to an MCAP bag')
+    ap.add_argument('--live', action='store_true',
+                    help='serve the run to the Foxglove app on ws://127.0.0.1:8765 (ear_force_live; --set '
+                         'live.port=N, live.rate_hz=R, live.host=ADDR)')
     ap.add_argument('--name', help='run name: the bag and the run folder (default <date>_<law>_<profile>_<mode>)')
     ap.add_argument('--bag-dir', help='where bags go (default bags/); the bag is named like the run folder')
     ap.add_argument('--compression', choices=('none', 'zstd'), default='none', help='MCAP chunk compression')

@@ -45,7 +45,7 @@ from ear_force_common.realtime import OBSERVER_PRIORITY
 from ear_force_common.ros import STOP, BackgroundExecutor, handle_sigterm
 from ear_force_safety import operator
 
-from .graph import RECORDER, Graph, GraphSpec, lockstep_readers
+from .graph import LIVE, RECORDER, Graph, GraphSpec, lockstep_readers
 from .launch import Monitor, _call, _set_remote, monitor_realtime, operator_call, run_metadata, use_run_token
 
 WAIT_S = 60.0
@@ -55,7 +55,7 @@ class Session:
     """One running graph and the launcher's monitor node, driven cell by cell."""
 
     def __init__(self, spec: GraphSpec, mode: str, run_dir: Path, compose: bool = False, executor: str = 'events',
-                 base_overrides: dict[str, dict[str, Any]] | None = None) -> None:
+                 base_overrides: dict[str, dict[str, Any]] | None = None, live: bool = False) -> None:
         self.spec, self.mode, self.run_dir = spec, mode, run_dir
         self.token_file = use_run_token(run_dir)       # reset and enable need it (ear_force_safety.operator)
         self.args = argparse.Namespace(mode=mode, compose=compose, executor=executor)
@@ -63,10 +63,13 @@ class Session:
         over.setdefault('trajectory_server', {})['autostart'] = False
         if mode == 'lockstep':
             # Readers of every stream: the node, this monitor, each cell's recorder, the supervisor.
-            for node, n in lockstep_readers(spec, recorder=True).items():
+            for node, n in lockstep_readers(spec, recorder=True, live=live).items():
                 over.setdefault(node, {}).setdefault('min_subscribers', n)
+        if live:                                       # the live view for the whole session (experiment --live)
+            over['live'] = {'use_sim_time': mode == 'lockstep', **over.get('live', {})}
         self.overrides = over
-        self.graph = Graph(spec, mode, run_dir, compose=compose, executor=executor, overrides=over)
+        self.graph = Graph(spec, mode, run_dir, compose=compose, executor=executor, overrides=over,
+                           standalone=[LIVE] if live else [])
         self.recorder: Graph | None = None
         self.monitor: Monitor | None = None
         self.executor: Any = None
@@ -294,9 +297,12 @@ class Session:
 
 def run_cells(spec: GraphSpec, mode: str, cells: Sequence[Any], bag_for: Callable[[Any], Path],
               log_root: Path, compose: bool, on_done: Callable[[Any, Path | None, str], None],
-              base_overrides: dict[str, dict[str, Any]] | None = None) -> dict[str, int]:
-    """Start one graph, run every cell (``cell.law, .gains, .profile, .seed``), stop; returns exit codes."""
-    session = Session(spec, mode, log_root / 'graph', compose=compose, base_overrides=base_overrides)
+              base_overrides: dict[str, dict[str, Any]] | None = None, live: bool = False) -> dict[str, int]:
+    """Start one graph, run every cell (``cell.law, .gains, .profile, .seed``), stop; returns exit codes.
+
+    ``live``: the live view (ear_force_live) for the whole session.
+    """
+    session = Session(spec, mode, log_root / 'graph', compose=compose, base_overrides=base_overrides, live=live)
     try:
         session.start()
         for cell in cells:

@@ -35,6 +35,9 @@ writer drops what a stalled reader has not acknowledged once its history is full
 recorder that stalled for 0.15 s while lockstep ran at 1.5 kHz lost 231 samples (seen once)."""
 LATCHED = QosSpec('reliable', 'transient_local', 1)
 """State that a late joiner must still get (active law, profile status)."""
+VIEW = QosSpec('best_effort', 'volatile', 10)
+"""A viewer's readers of the 1 kHz streams (the live view): best effort, so a writer never waits for it or
+resends to it; a viewer that falls behind loses samples, the loop and the bag do not."""
 DIAGNOSTICS = QosSpec('reliable', 'volatile', 10)
 CLOCK = QosSpec('reliable', 'volatile', 100)
 """/clock as published by membrane_sim in lockstep (rclpy's own /clock reader is best effort: compatible)."""

@@ -1,0 +1,166 @@
+"""live: the experiment in the Foxglove app while it runs, over the Foxglove WebSocket protocol (foxglove-sdk).
+
+``ros2 run ear_force_live live`` (or ``launch --live``) serves the channels of
+:mod:`ear_force_live.channels` on ``ws://127.0.0.1:8765``: force, desired force,
+error, command, stage position, the controller's state channels, its timing and
+the safety status, decimated from 1 kHz to ``rate_hz`` (50 Hz by default) by
+sample stamp. Open the Foxglove app, "Open connection", Foxglove WebSocket,
+``ws://127.0.0.1:8765``, then import the layout ``config/foxglove/ear_force_live.json``.
+
+Parameters (read-only, :data:`LIVE_SCHEMA`): ``host`` (127.0.0.1: loopback only;
+another address serves the experiment to the network, with a warning), ``port``
+(0: any free port; the line ``live view: ws://HOST:PORT`` names it), ``rate_hz``.
+
+It cannot disturb the loop: its readers of the 1 kHz streams are best effort
+(:data:`ear_force_common.interfaces.VIEW`: a writer never waits for them or resends
+to them), it runs time-shared (no ``realtime.*``), in its own process, and never
+publishes on the graph's topics. A viewer that falls behind loses samples of the
+view, not of the loop or the bag. Malformed messages are skipped and counted
+(``/diagnostics``), never an exception.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from ear_force_common import interfaces as itf
+from ear_force_common.params import ParamError, ParamSpec, Schema
+from ear_force_common.ros import Diagnostics, declare_schema, guarded, qos, read_schema, run_nodes, stamp_ns
+
+from . import channels as ch
+
+LIVE_SCHEMA = Schema('live', (
+    ParamSpec('host', '127.0.0.1', '-', 'address to serve on: 127.0.0.1 (loopback) by default; another address '
+              'serves the experiment to the network', live=False),
+    ParamSpec('port', 8765, '-', 'WebSocket port (0: any free port, named in the log)', lo=0, hi=65535, live=False),
+    ParamSpec('rate_hz', 50.0, 'Hz', 'messages per second per channel, decimated from 1 kHz by sample stamp '
+              '(safety: every message)', lo=0.1, hi=1000.0, live=False),
+))
+"""The live node's parameters."""
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is a loopback address (or 'localhost')."""
+    if host == 'localhost':
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+class LiveNode(Node):
+    """Graph topics -> decimated JSON messages on Foxglove channels (:mod:`ear_force_live.channels`)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('live', **kwargs)
+        import foxglove
+
+        declare_schema(self, LIVE_SCHEMA)
+        p = read_schema(self, LIVE_SCHEMA)
+        host, port = str(p['host']), int(p['port'])
+        self.foxglove_context = foxglove.Context()     # this node's own channels and server (several in one process)
+        try:
+            self.server = foxglove.start_server(name='ear_force live view', host=host, port=port,
+                                                context=self.foxglove_context)
+        except RuntimeError as exc:
+            raise ParamError(f'live: cannot serve on ws://{host}:{port} ({exc}); set live.port (0: any free '
+                             'port)') from None
+        self.port = int(self.server.port)
+        self.url = f'ws://{host}:{self.port}'
+        if not is_loopback(host):
+            self.get_logger().warning(f'live view on {host}, not loopback: anyone who reaches this address sees '
+                                      'the experiment (no authentication)')
+        self.channels = {c.topic: foxglove.Channel(c.topic, schema=c.schema(), context=self.foxglove_context)
+                         for c in ch.CHANNELS}
+        period_ns = int(round(1e9 / p['rate_hz']))
+        # One decimator per source topic: the three channels of force_controller/state go out for the same stamps.
+        self.decimators = {c.source.name: ch.Decimator(period_ns) for c in ch.CHANNELS if c.decimated}
+        self.logged = dict.fromkeys(self.channels, 0)
+        self.skipped = 0
+        """Malformed messages (too short for their value) not served."""
+        view = qos(itf.VIEW)
+        self.subs = [
+            self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.on_force), view),
+            self.create_subscription(JointState, itf.DESIRED.name, guarded(self, self.on_desired), view),
+            self.create_subscription(JointState, itf.COMMAND.name, guarded(self, self.on_command), view),
+            self.create_subscription(JointState, itf.JOINT_STATES.name, guarded(self, self.on_position), view),
+            self.create_subscription(JointState, itf.CONTROLLER_STATE.name, guarded(self, self.on_state), view),
+            self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, guarded(self, self.on_safety),
+                                     qos(itf.SAFETY_STATUS)),
+        ]
+        self.diag = Diagnostics(self)
+        self.create_timer(1.0, guarded(self, self.report))
+        self.get_logger().info(f'live view: {self.url} ({len(self.channels)} channels at {p["rate_hz"]:g} Hz; '
+                               'layout config/foxglove/ear_force_live.json)')
+
+    def _log(self, topic: str, stamp: int, msg: dict[str, Any] | None, source: str) -> None:
+        if msg is None:
+            self.skipped += 1
+            return
+        dec = self.decimators.get(source)
+        if dec is not None and not dec.take(stamp):
+            return
+        self.channels[topic].log(msg, log_time=max(stamp, 0))
+        self.logged[topic] += 1
+
+    def on_force(self, msg: WrenchStamped) -> None:
+        ns = stamp_ns(msg.header.stamp)
+        self._log(ch.FORCE.topic, ns, ch.force_message(ns, msg.wrench.force.z), itf.WRENCH.name)
+
+    def on_desired(self, msg: JointState) -> None:
+        ns = stamp_ns(msg.header.stamp)
+        self._log(ch.DESIRED.topic, ns, ch.desired_message(ns, msg.position, msg.velocity), itf.DESIRED.name)
+
+    def on_command(self, msg: JointState) -> None:
+        ns = stamp_ns(msg.header.stamp)
+        self._log(ch.COMMAND.topic, ns, ch.command_message(ns, msg.position), itf.COMMAND.name)
+
+    def on_position(self, msg: JointState) -> None:
+        ns = stamp_ns(msg.header.stamp)
+        self._log(ch.POSITION.topic, ns, ch.position_message(ns, msg.position, msg.velocity), itf.JOINT_STATES.name)
+
+    def on_state(self, msg: JointState) -> None:
+        ns = stamp_ns(msg.header.stamp)
+        out = ch.state_messages(ns, msg.name, msg.position)
+        if out is None:
+            self.skipped += 1
+            return
+        if not self.decimators[itf.CONTROLLER_STATE.name].take(ns):
+            return
+        for topic, m in out.items():
+            self.channels[topic].log(m, log_time=max(ns, 0))
+            self.logged[topic] += 1
+
+    def on_safety(self, msg: DiagnosticStatus) -> None:
+        ns = self.get_clock().now().nanoseconds
+        level = msg.level[0] if isinstance(msg.level, bytes) else int(msg.level)
+        values = {kv.key: kv.value for kv in msg.values}
+        self._log(ch.SAFETY.topic, ns, ch.safety_message(ns, level, msg.message, values), itf.SAFETY_STATUS.name)
+
+    def report(self) -> None:
+        """/diagnostics: the URL, messages served per channel, malformed ones skipped."""
+        self.diag.publish(DiagnosticStatus.OK, f'serving {self.url}',
+                          {'url': self.url, 'skipped': self.skipped,
+                           **{f'served{t.replace("/", "_")}': n for t, n in self.logged.items()}})
+
+    def close(self) -> None:
+        """Stop the WebSocket server (on shutdown)."""
+        server, self.server = getattr(self, 'server', None), None
+        if server is not None:
+            server.stop()
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run ear_force_live live --ros-args -p port:=8765``."""
+    return run_nodes([LiveNode], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
