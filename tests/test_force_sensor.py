@@ -572,8 +572,12 @@ def test_lifecycle_node_on_fake_pty() -> None:
         assert call(change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_CONFIGURE))).success
         spin_for(0.5)
         assert state() == State.PRIMARY_STATE_INACTIVE and not msgs           # configured: nothing published
+        t_activate = time.time_ns()
         assert call(change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_ACTIVATE))).success
         spin_for(0.3)
+        # Nothing taken before the activation goes out (the reader's buffer while inactive is no current force).
+        assert msgs and t_activate <= node.publish_from_ns <= time.time_ns()
+        assert min(m[0] for m in msgs) >= node.publish_from_ns, (min(m[0] for m in msgs), node.publish_from_ns)
         msgs.clear()
         t0 = time.monotonic()
         spin_for(1.0)

@@ -209,7 +209,8 @@ def _start_and_stop(exe: Path, env: dict[str, str], cwd: Path, running: str = 'r
     proc = subprocess.Popen([str(exe)], cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     out = OutputLines(proc)
     out.wait(lambda line: running in line or line.startswith('error:'), 30.0)
-    if proc.poll() is None:
+    refused = any(line.startswith('error:') for line in out.lines)
+    if proc.poll() is None and not refused:          # a refusal exits on its own (a SIGINT then races its exit: -2)
         proc.send_signal(signal.SIGINT)
     try:
         rc = proc.wait(timeout=20)

@@ -96,6 +96,9 @@ class ForceSensorNode(LifecycleNode):
         self.create_timer(WATCHDOG_PERIOD_S, guarded(self, self.watchdog))
         self.create_timer(1.0, guarded(self, self.report))
         self.state = 'unconfigured'
+        self.publish_from_ns = 0
+        """Samples stamped before this [ns, ROS clock] are not published (set at activation)."""
+        self.dropped_before_active = 0
         self.params: dict[str, Any] = {}
         self.cal: Calibration | None = None
         self.backend: SerialBackend | DaqBackend | None = None
@@ -204,6 +207,10 @@ class ForceSensorNode(LifecycleNode):
         if fault is not None:
             return self._fail(f'activate refused: {fault}')
         super().on_activate(state)
+        # Only samples taken from now on go out: what the reader buffered before (a tare's window, a board's backlog
+        # right after configure: up to 0.5 s on the fake NI rig) is no current force, and a reader that steps on it
+        # is a stale loop. Counted (dropped_before_active).
+        self.publish_from_ns = self.get_clock().now().nanoseconds
         self.active = True
         self.state = 'active'
         self.get_logger().info(f'active: publishing {itf.WRENCH.name}')
@@ -281,11 +288,15 @@ class ForceSensorNode(LifecycleNode):
             if len(out.force_n):
                 self.first_sample.set()
                 if self.active:
+                    start = self.publish_from_ns
                     for ns, f in zip(out.stamps_ns.tolist(), out.force_n.tolist(), strict=True):
+                        if ns < start:
+                            self.dropped_before_active += 1
+                            continue
                         stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
                         force.z = f
                         self.pub.publish(msg)
-                    self.published += len(out.force_n)
+                        self.published += 1
             if out.fault is not None:
                 return               # the watchdog makes the error transition
 
@@ -377,6 +388,7 @@ class ForceSensorNode(LifecycleNode):
                 'overrange_samples': pl.stats.overrange, 'last_force_n': pl.stats.last_force_n,
                 'last_raw': pl.stats.last_raw, 'tare_offset_n': pl.offset_n, 'tares': pl.stats.tares,
                 'tares_refused': pl.stats.tares_refused, 'filter': self.params.get('filter.type'),
+                'dropped_before_active': self.dropped_before_active,
                 'max_batch_gap_ms': self.max_gap_ns * 1e-6, 'reader_cpu_percent': self._reader_cpu_percent(),
                 'stamp_latency_ms': pl.mapper.latency_ns * 1e-6, 'clock_resyncs': pl.mapper.resyncs})
             self.max_gap_ns = 0
