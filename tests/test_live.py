@@ -53,6 +53,22 @@ def test_a_non_finite_value_goes_out_as_null_and_a_short_message_is_skipped() ->
     assert ch.safety_message(5, 0, 'ok', {})['tripped'] is False
 
 
+def test_the_stamp_is_read_from_the_serialized_bytes_as_rclpy_wrote_them() -> None:
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from ear_force_common.ros import to_stamp
+
+    for ns in (0, 1_000_000, 1_797_342_769_021_307_644, 2**31 * 1_000_000_000 - 1):
+        for msg in (WrenchStamped(), JointState(name=['voltage_v'], position=[1.5]), JointState()):
+            msg.header.stamp = to_stamp(ns)
+            msg.header.frame_id = 'tool'
+            assert ch.peek_stamp_ns(serialize_message(msg)) == ns
+    assert ch.peek_stamp_ns(b'') is None and ch.peek_stamp_ns(b'\x00\x01\x00\x00abc') is None
+    assert ch.peek_stamp_ns(b'\x07' * 16) is None                    # not a CDR encapsulation header
+
+
 def test_every_channel_has_a_schema_with_its_fields() -> None:
     topics = [c.topic for c in ch.CHANNELS]
     assert len(set(topics)) == len(topics)
@@ -156,10 +172,12 @@ def test_the_live_view_serves_the_lockstep_graph_value_for_value_as_recorded(tmp
     for log_time, msg in got:
         stamp = msg['header']['stamp']['sec'] * 1_000_000_000 + msg['header']['stamp']['nsec']
         assert log_time == stamp                                     # plotted on sample time
-        assert stamp % 20_000_000 == 0, stamp                        # lockstep 1 kHz, decimated by stamp to 50 Hz
+        assert stamp % 1_000_000 == 0, stamp                         # a lockstep sample (1 kHz)
         assert msg['force_n'] == bag_force[stamp], (stamp, msg['force_n'], bag_force[stamp])
     stamps = [t for t, _ in got]
-    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    periods = [t // 20_000_000 for t in stamps]                      # decimated by stamp to 50 Hz: one per 20 ms
+    assert periods == sorted(periods) and len(set(periods)) == len(periods), stamps[:20]
+    assert sum(t % 20_000_000 == 0 for t in stamps) >= 0.5 * len(stamps)   # mostly the period's first sample
     assert any(m['force_n'] > 0.15 for _, m in got)                  # the S-curve's plateau is in the view
     assert client.received[ch.COMMAND.topic] and client.received[ch.SAFETY.topic]
     assert client.received[ch.SAFETY.topic][-1][1]['tripped'] is False
@@ -209,7 +227,9 @@ def test_the_live_node_skips_malformed_messages_and_serves_non_finite_values_as_
             k += 1
             stamp = to_stamp(k * 1_000_000)
             for p in js.values():
-                p.publish(JointState())                                              # empty
+                empty = JointState()
+                empty.header.stamp = stamp
+                p.publish(empty)                                                     # stamped, but empty
             bad = JointState(name=['e_f_n'], position=[0.1, 0.2])
             bad.header.stamp = stamp
             js[itf.CONTROLLER_STATE.name].publish(bad)                               # names and values disagree

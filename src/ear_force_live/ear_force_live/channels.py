@@ -20,6 +20,7 @@ by these names; ``tests/test_live.py`` checks that every path it plots exists):
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -109,6 +110,20 @@ class Decimator:
         self.next_ns = (stamp_ns // self.period_ns + 1) * self.period_ns if self.period_ns > 0 else stamp_ns + 1
         self.passed += 1
         return True
+
+
+def peek_stamp_ns(cdr: bytes) -> int | None:
+    """The ``header.stamp`` [ns] of a serialized message whose first field is a std_msgs/Header (WrenchStamped,
+    JointState), read from the CDR bytes without deserializing the message; None if too short or not CDR.
+
+    Written by hand (6 bytes of a fixed layout: the 4-byte encapsulation header, then int32 sec and uint32
+    nanosec) because it runs for every 1 kHz message the view drops: rclpy's deserialization of a JointState
+    costs tens of microseconds, and 49 of 50 messages are dropped by the decimation.
+    """
+    if len(cdr) < 12 or cdr[0] != 0 or cdr[1] not in (0, 1):
+        return None
+    sec, nsec = struct.unpack_from('<iI' if cdr[1] == 1 else '>iI', cdr, 4)
+    return sec * 1_000_000_000 + nsec
 
 
 def force_message(stamp_ns: int, force_z_n: float) -> dict[str, Any]:

@@ -22,11 +22,13 @@ view, not of the loop or the bag. Malformed messages are skipped and counted
 from __future__ import annotations
 
 import ipaddress
+from collections.abc import Callable
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from ear_force_common import interfaces as itf
@@ -85,54 +87,66 @@ class LiveNode(Node):
         self.logged = dict.fromkeys(self.channels, 0)
         self.skipped = 0
         """Malformed messages (too short for their value) not served."""
+        # The 1 kHz streams arrive serialized: the stamp is read from the bytes, and only a message the decimation
+        # keeps is deserialized (``_raw``).
         view = qos(itf.VIEW)
-        self.subs = [
-            self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.on_force), view),
-            self.create_subscription(JointState, itf.DESIRED.name, guarded(self, self.on_desired), view),
-            self.create_subscription(JointState, itf.COMMAND.name, guarded(self, self.on_command), view),
-            self.create_subscription(JointState, itf.JOINT_STATES.name, guarded(self, self.on_position), view),
-            self.create_subscription(JointState, itf.CONTROLLER_STATE.name, guarded(self, self.on_state), view),
-            self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, guarded(self, self.on_safety),
-                                     qos(itf.SAFETY_STATUS)),
-        ]
+        self.subs = [self.create_subscription(cls, topic.name, guarded(self, self._raw(topic, cls, handler)), view,
+                                              raw=True)
+                     for topic, cls, handler in ((itf.WRENCH, WrenchStamped, self.on_force),
+                                                 (itf.DESIRED, JointState, self.on_desired),
+                                                 (itf.COMMAND, JointState, self.on_command),
+                                                 (itf.JOINT_STATES, JointState, self.on_position),
+                                                 (itf.CONTROLLER_STATE, JointState, self.on_state))]
+        self.subs.append(self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name,
+                                                  guarded(self, self.on_safety), qos(itf.SAFETY_STATUS)))
         self.diag = Diagnostics(self)
         self.create_timer(1.0, guarded(self, self.report))
         self.get_logger().info(f'live view: {self.url} ({len(self.channels)} channels at {p["rate_hz"]:g} Hz; '
                                'layout config/foxglove/ear_force_live.json)')
 
-    def _log(self, topic: str, stamp: int, msg: dict[str, Any] | None, source: str) -> None:
+    def _raw(self, topic: itf.Topic, cls: Any, handler: Callable[[Any], None]) -> Callable[[bytes], None]:
+        """A raw-subscription callback: the stamp from the bytes, the decimation, then deserialize and hand over."""
+        dec = self.decimators[topic.name]
+
+        def on_bytes(data: bytes) -> None:
+            ns = ch.peek_stamp_ns(data)
+            if ns is None:
+                self.skipped += 1
+                return
+            if dec.take(ns):
+                handler(deserialize_message(data, cls))
+
+        return on_bytes
+
+    def _log(self, topic: str, stamp: int, msg: dict[str, Any] | None) -> None:
+        """Log a message built from a sample the decimation kept (None: malformed, skipped)."""
         if msg is None:
             self.skipped += 1
-            return
-        dec = self.decimators.get(source)
-        if dec is not None and not dec.take(stamp):
             return
         self.channels[topic].log(msg, log_time=max(stamp, 0))
         self.logged[topic] += 1
 
     def on_force(self, msg: WrenchStamped) -> None:
         ns = stamp_ns(msg.header.stamp)
-        self._log(ch.FORCE.topic, ns, ch.force_message(ns, msg.wrench.force.z), itf.WRENCH.name)
+        self._log(ch.FORCE.topic, ns, ch.force_message(ns, msg.wrench.force.z))
 
     def on_desired(self, msg: JointState) -> None:
         ns = stamp_ns(msg.header.stamp)
-        self._log(ch.DESIRED.topic, ns, ch.desired_message(ns, msg.position, msg.velocity), itf.DESIRED.name)
+        self._log(ch.DESIRED.topic, ns, ch.desired_message(ns, msg.position, msg.velocity))
 
     def on_command(self, msg: JointState) -> None:
         ns = stamp_ns(msg.header.stamp)
-        self._log(ch.COMMAND.topic, ns, ch.command_message(ns, msg.position), itf.COMMAND.name)
+        self._log(ch.COMMAND.topic, ns, ch.command_message(ns, msg.position))
 
     def on_position(self, msg: JointState) -> None:
         ns = stamp_ns(msg.header.stamp)
-        self._log(ch.POSITION.topic, ns, ch.position_message(ns, msg.position, msg.velocity), itf.JOINT_STATES.name)
+        self._log(ch.POSITION.topic, ns, ch.position_message(ns, msg.position, msg.velocity))
 
     def on_state(self, msg: JointState) -> None:
         ns = stamp_ns(msg.header.stamp)
         out = ch.state_messages(ns, msg.name, msg.position)
         if out is None:
             self.skipped += 1
-            return
-        if not self.decimators[itf.CONTROLLER_STATE.name].take(ns):
             return
         for topic, m in out.items():
             self.channels[topic].log(m, log_time=max(ns, 0))
@@ -142,7 +156,7 @@ class LiveNode(Node):
         ns = self.get_clock().now().nanoseconds
         level = msg.level[0] if isinstance(msg.level, bytes) else int(msg.level)
         values = {kv.key: kv.value for kv in msg.values}
-        self._log(ch.SAFETY.topic, ns, ch.safety_message(ns, level, msg.message, values), itf.SAFETY_STATUS.name)
+        self._log(ch.SAFETY.topic, ns, ch.safety_message(ns, level, msg.message, values))
 
     def report(self) -> None:
         """/diagnostics: the URL, messages served per channel, malformed ones skipped."""
@@ -159,6 +173,12 @@ class LiveNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """``ros2 run ear_force_live live --ros-args -p port:=8765``."""
+    import os
+
+    try:
+        os.nice(10)          # a viewer: below every time-shared process of the graph (FIFO ones it never preempts)
+    except OSError:
+        pass
     return run_nodes([LiveNode], args)
 
 
