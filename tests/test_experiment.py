@@ -102,3 +102,28 @@ def test_a_session_records_split_bags_that_analyse_like_whole_ones(tmp_path: Pat
     run = run_one('mb_itsmfc', make_profile(profile), PlantParams.from_file(), seed=3)
     st = error_stats(run.t_s, run.error_n, (-0.0005, 1.5))
     assert abs(row['e_rms'] - st.e_rms) < 1e-9 and abs(row['e_max'] - st.e_max) < 1e-9
+
+
+def test_a_session_with_the_live_view_runs_it_beside_the_graph_and_waits_for_its_readers(tmp_path: Path) -> None:
+    """experiment --live: the session's graph gets the live node as a process of its own (on sim time in lockstep),
+    and in lockstep every writer waits for one reader more (the view sees the whole run); without it, neither."""
+    from ear_force_bringup.graph import LIVE, GraphSpec, lockstep_readers
+    from ear_force_bringup.session import Session
+
+    spec = GraphSpec.from_yaml(ROOT / 'config' / 'graph_sim.yaml', root=ROOT)
+    plain = Session(spec, 'lockstep', tmp_path / 'a')
+    live = Session(spec, 'lockstep', tmp_path / 'b', live=True)
+    assert plain.graph.standalone == [] and live.graph.standalone == [LIVE]
+    assert live.overrides['live']['use_sim_time'] is True and 'live' not in plain.overrides
+    for node, n in lockstep_readers(spec, recorder=True).items():
+        assert plain.overrides[node]['min_subscribers'] == n
+        assert live.overrides[node]['min_subscribers'] == n + 1
+
+
+def test_live_options_for_a_graph_without_the_view_are_refused(tmp_path: Path) -> None:
+    """--set live.port=... without --live is a mistake, said in one line before anything starts."""
+    proc = subprocess.run([sys.executable, '-m', 'ear_force_bringup.launch', '--set', 'live.port=9000',
+                           '--run-dir', str(tmp_path)], capture_output=True, text=True, env=ros_env(), cwd=ROOT,
+                          timeout=120)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert 'the live view runs only with --live' in proc.stderr, proc.stderr
