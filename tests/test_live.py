@@ -239,6 +239,11 @@ def test_the_live_node_skips_malformed_messages_and_serves_non_finite_values_as_
             wrench.publish(w)
             executor.spin_once(timeout_sec=0.001)
         assert not FAILURE.failed
+        # Bytes that are not the type (a raw writer): a stamp can be read, the message cannot: skipped, no raise.
+        n = live.skipped
+        live._raw(itf.JOINT_STATES, JointState, live.on_position)(b'\x00\x01\x00\x00' + (10**9).to_bytes(4, 'little')
+                                                                  + bytes(5))
+        assert live.skipped == n + 1 and not FAILURE.failed
         values = [m['force_n'] for _, m in client.received[ch.FORCE.topic]]
         assert None in values and any(v is not None for v in values)               # NaN as null, the rest as sent
         assert all(v is None or math.isfinite(v) for v in values)

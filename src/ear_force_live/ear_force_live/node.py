@@ -114,7 +114,12 @@ class LiveNode(Node):
                 self.skipped += 1
                 return
             if dec.take(ns):
-                handler(deserialize_message(data, cls))
+                try:
+                    msg = deserialize_message(data, cls)
+                except Exception:          # noqa: BLE001 - bytes that are not the type (a raw foreign writer)
+                    self.skipped += 1
+                    return
+                handler(msg)
 
         return on_bytes
 
