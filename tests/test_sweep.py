@@ -111,3 +111,36 @@ def test_one_and_two_workers_give_the_same_table_and_a_stopped_sweep_resumes(tmp
     manifest = json.loads((tmp_path / 'w1' / 'manifest.json').read_text())
     assert manifest['sweep_text'] == TINY.read_text()
     shutil.rmtree(tmp_path / 'w2')
+
+
+def test_the_maps_judge_each_cell_over_all_its_seeds(tmp_path: Path) -> None:
+    """A synthetic table (2 x 2 grid, 2 seeds): a cell with one unstable seed is unstable; shares per cell."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from force_analysis.maps import grid, main
+
+    rows = []
+    for law in ('aitsmfc', 'pi'):
+        for k in (1.0, 2.0):
+            for b in (300.0, 400.0):
+                for seed in (0, 1):
+                    bad = law == 'pi' and k == 2.0 and b == 400.0 and seed == 1
+                    rms = 0.004 if (law == 'aitsmfc' and k == 1.0) else 0.002
+                    rows.append({'run': len(rows), 'task': 't', 'law': law, 'profile': 'scurve', 'seed': seed,
+                                 'membrane.stiffness': k, 'stage.damping': b,
+                                 'e_rms_n': float('nan') if bad else rms + 0.001 * seed, 'e_max_n': 0.01,
+                                 'e_std_n': 0.001, 'stable': not bad, 'claim': not bad and rms < 0.003})
+    cols = {key: [r[key] for r in rows] for key in rows[0]}
+    pq.write_table(pa.table(cols), tmp_path / 'results.parquet')
+    g = grid(cols, 'pi', 'scurve', 'membrane.stiffness', 'stage.damping')
+    assert g['stable'].tolist() == [[True, True], [True, False]] and g['stable_share'] == 0.75
+    assert g['claim_share'] == 0.75 and np.isnan(g['e_rms_n'][1, 1])
+    assert g['e_rms_n'][0, 0] == pytest.approx(0.0025)                 # the mean over the seeds
+    a = grid(cols, 'aitsmfc', 'scurve', 'membrane.stiffness', 'stage.damping')
+    assert a['stable_share'] == 1.0 and a['claim_share'] == 0.5
+    assert main([str(tmp_path)]) == 0
+    text = (tmp_path / 'maps.md').read_text()
+    assert '| scurve | pi | 75 % | 75 % |' in text and '| scurve | aitsmfc | 100 % | 50 % |' in text
+    assert (tmp_path / 'map_scurve.png').stat().st_size > 10_000
+    assert main([str(tmp_path), '--x', 'membrane.stifness']) == 2      # a typo: one line, exit 2
