@@ -74,7 +74,7 @@ def plot_profile(cols: Mapping[str, Sequence[Any]], profile: str, x: str, y: str
     norm = LogNorm(vmin=lo, vmax=max(hi, lo * 1.01))
     fig, axes = plt.subplots(1, len(laws), figsize=(3.6 * len(laws) + 1.2, 3.6), squeeze=False)
     image = None
-    for ax, law in zip(axes[0], laws, strict=True):
+    for col, (ax, law) in enumerate(zip(axes[0], laws, strict=True)):
         g = grids[law]
         image = ax.imshow(g['e_rms_n'] * 1e3, origin='lower', norm=norm, cmap='viridis', aspect='auto')
         for r in range(len(g['y'])):
@@ -84,7 +84,7 @@ def plot_profile(cols: Mapping[str, Sequence[Any]], profile: str, x: str, y: str
                 elif g['claim'][r, c]:
                     ax.plot(c, r, 'o', color='white', markersize=3)
         ax.set_xticks(range(len(g['x'])), [f'{v:.3g}' for v in g['x']], rotation=45, fontsize=7)
-        ax.set_yticks(range(len(g['y'])), [f'{v:.3g}' for v in g['y']], fontsize=7)
+        ax.set_yticks(range(len(g['y'])), [f'{v:.3g}' for v in g['y']] if col == 0 else [], fontsize=7)
         ax.set_xlabel(x)
         ax.set_title(f'{law}\nstable {100 * g["stable_share"]:.0f} %, claim {100 * g["claim_share"]:.0f} %',
                      fontsize=9)
