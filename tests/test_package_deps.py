@@ -38,7 +38,8 @@ ROSDEP_KEYS = {
 """Python import -> its rosdep key (rosdistro ``rosdep/python.yaml``; the ``-pip`` keys install from PyPI)."""
 
 PIP_ONLY = {'mcap': 'mcap', 'lz4': 'mcap', 'zstandard': 'mcap', 'nidaqmx': 'nidaqmx', 'foxglove': 'foxglove-sdk',
-            'websockets': 'websockets', 'dask': 'distributed', 'pyarrow': 'pyarrow'}
+            'websockets': 'websockets', 'dask': 'distributed', 'pyarrow': 'pyarrow',
+            'optuna': 'optuna'}
 """Python import -> the PyPI requirement that brings it, for libraries rosdistro has no key for (mcap brings lz4
 and zstandard, which the fast bag reader imports for the chunks it decompresses itself)."""
 

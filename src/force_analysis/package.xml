@@ -22,6 +22,7 @@
   <!-- No rosdep key (rosdistro has none): pip install mcap==1.6.0 -->
   <!-- Sweeps (force_analysis.sweep), from PyPI at the versions tested (Ubuntu 24.04's python3-dask is 2023.x, and
        it has no pyarrow): pip install dask==2026.11.0 distributed==2026.11.0 pyarrow==26.0.1 -->
+  <!-- Tuning (force_analysis.tune), from PyPI: pip install optuna==5.1.0 -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -177,9 +177,6 @@ def _dimension(where: str, name: str, spec: Any, base: float | None) -> Dimensio
 
 def load_sweep(path: str | Path) -> Sweep:
     """Read and check a sweep file (every design point is validated); ParamError with one line otherwise."""
-    from force_controller.laws import LAW_NAMES, law_schema
-    from membrane_sim.plant import PlantParams
-    from trajectory_server.profiles import make_profile
 
     path = Path(path)
     try:
@@ -187,6 +184,15 @@ def load_sweep(path: str | Path) -> Sweep:
         doc = yaml.safe_load(text)
     except (OSError, yaml.YAMLError) as exc:
         raise ParamError(f'{path}: cannot read the sweep file ({exc})') from None
+    return sweep_from_doc(doc, text, path)
+
+
+def sweep_from_doc(doc: Any, text: str, path: Path) -> Sweep:
+    """A sweep from a parsed file (``text``: its text, for the hash; ``path``: for messages). See :func:`load_sweep`."""
+    from force_controller.laws import LAW_NAMES, law_schema
+    from membrane_sim.plant import PlantParams
+    from trajectory_server.profiles import make_profile
+
     if not isinstance(doc, dict):
         raise ParamError(f'{path}: not a sweep file (expected a mapping)')
     unknown = sorted(set(doc) - TOP_KEYS)
