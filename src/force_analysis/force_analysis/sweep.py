@@ -59,7 +59,7 @@ UNSTABLE_N = 0.1
 """A run whose |error| reaches this in the window is unstable (the sensitivity study's criterion) [N]."""
 CLAIM_RMS, CLAIM_MAX = 0.025, 0.09
 """The paper's claim for AITSMFC: e_rms <= 2.5 % and e_max <= 9 % of the amplitude."""
-DEFAULT_BATCH = 512
+DEFAULT_BATCH = 1024
 TOP_KEYS = {'name', 'design', 'samples', 'seed', 'laws', 'profiles', 'seeds', 'plant', 'gains', 'batch_size',
             'plant_file', 'description'}
 METRICS = ('e_rms_n', 'e_max_n', 'e_std_n', 'stable', 'claim')
