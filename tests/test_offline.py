@@ -105,3 +105,28 @@ def test_batch_sweeps_gains(plant_params: PlantParams) -> None:
     assert not np.allclose(batch.run(0).command_v, batch.run(2).command_v)
     with pytest.raises(ParamError, match='one number for the whole batch'):
         run_batch('pi', SHORT, plant_params, [1, 2], law_params={'b_n': [200.0, 300.0]})
+
+
+def test_the_paired_comparison_is_by_run_with_its_interval_and_effect_size() -> None:
+    """Paired by seed: the mean difference, a 95 % t interval, d_z, paired t and Wilcoxon, hand-checked."""
+    import math
+
+    from scipy import stats
+
+    from force_analysis.metrics import compare_paired
+
+    a = [1.0, 2.0, 3.0, 4.0, 5.5]
+    b = [0.5, 1.8, 2.1, 3.9, 4.0]
+    d = [x - y for x, y in zip(a, b, strict=True)]
+    mean = sum(d) / 5
+    sd = math.sqrt(sum((x - mean) ** 2 for x in d) / 4)
+    half = stats.t.ppf(0.975, 4) * sd / math.sqrt(5)
+    c = compare_paired(a, b)
+    assert c.n == 5 and c.mean_diff == pytest.approx(mean) and c.d_z == pytest.approx(mean / sd)
+    assert c.ci95 == pytest.approx((mean - half, mean + half))
+    assert c.p_t == pytest.approx(stats.ttest_rel(a, b).pvalue) and c.p_wilcoxon == pytest.approx(0.0625)
+    assert compare_paired([1.0, 2.0], [1.0, 2.0]).p_t == 1.0                    # no difference at all
+    with pytest.raises(ValueError, match='not finite'):
+        compare_paired([1.0, math.nan], [1.0, 2.0])
+    with pytest.raises(ValueError, match='paired runs'):
+        compare_paired([1.0, 2.0], [1.0])

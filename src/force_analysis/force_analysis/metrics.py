@@ -138,3 +138,43 @@ def compare_runs(values_a: Sequence[float], values_b: Sequence[float]) -> Compar
     res = stats.ttest_ind(a, b, equal_var=False)
     return Comparison(float(a.mean()), float(b.mean()), float(res.statistic), float(res.pvalue),
                       'Welch t-test across runs')
+
+
+@dataclass(frozen=True)
+class PairedComparison:
+    """Law A against law B run by run, paired by seed (the same plant draw and noise for both): the unit is the run.
+
+    Attributes:
+        n: pairs. mean_diff: mean of a - b; ci95: its 95 % confidence interval (t distribution).
+        d_z: the effect size, mean difference over the sd of the differences (Cohen's d_z).
+        p_t: two-sided paired t-test. p_wilcoxon: two-sided Wilcoxon signed-rank test (exact for small n;
+            1.0 when every difference is zero).
+    """
+
+    n: int
+    mean_diff: float
+    ci95: tuple[float, float]
+    d_z: float
+    p_t: float
+    p_wilcoxon: float
+
+
+def compare_paired(values_a: Sequence[float], values_b: Sequence[float]) -> PairedComparison:
+    """Paired comparison of a per-run statistic (e.g. e_rms per seed) of two laws on the same seeds."""
+    a = np.asarray(values_a, dtype=float)
+    b = np.asarray(values_b, dtype=float)
+    if a.shape != b.shape or a.ndim != 1 or a.size < 2:
+        raise ValueError(f'need two equally long lists of at least 2 paired runs, got {a.shape} and {b.shape}')
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise ValueError('a run statistic is not finite (an unstable run must be reported, not tested)')
+    d = a - b
+    n = int(d.size)
+    mean = float(d.mean())
+    sd = float(d.std(ddof=1))
+    if sd == 0.0:
+        p = 1.0 if mean == 0.0 else 0.0
+        return PairedComparison(n, mean, (mean, mean), math.copysign(math.inf, mean) if mean else 0.0, p, p)
+    half = float(stats.t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
+    p_t = float(stats.ttest_rel(a, b).pvalue)
+    p_w = float(stats.wilcoxon(a, b).pvalue) if np.any(d != 0) else 1.0
+    return PairedComparison(n, mean, (mean - half, mean + half), mean / sd, p_t, p_w)

@@ -30,7 +30,7 @@ from force_controller.laws import LAW_LABELS, LAW_NAMES
 from membrane_sim.plant import PlantParams
 
 from .cases import CASE_BY_KEY, CASES
-from .metrics import ErrorStats, compare_abs_errors, compare_runs, error_stats
+from .metrics import ErrorStats, compare_abs_errors, compare_paired, compare_runs, error_stats
 from .paper import CLAIM_MAX_FRACTION, CLAIM_RMS_FRACTION, PAPER
 from .runner import WORKERS, RunResult, run_batch, run_one
 
@@ -121,6 +121,10 @@ def significance(cells: dict[tuple[str, str], Cell]) -> list[dict[str, Any]]:
             if len(ait.seeds) > 1:
                 runs = compare_runs([s.e_rms for s in ait.stats], [s.e_rms for s in other.stats])
                 entry.update(p_across_runs=runs.p_value, stars_across_runs=runs.stars)
+            if len(ait.seeds) > 1 and list(ait.seeds) == list(other.seeds):    # the same seeds: paired by seed
+                pair = compare_paired([s.e_rms for s in ait.stats], [s.e_rms for s in other.stats])
+                entry.update(paired_n=pair.n, paired_mean_diff_n=pair.mean_diff, paired_ci95_n=list(pair.ci95),
+                             paired_d_z=pair.d_z, p_paired_t=pair.p_t, p_wilcoxon=pair.p_wilcoxon)
             out.append(entry)
     return out
 
@@ -166,18 +170,26 @@ def markdown(rows: list[dict[str, Any]], sig: list[dict[str, Any]], seeds: list[
     lines += ['', '## Significance, AITSMFC against each law (Fig. 9)', '',
               'Welch t-test on per-sample |e_f| pooled over seeds (what a mean ± SEM chart compares; '
               'samples are autocorrelated, so p is optimistic), and Welch t-test on per-run e_rms '
-              'across seeds (runs as the unit).', '',
+              'across seeds (runs as the unit). Paired by seed (the same plant draw and noise for both '
+              'laws), the unit the run: the mean difference of e_rms, AITSMFC minus the law, with its 95 % '
+              'confidence interval, the effect size d_z, and the paired t-test and Wilcoxon signed-rank p.', '',
               '| case | law | mean abs e AITSMFC [mN] | mean abs e law [mN] | lower | p per sample '
-              '| p across runs |',
-              '|---|---|---|---|---|---|---|']
+              '| p across runs | Δ e_rms [mN] (95 % CI) | d_z | p paired t / Wilcoxon |',
+              '|---|---|---|---|---|---|---|---|---|---|']
     for s in sig:
         across = (f'{s["p_across_runs"]:.2g} {s["stars_across_runs"]}' if 'p_across_runs' in s else '—')
+        if 'p_paired_t' in s:
+            lo, hi = s['paired_ci95_n']
+            paired = (f'{s["paired_mean_diff_n"] * 1e3:+.3f} ({lo * 1e3:+.3f}, {hi * 1e3:+.3f}) | '
+                      f'{s["paired_d_z"]:.2f} | {s["p_paired_t"]:.2g} / {s["p_wilcoxon"]:.2g}')
+        else:
+            paired = '— | — | —'
         lower = ('AITSMFC' if s['mean_abs_aitsmfc_n'] < s['mean_abs_other_n']
                  else LAW_LABELS[s['law']].split(' ')[0])
         lines.append(f'| {s["case"]} | {LAW_LABELS[s["law"]]} | {s["mean_abs_aitsmfc_n"] * 1e3:.2f} | '
                      f'{s["mean_abs_other_n"] * 1e3:.2f} | {lower} | '
                      f'{s["p_per_sample"]:.2g} {s["stars_per_sample"]} | '
-                     f'{across} |')
+                     f'{across} | {paired} |')
     return '\n'.join(lines) + '\n'
 
 
