@@ -222,6 +222,11 @@ def _named_intruder(a: Attacker, v: Verdict, n_status: int, wall0: float, before
     v.named += [f'/diagnostics {c}' for c in fault_counters_moved(before, a.diag_counters()) if INTRUDER.search(c)]
 
 
+NAMED_WAIT_S = 5.0
+"""How long after an attack the harness waits to hear the graph name the intruder (two /diagnostics rounds and
+the attacker's own lag)."""
+
+
 def foreign_commander(ag: AttackGraph, v: Verdict) -> None:
     """+5 V from a second publisher on stage/command for 0.5 s, each command stamped like a sensor sample."""
     a = ag.attacker
@@ -235,6 +240,14 @@ def foreign_commander(ag: AttackGraph, v: Verdict) -> None:
         a.wait_sample_time(t1 + 500 * MS, WAIT_S, ag.alive)
         a.command_attack = None
         a.wait_sample_time(t1 + 1700 * MS, WAIT_S, ag.alive)    # a /diagnostics round after the attack
+        # The actuator names the intruder in its next 1 Hz /diagnostics, which the attacker may hear late behind
+        # its four 1 kHz streams (CI: usm_driver tripped foreign_commander, the attacker had not heard it yet):
+        # wait for that message, up to NAMED_WAIT_S more; not hearing it is judged below.
+        try:
+            a.wait_for(lambda: any(INTRUDER.search(t) for t in [*a.diag_texts(wall0), *_trip_texts(a, n_status)]),
+                       NAMED_WAIT_S, 'the intruder named', ag.alive)
+        except AssertionError:
+            pass
     finally:
         a.command_attack = None
         _named_intruder(a, v, n_status, wall0, before)
