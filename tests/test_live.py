@@ -189,9 +189,7 @@ def test_the_live_node_skips_malformed_messages_and_serves_non_finite_values_as_
     or null; the node never raises; the client receives valid JSON."""
     import rclpy
     from geometry_msgs.msg import WrenchStamped
-    from graph_util import clean_stale_fastdds_shm, ros_env
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from graph_util import clean_stale_fastdds_shm, private_rclpy
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
 
@@ -199,57 +197,48 @@ def test_the_live_node_skips_malformed_messages_and_serves_non_finite_values_as_
     from ear_force_live.node import LiveNode
 
     clean_stale_fastdds_shm()
-    env = ros_env()
-    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
-        monkeypatch.setenv(key, env[key])
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
-    executor = SingleThreadedExecutor(context=ctx)
-    live = None
-    try:
+    with private_rclpy(monkeypatch) as (ctx, executor):
         live = LiveNode(context=ctx, parameter_overrides=[Parameter('port', value=0),
                                                           Parameter('rate_hz', value=1000.0)])
-        client = FoxgloveClient(live.url, [ch.FORCE.topic], connect_timeout_s=10.0)
-        pub = rclpy.create_node('attacker', context=ctx)
-        executor.add_node(live)
-        executor.add_node(pub)
-        wrench = pub.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
-        js = {t.name: pub.create_publisher(JointState, t.name, qos(t))
-              for t in (itf.DESIRED, itf.COMMAND, itf.JOINT_STATES, itf.CONTROLLER_STATE)}
-        deadline = time.monotonic() + 20.0
-        while not (client.subscribed.is_set() and all(p.get_subscription_count() for p in js.values())
-                   and wrench.get_subscription_count()):
-            assert time.monotonic() < deadline, 'the live node and the client did not connect'
-            executor.spin_once(timeout_sec=0.01)
-        k = 0
-        while live.skipped < 40 or len(client.received[ch.FORCE.topic]) < 20:
-            assert time.monotonic() < deadline + 20.0, (live.skipped, len(client.received[ch.FORCE.topic]))
-            k += 1
-            stamp = to_stamp(k * 1_000_000)
-            for p in js.values():
-                empty = JointState()
-                empty.header.stamp = stamp
-                p.publish(empty)                                                     # stamped, but empty
-            bad = JointState(name=['e_f_n'], position=[0.1, 0.2])
-            bad.header.stamp = stamp
-            js[itf.CONTROLLER_STATE.name].publish(bad)                               # names and values disagree
-            w = WrenchStamped()
-            w.header.stamp = stamp
-            w.wrench.force.z = math.nan if k % 2 else 0.01 * k
-            wrench.publish(w)
-            executor.spin_once(timeout_sec=0.001)
-        assert not FAILURE.failed
-        # Bytes that are not the type (a raw writer): a stamp can be read, the message cannot: skipped, no raise.
-        n = live.skipped
-        live._raw(itf.JOINT_STATES, JointState, live.on_position)(b'\x00\x01\x00\x00' + (10**9).to_bytes(4, 'little')
-                                                                  + bytes(5))
-        assert live.skipped == n + 1 and not FAILURE.failed
-        values = [m['force_n'] for _, m in client.received[ch.FORCE.topic]]
-        assert None in values and any(v is not None for v in values)               # NaN as null, the rest as sent
-        assert all(v is None or math.isfinite(v) for v in values)
-        assert live.logged[ch.COMMAND.topic] == 0 and live.logged[ch.CONTROLLER.topic] == 0
-    finally:
-        if live is not None:
+        try:
+            client = FoxgloveClient(live.url, [ch.FORCE.topic], connect_timeout_s=10.0)
+            pub = rclpy.create_node('attacker', context=ctx)
+            executor.add_node(live)
+            executor.add_node(pub)
+            wrench = pub.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
+            js = {t.name: pub.create_publisher(JointState, t.name, qos(t))
+                  for t in (itf.DESIRED, itf.COMMAND, itf.JOINT_STATES, itf.CONTROLLER_STATE)}
+            deadline = time.monotonic() + 20.0
+            while not (client.subscribed.is_set() and all(p.get_subscription_count() for p in js.values())
+                       and wrench.get_subscription_count()):
+                assert time.monotonic() < deadline, 'the live node and the client did not connect'
+                executor.spin_once(timeout_sec=0.01)
+            k = 0
+            while live.skipped < 40 or len(client.received[ch.FORCE.topic]) < 20:
+                assert time.monotonic() < deadline + 20.0, (live.skipped, len(client.received[ch.FORCE.topic]))
+                k += 1
+                stamp = to_stamp(k * 1_000_000)
+                for p in js.values():
+                    empty = JointState()
+                    empty.header.stamp = stamp
+                    p.publish(empty)                                                     # stamped, but empty
+                bad = JointState(name=['e_f_n'], position=[0.1, 0.2])
+                bad.header.stamp = stamp
+                js[itf.CONTROLLER_STATE.name].publish(bad)                               # names and values disagree
+                w = WrenchStamped()
+                w.header.stamp = stamp
+                w.wrench.force.z = math.nan if k % 2 else 0.01 * k
+                wrench.publish(w)
+                executor.spin_once(timeout_sec=0.001)
+            assert not FAILURE.failed
+            # Bytes that are not the type (a raw writer): a stamp can be read, the message cannot: skipped, no raise.
+            n = live.skipped
+            not_a_joint_state = b'\x00\x01\x00\x00' + (10**9).to_bytes(4, 'little') + bytes(5)
+            live._raw(itf.JOINT_STATES, JointState, live.on_position)(not_a_joint_state)
+            assert live.skipped == n + 1 and not FAILURE.failed
+            values = [m['force_n'] for _, m in client.received[ch.FORCE.topic]]
+            assert None in values and any(v is not None for v in values)               # NaN as null, the rest as sent
+            assert all(v is None or math.isfinite(v) for v in values)
+            assert live.logged[ch.COMMAND.topic] == 0 and live.logged[ch.CONTROLLER.topic] == 0
+        finally:
             live.close()
-        executor.shutdown(timeout_sec=1.0)
-        rclpy.try_shutdown(context=ctx)

@@ -75,11 +75,6 @@ class Dimension:
     hi: float
     log: bool = False
 
-    @property
-    def column(self) -> str:
-        """Its column in the results table."""
-        return self.name
-
 
 @dataclass(frozen=True)
 class Sweep:
@@ -117,15 +112,10 @@ class Sweep:
             return [dict(zip([d.name for d in dims], combo, strict=True))
                     for combo in itertools.product(*(d.values for d in dims))]
         rng = np.random.default_rng(self.seed)          # one draw for the sweep: the same points for every law
-        plant = {d.name: _draw(rng, d, self.samples) for d in self.plant}
-        out = []
-        for i in range(self.samples):
-            point = {k: v[i] for k, v in plant.items()}
-            for d in self.gains_of(law):
-                point[d.name] = float(_draw(np.random.default_rng([self.seed, _stable_hash(d.name)]), d,
-                                            self.samples)[i])
-            out.append(point)
-        return out
+        drawn = {d.name: _draw(rng, d, self.samples) for d in self.plant}
+        for d in self.gains_of(law):                    # a gain's draw is its own: other laws' gains do not shift it
+            drawn[d.name] = _draw(np.random.default_rng([self.seed, _stable_hash(d.name)]), d, self.samples)
+        return [{k: v[i] for k, v in drawn.items()} for i in range(self.samples)]
 
 
 def _stable_hash(text: str) -> int:
@@ -175,16 +165,20 @@ def _dimension(where: str, name: str, spec: Any, base: float | None) -> Dimensio
     return Dimension(name, values, min(values), max(values), log)
 
 
-def load_sweep(path: str | Path) -> Sweep:
-    """Read and check a sweep file (every design point is validated); ParamError with one line otherwise."""
-
+def read_yaml(path: str | Path, what: str) -> tuple[Any, str]:
+    """(parsed document, text) of a YAML file; ParamError in one line naming the file and ``what`` it is."""
     path = Path(path)
     try:
         text = path.read_text()
-        doc = yaml.safe_load(text)
+        return yaml.safe_load(text), text
     except (OSError, yaml.YAMLError) as exc:
-        raise ParamError(f'{path}: cannot read the sweep file ({exc})') from None
-    return sweep_from_doc(doc, text, path)
+        raise ParamError(f'{path}: cannot read the {what} ({exc})') from None
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and check a sweep file (every design point is validated); ParamError with one line otherwise."""
+    doc, text = read_yaml(path, 'sweep file')
+    return sweep_from_doc(doc, text, Path(path))
 
 
 def sweep_from_doc(doc: Any, text: str, path: Path) -> Sweep:

@@ -37,11 +37,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from ear_force_common.params import ParamError
 
-from .sweep import Dimension, Sweep, Task, _dimension, run_task, sweep_from_doc
+from .sweep import Dimension, Sweep, Task, _dimension, read_yaml, run_task, sweep_from_doc
 
 UNSTABLE_COST = 1.25
 """The objective's value for an unstable run: as bad as an error of the amplitude."""
@@ -65,11 +64,7 @@ def load_tuning(path: str | Path) -> Tuning:
     from force_controller.laws import law_schema
 
     path = Path(path)
-    try:
-        text = path.read_text()
-        doc = yaml.safe_load(text)
-    except (OSError, yaml.YAMLError) as exc:
-        raise ParamError(f'{path}: cannot read the tuning file ({exc})') from None
+    doc, text = read_yaml(path, 'tuning file')
     if not isinstance(doc, dict) or not isinstance(doc.get('tuning'), dict):
         raise ParamError(f'{path}: not a tuning file (a sweep file with a tuning: section)')
     section = doc.pop('tuning')
