@@ -13,7 +13,7 @@ import pytest
 
 from ear_force_common import interfaces as itf
 from ear_force_live import channels as ch
-from ear_force_live.client import FoxgloveClient
+from ear_force_live.client import FoxgloveClient, free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = ROOT / 'config' / 'foxglove' / 'ear_force_live.json'
@@ -131,7 +131,6 @@ def test_the_live_parameters_refuse_what_they_should() -> None:
 def test_the_live_view_serves_the_lockstep_graph_value_for_value_as_recorded(tmp_path: Path) -> None:
     """launch --live --record in lockstep; a Foxglove client subscribes to /live/force, /live/command and /live/safety;
     every force value it receives equals force.z in the bag for the same stamp, decimated to 50 Hz by stamp."""
-    import socket
     import subprocess
     import sys
 
@@ -140,9 +139,7 @@ def test_the_live_view_serves_the_lockstep_graph_value_for_value_as_recorded(tmp
     from rosbags.typesys import Stores, get_typestore
 
     clean_stale_fastdds_shm()
-    with socket.socket() as s:                     # a free port (the launcher names host:port in its first lines)
-        s.bind(('127.0.0.1', 0))
-        port = s.getsockname()[1]
+    port = free_port()                             # the launcher names host:port in its first lines
     cmd = [sys.executable, '-m', 'ear_force_bringup.launch', '--mode', 'lockstep', '--record', '--live',
            '--bag-dir', str(tmp_path / 'bags'), '--run-dir', str(tmp_path / 'run'), '--name', 'live',
            '--set', f'live.port={port}', '--set', 'trajectory_server.scurve.duration_s=4.0']

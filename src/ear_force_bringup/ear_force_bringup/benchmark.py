@@ -26,14 +26,6 @@ import time
 from pathlib import Path
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(('127.0.0.1', 0))
-        return int(s.getsockname()[1])
-
-
 def _run(mode: str, compose: bool, executor: str, seconds: float, extra: list[str], live: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, '-m', 'ear_force_bringup.launch', '--mode', mode, '--executor', executor,
@@ -43,9 +35,9 @@ def _run(mode: str, compose: bool, executor: str, seconds: float, extra: list[st
         client = None
         if live:
             from ear_force_live.channels import CHANNELS
-            from ear_force_live.client import FoxgloveClient
+            from ear_force_live.client import FoxgloveClient, free_port
 
-            port = _free_port()
+            port = free_port()
             cmd += ['--live', '--set', f'live.port={port}']
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         if live:

@@ -419,8 +419,10 @@ def run(args: argparse.Namespace) -> int:
     if args.live:
         standalone.append(LIVE)
         overrides['live'] = {'use_sim_time': args.mode == 'lockstep', **overrides.get('live', {})}
-        live = overrides['live']
-        print(f'[launch] live view: ws://{live.get("host", "127.0.0.1")}:{live.get("port", 8765)} (Foxglove app: '
+        from ear_force_live.channels import LIVE_SCHEMA
+
+        live = {**LIVE_SCHEMA.defaults(), **overrides['live']}
+        print(f'[launch] live view: ws://{live["host"]}:{live["port"]} (Foxglove app: '
               'Open connection, Foxglove WebSocket; layout config/foxglove/ear_force_live.json)', flush=True)
     token_file = use_run_token(run_dir)
     graph = Graph(spec, args.mode, run_dir, compose=args.compose, executor=args.executor, overrides=overrides,

@@ -19,6 +19,7 @@ by these names; ``tests/test_live.py`` checks that every path it plots exists):
 
 from __future__ import annotations
 
+import ipaddress
 import math
 import struct
 from collections.abc import Mapping, Sequence
@@ -26,6 +27,26 @@ from dataclasses import dataclass
 from typing import Any
 
 from ear_force_common import interfaces as itf
+from ear_force_common.params import ParamSpec, Schema
+
+LIVE_SCHEMA = Schema('live', (
+    ParamSpec('host', '127.0.0.1', '-', 'address to serve on: 127.0.0.1 (loopback) by default; another address '
+              'serves the experiment to the network', live=False),
+    ParamSpec('port', 8765, '-', 'WebSocket port (0: any free port, named in the log)', lo=0, hi=65535, live=False),
+    ParamSpec('rate_hz', 50.0, 'Hz', 'messages per second per channel, decimated from 1 kHz by sample stamp '
+              '(safety: every message)', lo=0.1, hi=1000.0, live=False),
+))
+"""The live node's parameters."""
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is a loopback address (or 'localhost')."""
+    if host == 'localhost':
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 NUMBER = {'type': ['number', 'null']}
 

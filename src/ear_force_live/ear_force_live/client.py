@@ -10,6 +10,7 @@ time, payload).
 from __future__ import annotations
 
 import json
+import socket
 import struct
 import threading
 import time
@@ -17,6 +18,13 @@ from typing import Any
 
 SUBPROTOCOLS = ('foxglove.sdk.v1', 'foxglove.websocket.v1')
 """What the client offers: foxglove-sdk 0.30 serves the first (the app speaks both), foxglove_bridge the second."""
+
+
+def free_port() -> int:
+    """A TCP port free on loopback right now (for a live view started with it; another process may take it)."""
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return int(s.getsockname()[1])
 
 
 class FoxgloveClient:

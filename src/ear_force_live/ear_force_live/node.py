@@ -21,7 +21,6 @@ view, not of the loop or the bag. Malformed messages are skipped and counted
 
 from __future__ import annotations
 
-import ipaddress
 from collections.abc import Callable
 from typing import Any
 
@@ -32,29 +31,11 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from ear_force_common import interfaces as itf
-from ear_force_common.params import ParamError, ParamSpec, Schema
+from ear_force_common.params import ParamError
 from ear_force_common.ros import Diagnostics, declare_schema, guarded, qos, read_schema, run_nodes, stamp_ns
 
 from . import channels as ch
-
-LIVE_SCHEMA = Schema('live', (
-    ParamSpec('host', '127.0.0.1', '-', 'address to serve on: 127.0.0.1 (loopback) by default; another address '
-              'serves the experiment to the network', live=False),
-    ParamSpec('port', 8765, '-', 'WebSocket port (0: any free port, named in the log)', lo=0, hi=65535, live=False),
-    ParamSpec('rate_hz', 50.0, 'Hz', 'messages per second per channel, decimated from 1 kHz by sample stamp '
-              '(safety: every message)', lo=0.1, hi=1000.0, live=False),
-))
-"""The live node's parameters."""
-
-
-def is_loopback(host: str) -> bool:
-    """Whether ``host`` is a loopback address (or 'localhost')."""
-    if host == 'localhost':
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
+from .channels import LIVE_SCHEMA, is_loopback
 
 
 class LiveNode(Node):

@@ -163,10 +163,10 @@ class MembraneSimNode(Node):
         ns, period = self.get_namespace(), g['graph_check_period_s']
         # Real time: a command answering a sample older than sample_age_limit_s is refused (the gate's 'late'); off in
         # lockstep and on sim time, where the stamps are the /clock's.
-        self.sim_time = bool(self.get_parameter('use_sim_time').value)
+        sim_time = bool(self.get_parameter('use_sim_time').value)
         self.gate = CommandGate(g['commander'], ns, 0 if self.mode == 'lockstep' else
                                 int(round(g['command_max_age_s'] * 1e9)), period,
-                                0 if self.mode == 'lockstep' or self.sim_time else
+                                0 if self.mode == 'lockstep' or sim_time else
                                 int(round(guard_params['sample_age_limit_s'] * 1e9)))
         self.arm = ArmState(g['supervisor'], g['commander'], ns, g['require_supervisor'], g['require_operator'],
                             period)
@@ -344,7 +344,7 @@ class MembraneSimNode(Node):
             newest = self.last_sample_ns if self.last_sample_ns >= 0 else None
         name = itf.COMMAND.name
         v = self.gate.admit(self.count_publishers(self._topic[name]), self._lookup[name], time.monotonic(),
-                            msg.name, msg.position, ns, newest, seq, None if self.sim_time else time.time_ns())
+                            msg.name, msg.position, ns, newest, seq, time.time_ns())
         if v.trip is not None:
             self.get_logger().error(f'stage/command: {v.trip} (publishers: '
                                     f'{", ".join(sorted(self.gate.watch.foreign)) or "?"}); holding 0 V')

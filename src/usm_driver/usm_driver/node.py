@@ -166,8 +166,8 @@ class UsmDriverNode(LifecycleNode):
         ns, period = self.get_namespace(), g['graph_check_period_s']
         # Real time: a command answering a sample older than sample_age_limit_s is refused here, at the actuator
         # (the supervisor trips sample_late on the same limit, but it runs behind with the rest of the graph).
-        self.sim_time = bool(self.get_parameter('use_sim_time').value)
-        late = 0 if self.sim_time else int(round(self.safety['sample_age_limit_s'] * 1e9))
+        sim_time = bool(self.get_parameter('use_sim_time').value)          # the stamps are the /clock's: off
+        late = 0 if sim_time else int(round(self.safety['sample_age_limit_s'] * 1e9))
         self.gate = CommandGate(g['commander'], ns, int(round(g['command_max_age_s'] * 1e9)), period, late)
         self.arm = ArmState(g['supervisor'], g['commander'], ns, g['require_supervisor'], g['require_operator'],
                             period)
@@ -340,7 +340,7 @@ class UsmDriverNode(LifecycleNode):
         name = itf.COMMAND.name
         v = self.gate.admit(self.count_publishers(self._topic[name]), self._lookup[name], time.monotonic(),
                             msg.name, msg.position, stamp_ns(msg.header.stamp), self.newest_force_ns, seq,
-                            None if self.sim_time else time.time_ns())
+                            time.time_ns())
         if v.trip is not None:
             self.get_logger().error(f'stage/command: {v.trip} (publishers: '
                                     f'{", ".join(sorted(self.gate.watch.foreign)) or "?"}); holding 0 V')
