@@ -192,9 +192,11 @@ def test_a_controller_power_loss_ends_in_the_safe_state(tmp_path: Path, rig) -> 
     # The controller disabled itself (0 V). Judged on receive times: a state's stamp is its force sample's, which
     # on this loaded machine lags the wall clock by up to hundreds of ms (the fake sensor's bursts), so states
     # stepped after the trip carry stamps from before it (CI: 3673 states, none stamped after the trip).
+    # Two topics reach the recorder in no fixed order: the controller's false (its reaction to safety/tripped) was
+    # once recorded just before the supervisor's safety/status (CI). So: off at the end, never on after the trip.
     enabled = _received(summary['bag'], '/force_controller/enabled')
-    off = [t for t, msg in enabled if not msg.data and t > trips[0][0]]
-    assert off and not enabled[-1][1].data, [(t, m.data) for t, m in enabled]
+    assert enabled and not enabled[-1][1].data, [(t, m.data) for t, m in enabled]
+    assert not any(m.data for t, m in enabled if t > trips[0][0]), [(t, m.data) for t, m in enabled]
     # One publisher's messages arrive in order: the states' enabled flag runs 0 ... (before the launcher's
     # enable) 1 ... 0 ... (the zeros may be none when the graph stopped before the next step), one enabled
     # stretch only: nothing enabled the controller again after the trip.
