@@ -432,8 +432,11 @@ def test_command_path_lockstep(tmp_path: Path, case: str) -> None:
 
 @pytest.mark.parametrize('case', list(COMMAND_PATH))
 def test_command_path_realtime(tmp_path: Path, case: str) -> None:
-    """The same in real time (the sim profile's real-time settings)."""
-    _run_case(tmp_path, 'realtime', case, COMMAND_PATH[case])
+    """The same in real time (the sim profile's real-time settings; the supervisor's watchdogs at 2 s, as the hardware
+    cases' SHARED_MACHINE has them: a 0.5 s stall of the time-shared graph tripped command_stale before the attack in
+    CI, and the case judged nothing)."""
+    over = {k: dict(v) for k, v in STALL_CASE_WATCHDOGS.items()}
+    _run_case(tmp_path, 'realtime', case, COMMAND_PATH[case], overrides=over)
 
 
 SHARED_MACHINE = {'force_sensor': {'stale_timeout_s': 2.0},
