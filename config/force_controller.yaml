@@ -4,7 +4,7 @@
 # set a value here only to depart from it, e.g. aitsmfc: {sigma2: 400.0}.
 force_controller:
   ros__parameters:
-    # pi | mb_itsmfc | mf_itsmfc | aitsmfc
+    # pi | mb_itsmfc | mf_itsmfc | aitsmfc (the paper's), cs_itsmfc (ours: docs/fifth-law.md)
     law: aitsmfc
     enabled: true
     # A stage identification run (docs/hardware.md, step 6): a voltage file to play instead of the

@@ -12,7 +12,7 @@ bash scripts/setup.sh >&2  # keep stdout for the results
 # shellcheck disable=SC1091
 . scripts/env.sh
 echo "== 1/2 the paper's matrix on the simulated graph, lockstep, one bag per run"
-echo "   (python -m ear_force_bringup.experiment config/experiments/paper.yaml: 16 runs, about 5 minutes)"
+echo "   (python -m ear_force_bringup.experiment config/experiments/paper.yaml: 20 runs, the paper's four laws and ours, about 6 minutes)"
 python -m ear_force_bringup.experiment config/experiments/paper.yaml --out out/experiments
 echo
 echo "== 2/2 offline reproduction of Table II (python -m force_analysis.reproduce)"

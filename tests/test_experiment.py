@@ -35,14 +35,15 @@ def test_a_bad_matrix_is_refused_before_any_run(tmp_path: Path, text: str, match
 
 @pytest.mark.ros
 def test_a_matrix_on_one_running_graph_equals_the_offline_runner(tmp_path: Path) -> None:
-    """Four cells (2 laws x 2 seeds) on ONE lockstep graph: each bag gives the offline runner's statistics (1e-9)."""
+    """Six cells (3 laws, ours among them, x 2 seeds) on ONE lockstep graph: each bag gives the offline runner's
+    statistics (1e-9)."""
     from force_analysis.metrics import error_stats
     from force_analysis.runner import run_one
     from membrane_sim.plant import PlantParams
     from trajectory_server.profiles import SCurve
 
     f = tmp_path / 'small.yaml'
-    f.write_text('name: small\nmode: lockstep\nlaws: [aitsmfc, pi]\n'
+    f.write_text('name: small\nmode: lockstep\nlaws: [aitsmfc, pi, cs_itsmfc]\n'
                  'profiles: {short: {profile: scurve, scurve.duration_s: 2.0}}\nseeds: [4, 5]\n')
     proc = subprocess.run([sys.executable, '-m', 'ear_force_bringup.experiment', str(f), '--bag-dir',
                            str(tmp_path / 'bags'), '--out', str(tmp_path / 'out')], cwd=ROOT, env=ros_env(),
@@ -50,6 +51,7 @@ def test_a_matrix_on_one_running_graph_equals_the_offline_runner(tmp_path: Path)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     bags = sorted((tmp_path / 'bags').iterdir())
     assert [b.name.split('_', 1)[1] for b in bags] == ['aitsmfc_short_s4_lockstep', 'aitsmfc_short_s5_lockstep',
+                                                       'cs_itsmfc_short_s4_lockstep', 'cs_itsmfc_short_s5_lockstep',
                                                        'pi_short_s4_lockstep', 'pi_short_s5_lockstep']
     out = next((tmp_path / 'out').iterdir())
     rows = json.loads((out / 'analysis.json').read_text())

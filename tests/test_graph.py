@@ -118,7 +118,8 @@ def test_law_switch_mid_run_keeps_the_voltage_continuous(tmp_path: Path) -> None
 
 
 def test_realtime_run_composed(tmp_path: Path) -> None:
-    proc, summary = launch(tmp_path, '--mode', 'realtime', '--law', 'aitsmfc', '--compose', *SHORT)
+    """The composed graph in real time, with our fifth law (the paper's AITSMFC runs in the other graph tests)."""
+    proc, summary = launch(tmp_path, '--mode', 'realtime', '--law', 'cs_itsmfc', '--compose', *SHORT)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     got = trace(tmp_path)
     assert np.all(np.diff(got['stamp_ns']) > 0)

@@ -1,4 +1,4 @@
-"""The four force laws: hand-computed outputs, parameter checks, bounds, tracking, hand-over."""
+"""The five force laws: hand-computed outputs, parameter checks, bounds, tracking, hand-over."""
 
 from __future__ import annotations
 
@@ -9,7 +9,9 @@ import pytest
 from scipy import signal
 
 from ear_force_common.params import ParamError
-from force_analysis.runner import run_one
+from force_analysis.cases import CASES
+from force_analysis.metrics import compare_paired, error_stats
+from force_analysis.runner import run_batch, run_one
 from force_controller.core import Measurement
 from force_controller.laws import LAW_NAMES, law_params_from_ros, make_law
 from force_controller.pi_dob import zoh_second_order
@@ -47,6 +49,54 @@ def test_aitsmfc_first_step_and_adaptation_by_hand() -> None:
     # k_hat' = P_k s sigma1 x
     assert st['k_hat'] == pytest.approx(202.0 + 0.001 * 100 * s * 0.1 * 0.5, rel=1e-12)
     assert st['m_hat'] == 1.0 and st['b_hat'] == 248.4          # x_hat'' = x_hat' = 0 at the first sample
+
+
+def test_cs_itsmfc_first_step_by_hand() -> None:
+    """(CS.2) at the first sample: (49)'s terms, the force-error ones times g = (0.2 / 0.12)^(1 - 1/2)."""
+    e = 0.12 - 0.10
+    integral = 0.001 * (e + 1500 * _sig(e, 0.35))
+    s = e + 0.1 * integral
+    sat = max(-1.0, min(1.0, s / 0.02))
+    g = (0.2 / 0.12) ** 0.5
+    expected = (202.0 * 0.5 + g * (0.12 + 0.2 / 0.1 + 1500 * _sig(e, 0.35) + 10.0 * sat)) / 4940.0
+    law = make_law('cs_itsmfc')
+    assert law.step(M0) == pytest.approx(expected, rel=1e-12)
+    assert law.state()['gain'] == pytest.approx(g, rel=1e-12)
+    assert law.state()['s'] == pytest.approx(s, rel=1e-12)
+
+
+@pytest.mark.parametrize('f_d, params, g', [
+    (0.2, {}, 1.0),                                   # at f_ref: (49) itself
+    (0.35, {}, 1.0),                                  # above f_ref: never below 1
+    (0.05, {}, 2.0),                                  # (0.2 / 0.05)^(1/2)
+    (0.0, {}, (0.2 / 0.02) ** 0.5),                   # bounded at f_min
+    (-0.1, {}, (0.2 / 0.02) ** 0.5),                  # a negative reference: still the bound
+    (0.05, {'contact_exponent': 1.5}, 4.0 ** (1.0 / 3.0)),   # Hertz
+    (0.05, {'contact_exponent': 1.0}, 1.0),           # a linear spring: no schedule
+])
+def test_cs_itsmfc_schedule(f_d: float, params: dict, g: float) -> None:
+    """(CS.3): the contact-stiffness ratio k_c(f_ref) / k_c(f_d), floored at 1, bounded through f_min."""
+    assert make_law('cs_itsmfc', params).schedule(f_d) == pytest.approx(g, rel=1e-12)
+    batch = make_law('cs_itsmfc', params, batch=2).schedule(np.array([f_d, 0.2]))
+    np.testing.assert_allclose(batch, [g, 1.0], rtol=1e-12)
+
+
+def test_cs_itsmfc_beats_aitsmfc_run_by_run(plant_params: PlantParams) -> None:
+    """Issue 10's bar for the fifth law: lower e_rms *and* e_max than AITSMFC (Table I) on all four paper
+    cases, over 10 noise seeds (0-9; its gains were chosen on seeds 100-109), paired by seed, paired
+    t-test significant at 5 % for both statistics."""
+    seeds = list(range(10))
+    for case in CASES:
+        stats = {}
+        for law in ('aitsmfc', 'cs_itsmfc'):
+            batch = run_batch(law, case.profile(), plant_params, seeds)
+            stats[law] = [error_stats(batch.t_s, batch.run(i).error_n, case.window_s) for i in range(len(seeds))]
+        for key in ('e_rms', 'e_max'):
+            ours = [getattr(st, key) for st in stats['cs_itsmfc']]
+            theirs = [getattr(st, key) for st in stats['aitsmfc']]
+            pair = compare_paired(ours, theirs)
+            assert pair.mean_diff < 0 and pair.ci95[1] < 0, (case.key, key, pair)
+            assert pair.p_t < 0.05, (case.key, key, pair)
 
 
 def test_mf_itsmfc_two_steps_by_hand() -> None:
@@ -107,6 +157,9 @@ def test_dob_cancels_a_constant_input_disturbance(ideal_params: PlantParams) -> 
     ('aitsmfc', 'phi', 0.0, 'phi'),
     ('mf_itsmfc', 'gamma', 1.0, 'gamma'),
     ('aitsmfc', 'voltage_limit_v', 12.0, 'voltage_limit_v'),
+    ('cs_itsmfc', 'contact_exponent', 0.5, r'contact_exponent = 0.5 is outside'),
+    ('cs_itsmfc', 'schedule_min_force_n', 0.0, 'schedule_min_force_n'),
+    ('cs_itsmfc', 'schedule_force_n', float('nan'), 'schedule_force_n'),
 ])
 def test_invalid_gains_are_rejected_with_a_reason(law: str, name: str, value: float, match: str) -> None:
     with pytest.raises(ParamError, match=match):
@@ -114,7 +167,7 @@ def test_invalid_gains_are_rejected_with_a_reason(law: str, name: str, value: fl
 
 
 def test_unknown_law_and_parameter() -> None:
-    allowed = 'pi, mb_itsmfc, mf_itsmfc, aitsmfc'
+    allowed = 'pi, mb_itsmfc, mf_itsmfc, aitsmfc, cs_itsmfc'
     with pytest.raises(ParamError, match=f"law = 'pid' is unknown; allowed: {allowed}"):
         make_law('pid')
     with pytest.raises(ParamError, match="no parameter 'lambda'"):
@@ -151,7 +204,7 @@ def test_aitsmfc_estimates_stay_inside_bounds_under_noise(plant_params: PlantPar
 
 
 @pytest.mark.parametrize('law, rms_bound', [('pi', 5e-3), ('mb_itsmfc', 2.5e-3), ('mf_itsmfc', 2.5e-3),
-                                            ('aitsmfc', 2.5e-3)])
+                                            ('aitsmfc', 2.5e-3), ('cs_itsmfc', 2.5e-3)])
 def test_each_law_tracks_the_scurve(plant_params: PlantParams, scurve, law: str, rms_bound: float) -> None:
     r = run_one(law, scurve, plant_params, seed=0)
     w = r.t_s > 1.6

@@ -3,7 +3,7 @@
 # (not a ROS parameter file: it lists cells; each cell sets ROS parameters of the nodes).
 name: paper
 mode: lockstep            # lockstep | realtime
-laws: [pi, mb_itsmfc, mf_itsmfc, aitsmfc]
+laws: [pi, mb_itsmfc, mf_itsmfc, aitsmfc, cs_itsmfc]   # the paper's four, then ours (docs/fifth-law.md)
 # Per-law gain overrides, e.g. {aitsmfc: {sigma2: 400.0}}; Table I otherwise.
 gains: {}
 profiles:                 # case name -> trajectory_server parameters

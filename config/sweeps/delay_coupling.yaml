@@ -4,7 +4,7 @@
 # delay and c_e = 100; the sensitivity table found the gains lost above c_e of about 300.
 name: delay_coupling
 design: grid
-laws: [pi, mb_itsmfc, mf_itsmfc, aitsmfc]
+laws: [pi, mb_itsmfc, mf_itsmfc, aitsmfc, cs_itsmfc]
 profiles:
   scurve: {profile: scurve}
   sine_1hz: {profile: sine, sine.frequency_hz: 1.0, sine.duration_s: 5.0}

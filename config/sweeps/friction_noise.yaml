@@ -4,7 +4,7 @@
 # plant refuses that point), and the FS1500NS chain about 0.5 mN rms of noise.
 name: friction_noise
 design: grid
-laws: [pi, mb_itsmfc, mf_itsmfc, aitsmfc]
+laws: [pi, mb_itsmfc, mf_itsmfc, aitsmfc, cs_itsmfc]
 profiles:
   scurve: {profile: scurve}
   sine_1hz: {profile: sine, sine.frequency_hz: 1.0, sine.duration_s: 5.0}

@@ -4,7 +4,7 @@
 # The sensitivity table (docs/sim-calibration.md) found the gains hold only for a true damping near 350-420.
 name: stiffness_damping
 design: grid
-laws: [pi, mb_itsmfc, mf_itsmfc, aitsmfc]
+laws: [pi, mb_itsmfc, mf_itsmfc, aitsmfc, cs_itsmfc]
 profiles:
   scurve: {profile: scurve}
   sine_1hz: {profile: sine, sine.frequency_hz: 1.0, sine.duration_s: 5.0}

@@ -749,7 +749,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--root', help='workspace root (relative paths in the profile; default: the current directory, '
                     'or for a profile found in the installed share/ear_force_common/config, that share folder)')
     ap.add_argument('--mode', choices=MODES, default='lockstep')
-    ap.add_argument('--law', help='force_controller law (pi, mb_itsmfc, mf_itsmfc, aitsmfc)')
+    ap.add_argument('--law', help='force_controller law (pi, mb_itsmfc, mf_itsmfc, aitsmfc, cs_itsmfc)')
     ap.add_argument('--seed', type=int, help='membrane_sim noise seed')
     ap.add_argument('--monitor-priority', type=int, default=OBSERVER_PRIORITY, choices=range(0, 99), metavar='0-98',
                     help=f'SCHED_FIFO priority of the launcher\'s monitor in real time (default {OBSERVER_PRIORITY}, '

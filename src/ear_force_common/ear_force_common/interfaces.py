@@ -87,7 +87,7 @@ CONTROLLER_STATE = Topic(
     'controller internals per step, channels STATE_CHANNELS; stamp = the force sample')
 CONTROLLER_LAW = Topic(
     'force_controller/law', 'std_msgs/msg/String', LATCHED, None, 'force_controller',
-    'the active law (pi | mb_itsmfc | mf_itsmfc | aitsmfc), latched')
+    'the active law (pi | mb_itsmfc | mf_itsmfc | aitsmfc | cs_itsmfc), latched')
 TRAJECTORY_STATUS = Topic(
     'trajectory_server/status', 'std_msgs/msg/String', LATCHED, None, 'trajectory_server',
     'idle | running | finished | stopped, and the profile, as "status: profile"; latched')

@@ -23,7 +23,7 @@ from force_controller.laws import LAW_LABELS, LAW_NAMES  # noqa: E402
 from .cases import CASE_BY_KEY  # noqa: E402
 from .metrics import compare_abs_errors  # noqa: E402
 
-COLORS = {'pi': '#1f77b4', 'mb_itsmfc': '#ff7f0e', 'mf_itsmfc': '#2ca02c', 'aitsmfc': '#d62728'}
+COLORS = {'pi': '#1f77b4', 'mb_itsmfc': '#ff7f0e', 'mf_itsmfc': '#2ca02c', 'aitsmfc': '#d62728', 'cs_itsmfc': '#9467bd'}
 SINES = ('sine_0.2hz', 'sine_0.5hz', 'sine_1hz')
 
 

@@ -361,7 +361,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (2 on bad input)."""
     ap = argparse.ArgumentParser(prog='replay', description=__doc__.split('\n')[0])
     ap.add_argument('bag', help='one bag (rosbag2 folder or .mcap file)')
-    ap.add_argument('--law', required=True, help='the law to replay into: pi, mb_itsmfc, mf_itsmfc, aitsmfc')
+    ap.add_argument('--law', required=True, help='the law to replay into: pi, mb_itsmfc, mf_itsmfc, aitsmfc, cs_itsmfc')
     ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                     help="a parameter of the replayed law (its own name, or '<law>.name'), e.g. sigma2=400")
     ap.add_argument('--out', default='out/replay', help='folder for the CSV and the figure')

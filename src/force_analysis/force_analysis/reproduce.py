@@ -98,7 +98,7 @@ def build_table(cells: dict[tuple[str, str], Cell]) -> list[dict[str, Any]]:
             for key in STATS:
                 row[f'{key}_n'] = cell.mean(key)
                 row[f'{key}_sd_n'] = cell.sd(key)
-                row[f'paper_{key}_n'] = PAPER[case.key][law][key]
+                row[f'paper_{key}_n'] = PAPER[case.key].get(law, {}).get(key)   # None: not the paper's
             row['e_mean_abs_n'] = cell.mean('e_mean_abs')
             row['e_sem_n'] = cell.mean('e_sem')
             rows.append(row)
@@ -135,7 +135,8 @@ def markdown(rows: list[dict[str, Any]], sig: list[dict[str, Any]], seeds: list[
     lines = [
         f'# {title}',
         '',
-        intro or (f'Simulated plant `config/membrane_sim.yaml`, Table I gains, seeds {seeds[0]}..{seeds[-1]} '
+        intro or (f'Simulated plant `config/membrane_sim.yaml`, Table I gains (CS-ITSMFC, ours, at its own '
+                  f'defaults: docs/fifth-law.md), seeds {seeds[0]}..{seeds[-1]} '
                   f'({len(seeds)} per cell), {seconds:.1f} s wall time. Ours: mean over seeds (± sd across seeds); '
                   'paper: its reported value; all in mN. "—": not reported by the paper.'),
         '',
@@ -195,9 +196,9 @@ def markdown(rows: list[dict[str, Any]], sig: list[dict[str, Any]], seeds: list[
 
 def print_table(rows: list[dict[str, Any]]) -> None:
     """The console version: ours / paper, e_rms and e_max in mN."""
-    print(f'{"case":<12} {"law":<15} {"e_rms ours":>10} {"paper":>6}   {"e_max ours":>10} {"paper":>6}')
+    print(f'{"case":<12} {"law":<16} {"e_rms ours":>10} {"paper":>6}   {"e_max ours":>10} {"paper":>6}')
     for r in rows:
-        print(f'{r["case"]:<12} {LAW_LABELS[r["law"]]:<15} {r["e_rms_n"] * 1e3:>10.2f} '
+        print(f'{r["case"]:<12} {LAW_LABELS[r["law"]]:<16} {r["e_rms_n"] * 1e3:>10.2f} '
               f'{_fmt_mn(r["paper_e_rms_n"]):>6}   {r["e_max_n"] * 1e3:>10.2f} '
               f'{_fmt_mn(r["paper_e_max_n"]):>6}')
 

@@ -62,8 +62,8 @@ def add_profile_options(ap: argparse.ArgumentParser) -> None:
                    help='S-curve: the transition end b [s] (default 1.6); the statistics count t > b')
     g.add_argument('--duration-s', type=float, metavar='T',
                    help='its length [s] (default: the recording\'s, t = 0 to the last force sample)')
-    g.add_argument('--law', help='the law that ran (pi, mb_itsmfc, mf_itsmfc, aitsmfc): the paper\'s numbers '
-                                 'beside ours in a paper case')
+    g.add_argument('--law', help='the law that ran (pi, mb_itsmfc, mf_itsmfc, aitsmfc, cs_itsmfc): the '
+                                 'paper\'s numbers beside ours in a paper case')
 
 
 def run_options(args: argparse.Namespace) -> RunOptions:

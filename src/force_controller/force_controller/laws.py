@@ -9,6 +9,7 @@ from ear_force_common.params import ParamError, Schema
 
 from .aitsmfc import Aitsmfc
 from .core import ForceLaw
+from .cs_itsmfc import CsItsmfc
 from .mb_itsmfc import MbItsmfc
 from .mf_itsmfc import MfItsmfc
 from .pi_dob import PiDob
@@ -18,8 +19,9 @@ LAWS: dict[str, type[ForceLaw]] = {
     'mb_itsmfc': MbItsmfc,
     'mf_itsmfc': MfItsmfc,
     'aitsmfc': Aitsmfc,
+    'cs_itsmfc': CsItsmfc,
 }
-"""Law name -> class, in the paper's order (PI, eq. (49), eq. (50), eq. (47))."""
+"""Law name -> class: the paper's four in its order (PI, eq. (49), eq. (50), eq. (47)), then ours (CS.2)."""
 
 LAW_NAMES: tuple[str, ...] = tuple(LAWS)
 
@@ -28,6 +30,7 @@ LAW_LABELS: dict[str, str] = {
     'mb_itsmfc': 'MBITSMFC (49)',
     'mf_itsmfc': 'MFITSMFC (50)',
     'aitsmfc': 'AITSMFC (47)',
+    'cs_itsmfc': 'CS-ITSMFC (ours)',
 }
 
 
