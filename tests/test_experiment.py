@@ -63,6 +63,12 @@ def test_a_matrix_on_one_running_graph_equals_the_offline_runner(tmp_path: Path)
         for key in ('e_rms', 'e_max', 'e_std', 'e_sem'):
             assert abs(r[key] - getattr(st, key)) < 1e-9, (r['bag'], key, r[key], getattr(st, key))
     assert (out / 'report.html').is_file() and (out / 'table_ii.json').is_file()
+    # compare pairs the runs by their recorded seeds: the fifth law's set against itself, no difference.
+    from force_analysis import compare
+
+    ours = [str(b) for b in bags if '_cs_itsmfc_' in b.name]
+    (entry,) = compare.compare(ours, ours)
+    assert entry['paired_seeds'] == [4, 5] and entry['e_rms_paired_diff'] == 0.0 and entry['e_max_p_paired_t'] == 1.0
 
 
 @pytest.mark.ros

@@ -8,7 +8,7 @@ name: robust
 design: random
 samples: 8                  # perturbed plants, drawn from `seed`
 seed: 11
-laws: [pi, mb_itsmfc, mf_itsmfc, aitsmfc]
+laws: [pi, mb_itsmfc, mf_itsmfc, aitsmfc, cs_itsmfc]
 profiles:
   scurve: {profile: scurve}
   sine_1hz: {profile: sine, sine.frequency_hz: 1.0, sine.duration_s: 5.0}
@@ -32,3 +32,7 @@ tuning:
                 k2: {range: [0.01, 1.0], log: true}}
     aitsmfc: {sigma2: {range: [100.0, 2000.0], log: true}, lambda0: {range: [100.0, 2000.0], log: true},
               phi: {range: [0.002, 0.2], log: true}}
+    # Ours: the gains of (49) it keeps, not the schedule's f_min, which was chosen under the velocity limit
+    # (docs/fifth-law.md) and stays a safety choice.
+    cs_itsmfc: {sigma2: {range: [300.0, 5000.0], log: true}, rho: {range: [0.1, 0.6]},
+                lambda: {range: [1.0, 100.0], log: true}}

@@ -169,7 +169,9 @@ def write_params(law: str, result: Mapping[str, Any], path: Path, source: str) -
     """config/tuned/<law>.yaml: a force_controller parameter file with the tuned gains."""
     lines = [f'# {law} gains tuned by python -m force_analysis.tune {source} ({time.strftime("%Y-%m-%d")}):',
              f'# robust objective {result["best_value"]:.5f} (Table I {result["table_i_value"]:.5f}) over '
-             f'{result["trials"]} trials. Use after config/force_controller.yaml; the defaults stay Table I.',
+             f'{result["trials"]} trials. Use after config/force_controller.yaml; the defaults stay the schema\'s '
+             '(Table I for the paper\'s laws).',
+             '# Screen them before the rig: python -m force_analysis.safety_screen.',
              'force_controller:', '  ros__parameters:']
     lines += [f'    {law}.{k}: {float(v)!r}' for k, v in sorted(result['best'].items())]
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -218,9 +220,10 @@ def compare(tuning: Tuning, results: Sequence[Mapping[str, Any]]) -> tuple[str, 
               '|---|---|---|---|']
     for res in results:
         fmt = ', '.join
+        objective = (f'{res["table_i_value"]:.4f} / {res["best_value"]:.4f}' if 'best_value' in res
+                     else '— (read from ' + res.get('source', 'a file') + ')')
         lines.append(f'| {res["law"]} | {fmt(f"{k} {v:.4g}" for k, v in res["table_i"].items())} | '
-                     f'{fmt(f"{k} {v:.4g}" for k, v in res["best"].items())} | '
-                     f'{res["table_i_value"]:.4f} / {res["best_value"]:.4f} |')
+                     f'{fmt(f"{k} {v:.4g}" for k, v in res["best"].items())} | {objective} |')
     return '\n'.join(lines) + '\n', rows
 
 
