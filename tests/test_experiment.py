@@ -17,7 +17,8 @@ from ear_force_common.params import ParamError
 def test_the_paper_matrix_loads() -> None:
     name, mode, cells = load_matrix(ROOT / 'config' / 'experiments' / 'paper.yaml')
     assert name == 'paper' and mode == 'lockstep'
-    assert len(cells) == 16 and {c.case for c in cells} == {'scurve', 'sine_0.2hz', 'sine_0.5hz', 'sine_1hz'}
+    assert len(cells) == 20 and {c.case for c in cells} == {'scurve', 'sine_0.2hz', 'sine_0.5hz', 'sine_1hz'}
+    assert {c.law for c in cells} == {'pi', 'mb_itsmfc', 'mf_itsmfc', 'aitsmfc', 'cs_itsmfc'}   # the paper's four, ours
 
 
 @pytest.mark.parametrize('text, match', [

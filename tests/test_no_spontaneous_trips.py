@@ -60,6 +60,19 @@ def test_no_spontaneous_trip_and_a_transparent_guard_over_200_seeds(name: str, s
     assert 0.19 < result.peak_force_n < SAFETY_SCHEMA['force_limit_n'].default - 0.05
 
 
+def test_the_fifth_law_approaches_the_membrane_under_the_velocity_limit() -> None:
+    """CS-ITSMFC's f_min was chosen so that its approach stays under the 10 mm/s limit (docs/fifth-law.md): at
+    f_min = 0.005 N 13 of 200 S-curves tripped velocity_limit. Its defaults: none of 200, and the guard changes
+    nothing; with f_min = 0.005 N the same screen does see the trips (so this test can fail)."""
+    from force_analysis.safety_screen import screen
+
+    ours = screen('cs_itsmfc', 'scurve', SEEDS)
+    assert not ours.tripped, [f'seed {r.seed}: {r.trip.describe()}' for r in ours.tripped]
+    assert ours.transparent
+    fast = screen('cs_itsmfc', 'scurve', SEEDS, law_params={'schedule_min_force_n': 0.005})
+    assert fast.tripped and {r.trip.reason for r in fast.tripped} == {'velocity_limit'}
+
+
 # -- the screen itself can see a trip and a changed command ---------------------------------------------
 
 def _trace(n: int = 200) -> tuple[np.ndarray, ...]:
