@@ -77,14 +77,22 @@ def test_a_matrix_with_a_fresh_graph_per_cell(tmp_path: Path) -> None:
     f = tmp_path / 'one.yaml'
     f.write_text('name: one\nmode: lockstep\nlaws: [mf_itsmfc]\n'
                  'profiles: {short: {profile: sine, sine.duration_s: 1.0}}\nseeds: [2]\n')
-    proc = subprocess.run([sys.executable, '-m', 'ear_force_bringup.experiment', str(f), '--fresh-graph',
-                           '--bag-dir', str(tmp_path / 'bags'), '--out', str(tmp_path / 'out')], cwd=ROOT,
-                          env=ros_env(), capture_output=True, text=True, timeout=300)
+    cmd = [sys.executable, '-m', 'ear_force_bringup.experiment', str(f), '--fresh-graph', '--bag-dir',
+           str(tmp_path / 'bags'), '--out', str(tmp_path / 'out')]
+    # A session --set reaches every fresh graph (here: the recorder splits the bag), as on one running graph.
+    proc = subprocess.run([*cmd, '--set', 'recorder.split_duration_s=0.4'], cwd=ROOT, env=ros_env(),
+                          capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     (bag,) = (tmp_path / 'bags').iterdir()
     assert bag.name.endswith('_mf_itsmfc_short_s2_lockstep')
+    assert len(list(bag.glob('*.mcap'))) >= 2
     (row,) = json.loads((next((tmp_path / 'out').iterdir()) / 'analysis.json').read_text())
     assert row['missing_samples'] == 0 and row['e_rms'] < 0.01
+    # A --set for a node the graph does not run: one line, before any graph starts.
+    bad = subprocess.run([*cmd, '--set', 'no_such_node.x=1'], cwd=ROOT, env=ros_env(), capture_output=True, text=True,
+                         timeout=60)
+    assert bad.returncode == 2 and bad.stderr.startswith('experiment: ') and bad.stderr.count('\n') == 1, bad.stderr
+    assert len(list((tmp_path / 'bags').iterdir())) == 1
 
 
 @pytest.mark.ros

@@ -122,12 +122,13 @@ def main(argv: list[str] | None = None) -> int:
     bags: list[Path] = []
     failed: list[str] = []
     t0 = time.monotonic()
+    try:
+        base = _session_sets(args)
+    except ParamError as exc:                     # a --set for a node the graph does not run: before any run
+        print(f'experiment: {exc}', file=sys.stderr)
+        return 2
     if not args.fresh_graph:
-        try:
-            failed += _run_live(args, mode, cells, stamp, logs, bags, name)
-        except ParamError as exc:                 # a --set for a node the graph does not run
-            print(f'experiment: {exc}', file=sys.stderr)
-            return 2
+        failed += _run_live(args, mode, cells, stamp, logs, bags, name, base)
     else:
         failed += _run_fresh(args, mode, cells, stamp, logs, bags, name)
     print(f'{len(bags)} of {len(cells)} runs recorded in {time.monotonic() - t0:.0f} s under {args.bag_dir}/')
@@ -140,8 +141,22 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if not failed else 1
 
 
+def _session_sets(args: argparse.Namespace) -> dict[str, dict[str, object]]:
+    """The session's ``--set`` items by node, each checked against the graph profile (ParamError naming it)."""
+    from .graph import GraphSpec
+    from .launch import _parse_set, check_set_node
+
+    spec = GraphSpec.from_yaml(args.graph, root=Path.cwd())
+    base: dict[str, dict[str, object]] = {}
+    for item in args.set or []:
+        node, key, value = _parse_set(item)
+        check_set_node(spec, node, f'--set {item}', True, bool(args.live))   # every cell is recorded
+        base.setdefault(node, {})[key] = value
+    return base
+
+
 def _run_live(args: argparse.Namespace, mode: str, cells: list[Cell], stamp: str, logs: Path, bags: list[Path],
-              name: str) -> list[str]:
+              name: str, base: dict[str, dict[str, object]]) -> list[str]:
     """Every cell on one running graph (see ear_force_bringup.session)."""
     from tqdm import tqdm
 
@@ -160,13 +175,6 @@ def _run_live(args: argparse.Namespace, mode: str, cells: list[Cell], stamp: str
             bar.update()
             bar.set_postfix_str(f'{cell.key} done, {time.monotonic() - t0:.0f} s')
 
-        from .launch import _parse_set, check_set_node
-
-        base: dict[str, dict[str, object]] = {}
-        for item in args.set or []:
-            node, key, value = _parse_set(item)
-            check_set_node(spec, node, f'--set {item}', True, bool(args.live))   # the session records every cell
-            base.setdefault(node, {})[key] = value
         codes = run_cells(spec, mode, cells,
                           lambda c: Path(args.bag_dir) / f'{stamp}_{c.law}_{c.case}_s{c.seed}_{mode}',
                           logs, args.compose, done, base, live=bool(args.live))
@@ -189,10 +197,13 @@ def _run_fresh(args: argparse.Namespace, mode: str, cells: list[Cell], stamp: st
             bar.set_postfix_str(f'{cell.key}, {time.monotonic() - t0:.0f} s')
             run_dir = logs / run_name
             run_dir.mkdir(parents=True, exist_ok=True)
-            cmd = [sys.executable, '-m', 'ear_force_bringup.launch',
+            # The session's graph profile and --set items (checked before the first cell), then the cell's own
+            # parameters, which the launcher applies last.
+            session = [a for item in args.set or [] for a in ('--set', item)]
+            cmd = [sys.executable, '-m', 'ear_force_bringup.launch', '--graph', args.graph, *session,
                    *_launch_args(cell, mode, run_name, Path(args.bag_dir), run_dir, args.compose)]
             if args.live:                              # a new view per cell, with the session's live.* settings
-                cmd += ['--live', *(a for item in args.set or [] if item.startswith('live.') for a in ('--set', item))]
+                cmd.append('--live')
             with (run_dir / 'launch.out').open('w') as out:
                 rc = subprocess.call(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
             bag = Path(args.bag_dir) / run_name

@@ -409,10 +409,12 @@ def run(args: argparse.Namespace) -> int:
     if args.record:
         bag_path = (Path(args.bag_dir) if args.bag_dir else root / 'bags') / run_name
         meta = run_metadata(spec, root, overrides, profile_params, law, args)
-        overrides['recorder'] = {**overrides.get('recorder', {}),
-                                 'bag_path': str(bag_path), 'compression': args.compression,
-                                 'split_size_mb': float(args.split_size_mb),
+        # --compression and --split-* are defaults that a --set recorder.* overrides (an experiment's session
+        # settings arrive as --set); the bag's path, metadata and clock are the launcher's own.
+        overrides['recorder'] = {'compression': args.compression, 'split_size_mb': float(args.split_size_mb),
                                  'split_duration_s': float(args.split_duration_s),
+                                 **overrides.get('recorder', {}),
+                                 'bag_path': str(bag_path),
                                  'run_metadata': json.dumps(meta, sort_keys=True, default=str),
                                  'use_sim_time': args.mode == 'lockstep'}
         standalone.append(RECORDER)
