@@ -53,21 +53,10 @@ from typing import Any
 
 from ear_force_common.params import ParamSpec, Schema
 
-from .core import BOUND_FACTOR, ForceLaw, SlidingManifold, common_specs, itsm_specs, model_specs
-from .differentiator import RobustExactDifferentiator
-
-_AT_MOST = f'at most {BOUND_FACTOR:g}x the default'
+from .mb_itsmfc import MbItsmfc, mb_specs
 
 SCHEMA = Schema('cs_itsmfc', (
-    *common_specs(),
-    *model_specs(),
-    *itsm_specs(sigma1=0.1, sigma2=1500.0, rho=0.35),
-    ParamSpec('lambda', 10.0, 'N', f'switching gain lambda of (CS.2), as (49); {_AT_MOST}', lo=0.0,
-              hi=BOUND_FACTOR * 10.0),
-    ParamSpec('phi', 0.02, 'N', f'boundary-layer thickness phi of sat(s/phi), eq. (46); {_AT_MOST}', lo=0.0,
-              lo_open=True, hi=BOUND_FACTOR * 0.02),
-    ParamSpec('lambda0', 500.0, 'mm/s^3', f'RED bound lambda_0 on |x\'\'\'|, eq. (45); {_AT_MOST}', lo=0.0,
-              lo_open=True, hi=BOUND_FACTOR * 500.0, live=False),
+    *mb_specs(sigma2=1500.0, rho=0.35),
     ParamSpec('contact_exponent', 2.0, '-', 'exponent n of the contact law f = K d^n, (CS.1); 1 turns the '
               'schedule off (a linear spring), 1.5 is Hertz', lo=1.0, hi=3.0),
     ParamSpec('schedule_force_n', 0.2, 'N', 'reference force f_ref of (CS.3): at and above it the law is (49)',
@@ -77,19 +66,15 @@ SCHEMA = Schema('cs_itsmfc', (
 ))
 
 
-class CsItsmfc(ForceLaw):
+class CsItsmfc(MbItsmfc):
     """(CS.2): MBITSMFC (49) with its force-error terms scheduled on the contact stiffness (CS.3)."""
 
     name = 'cs_itsmfc'
     schema = SCHEMA
 
     def _reset(self) -> None:
-        p = self.params
-        self.manifold = SlidingManifold(self.ops, self.batch, self.ts, p['sigma1'], p['sigma2'], p['rho'])
-        self.red = RobustExactDifferentiator(self.ops, self.batch, self.ts, p['lambda0'])
-        full = self.ops.full
-        self.x_hat = self.xd_hat = self.xdd_hat = full(self.batch, 0.0)
-        self.gain = full(self.batch, 1.0)
+        super()._reset()
+        self.gain = self.ops.full(self.batch, 1.0)
 
     def schedule(self, f_d: Any) -> Any:
         """g(f_d) of (CS.3): the contact-stiffness ratio k_c(f_ref) / k_c(f_d), at least 1."""
@@ -99,16 +84,9 @@ class CsItsmfc(ForceLaw):
         return ops.maximum(ratio ** (1.0 - 1.0 / p['contact_exponent']), 1.0)
 
     def _compute(self, t: Any, x_mm: Any, f_e: Any, f_d: Any, fd_dot: Any) -> Any:
-        p = self.params
-        mf = self.manifold
-        mf.update(f_e, f_d, fd_dot)
-        x, xd, xdd = self.red.update(x_mm)                                 # (45)
-        self.x_hat, self.xd_hat, self.xdd_hat = x, xd, xdd
-        eta_n = p['m_n'] * xdd + p['b_n'] * xd + p['k_n'] * x                # eta_n of (10)
-        sat = self.ops.clip(mf.s / p['phi'], -1.0, 1.0)                     # (46)
+        eta_n, corrective = self._terms(x_mm, f_e, f_d, fd_dot)           # (49)'s terms, (45)
         self.gain = self.schedule(f_d)                                      # (CS.3)
-        return (eta_n + self.gain * (mf.bracket(f_d) + p['lambda'] * sat)) / p['T']   # (CS.2)
+        return (eta_n + self.gain * corrective) / self.params['T']          # (CS.2)
 
     def state(self) -> dict[str, Any]:
-        return {**self.manifold.state(), 'x_hat_mm': self.x_hat, 'xd_hat_mm_s': self.xd_hat,
-                'xdd_hat_mm_s2': self.xdd_hat, 'gain': self.gain, 'u': self.u}
+        return {**super().state(), 'gain': self.gain}
