@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -41,6 +42,16 @@ def test_the_maps_section_and_the_experiment_report(tmp_path: Path) -> None:
     assert 'src="map_tiny_scurve.png"' not in html                      # the figure is embedded, not linked
     assert html.count('data:image/png;base64,') == 2                    # the run's figure and the map
     assert (report / 'beyond.md').read_text().startswith('## Robustness maps')
+
+    # Its sweep folders are a cache: a second call resumes (nothing runs), one of another sweep version runs again.
+    seen.clear()
+    beyond.robustness_section([TINY], tmp_path / 'sweeps', 1, lambda n, d, t: seen.append((n, d, t)))
+    manifest = tmp_path / 'sweeps' / 'tiny' / 'manifest.json'
+    assert json.loads(manifest.read_text())['ran_tasks'] == 0
+    old = json.loads(manifest.read_text())
+    manifest.write_text(json.dumps({**old, 'sweep_hash': 'older'}))
+    again, _ = beyond.robustness_section([TINY], tmp_path / 'sweeps', 1)
+    assert json.loads(manifest.read_text())['ran_tasks'] == old['tasks'] and again == lines
 
 
 def test_a_map_needs_two_plant_dimensions(tmp_path: Path) -> None:

@@ -8,9 +8,10 @@ Usage::
 Two parts, both from files the repository ships:
 
 1. **Robustness maps.** The sweeps of :data:`MAP_SWEEPS` (``config/sweeps/*.yaml``) run through
-   :func:`force_analysis.sweep.run_sweep` into ``<sweeps>/<name>`` (a sweep already there resumes,
-   so a second call costs only the maps), and :func:`force_analysis.maps.make_maps` draws them. The
-   section gives every law's share of each grid that is stable and within the paper's claim.
+   :func:`force_analysis.sweep.run_sweep` into ``<sweeps>/<name>`` (default ``out/beyond/sweeps``; a sweep
+   already there resumes, so a second call costs only the maps; one of an older sweep file runs again),
+   and :func:`force_analysis.maps.make_maps` draws them. The section gives every law's share of each grid
+   that is stable and within the paper's claim.
 2. **Table I against tuned gains.** For each law with a parameter file in ``config/tuned/`` (written by
    :mod:`force_analysis.tune`), both gain sets are run on the tuning file's held-out runs (its
    evaluation seeds on its second draw of plants) and compared run by run (:func:`force_analysis.tune.compare`).
@@ -89,6 +90,7 @@ def robustness_section(sweep_files: Sequence[Path], sweeps_dir: Path, workers: i
         if len(sweep.plant) < 2:
             raise ParamError(f'{path}: a map needs two plant dimensions; this sweep has {len(sweep.plant)}')
         out = sweeps_dir / name
+        _drop_if_stale(out, sweep.digest)
         run_sweep(sweep, out, workers, None, (lambda d, t, n=name: progress(n, d, t)) if progress else None)
         make_maps(out)
         cols = pq.read_table(out / 'results.parquet').to_pydict()
@@ -115,6 +117,16 @@ def robustness_section(sweep_files: Sequence[Path], sweeps_dir: Path, workers: i
     lines += ['', '(stable cells / cells within the claim)', '']
     lines += [f'![{f.stem}]({f.name})' for f in figures]
     return lines, figures
+
+
+def _drop_if_stale(out: Path, digest: str) -> None:
+    """This command's sweep folders are its cache: one left by another version of the sweep file is run again."""
+    import json
+
+    manifest = out / 'manifest.json'
+    if manifest.is_file() and json.loads(manifest.read_text()).get('sweep_hash') != digest:
+        print(f'beyond: {out} holds another version of its sweep file; running it again', file=sys.stderr)
+        shutil.rmtree(out)
 
 
 def tuned_section() -> list[str]:
@@ -153,7 +165,9 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point."""
     ap = argparse.ArgumentParser(prog='beyond', description=__doc__.split('\n')[0])
     ap.add_argument('--out', default='out/beyond', help='where beyond.md and report.html go (default out/beyond)')
-    ap.add_argument('--sweeps', default='out/sweeps', help='where the map sweeps run or resume (default out/sweeps)')
+    ap.add_argument('--sweeps', default='out/beyond/sweeps',
+                    help='where the map sweeps run or resume (default out/beyond/sweeps; this command\'s cache: a '
+                         'folder of another version of the sweep file is run again)')
     ap.add_argument('--workers', type=int, default=2, help='Dask LocalCluster workers for the sweeps (default 2)')
     ap.add_argument('--report', type=Path, help='also add the section to this analysis folder\'s report.html')
     ap.add_argument('--no-maps', action='store_true', help='only the tuned comparison')
