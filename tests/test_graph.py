@@ -139,9 +139,17 @@ def test_a_node_that_fails_at_start_fails_the_launch(tmp_path: Path) -> None:
     assert not any(alive(p) for p in summary['pids'])
 
 
+SIGNAL_CASE_WATCHDOGS = ('--set', 'safety_supervisor.command_trip_timeout_s=2.0',
+                         '--set', 'safety_supervisor.force_timeout_s=2.0',
+                         '--set', 'safety_supervisor.position_timeout_s=2.0')
+"""The Ctrl-C case tests the stop, not the timing: its supervisor's stale-stream trips at 2 s, not the sim
+profile's 0.5 s. On 2 cores a 0.5 s stall of the per-node real-time graph right after it came up once tripped
+command_stale before the SIGINT (CI, 2026-12-15: exit 1, not 130), as in the attack suite's real-time cases."""
+
+
 def test_ctrl_c_stops_everything_and_leaves_no_process(tmp_path: Path) -> None:
     cmd = [sys.executable, '-m', 'ear_force_bringup.launch', '--root', str(ROOT), '--run-dir', str(tmp_path),
-           '--mode', 'realtime', '--set', 'trajectory_server.scurve.duration_s=60']
+           '--mode', 'realtime', '--set', 'trajectory_server.scurve.duration_s=60', *SIGNAL_CASE_WATCHDOGS]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ros_env(),
                             cwd=ROOT)
     lines = []
