@@ -71,9 +71,7 @@ def map_sweep_files() -> list[Path]:
 def robustness_section(sweep_files: Sequence[Path], sweeps_dir: Path, workers: int,
                        progress: Callable[[str, int, int], None] | None = None) -> tuple[list[str], list[Path]]:
     """Run (or resume) the map sweeps of ``sweep_files`` and draw them; Markdown lines and the figures."""
-    import pyarrow.parquet as pq
-
-    from .maps import grid, make_maps
+    from .maps import make_maps
     from .sweep import load_sweep, run_sweep
 
     lines = ['## Robustness maps', '',
@@ -92,16 +90,9 @@ def robustness_section(sweep_files: Sequence[Path], sweeps_dir: Path, workers: i
         out = sweeps_dir / name
         _drop_if_stale(out, sweep.digest)
         run_sweep(sweep, out, workers, None, (lambda d, t, n=name: progress(n, d, t)) if progress else None)
-        make_maps(out)
-        cols = pq.read_table(out / 'results.parquet').to_pydict()
-        x, y = sweep.plant[0].name, sweep.plant[1].name       # make_maps' axes: the first two plant dimensions
-        for profile in sweep.profiles:
-            shares = {}
-            for law in sweep.laws:
-                g = grid(cols, law, profile, x, y)
-                shares[law] = (g['stable_share'], g['claim_share'])
-            rows.append((f'{y} × {x}', profile, shares))
-            fig = out / f'map_{profile}.png'
+        maps = make_maps(out)
+        for profile, fig in maps.figures.items():
+            rows.append((f'{maps.y} × {maps.x}', profile, maps.shares[profile]))
             named = fig.with_name(f'map_{name}_{profile}.png')
             shutil.copyfile(fig, named)
             figures.append(named)

@@ -19,6 +19,7 @@ import argparse
 import math
 import sys
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -97,8 +98,20 @@ def plot_profile(cols: Mapping[str, Sequence[Any]], profile: str, x: str, y: str
     return grids
 
 
-def make_maps(sweep_dir: Path, x: str | None = None, y: str | None = None) -> Path:
-    """Write the maps and maps.md for the sweep in ``sweep_dir``; returns maps.md's path."""
+@dataclass(frozen=True)
+class Maps:
+    """What :func:`make_maps` wrote: maps.md, its axes, and per profile the figure and each law's shares."""
+
+    path: Path
+    x: str
+    y: str
+    figures: dict[str, Path]
+    shares: dict[str, dict[str, tuple[float, float]]]
+    """profile -> law -> (stable share, within-claim share) of the grid's cells."""
+
+
+def make_maps(sweep_dir: Path, x: str | None = None, y: str | None = None) -> Maps:
+    """Write the maps and maps.md for the sweep in ``sweep_dir``; returns what was written."""
     import pyarrow.parquet as pq
 
     cols = pq.read_table(sweep_dir / 'results.parquet').to_pydict()
@@ -116,15 +129,18 @@ def make_maps(sweep_dir: Path, x: str | None = None, y: str | None = None) -> Pa
     lines = [f'# Robustness maps: {sweep_dir.name}', '',
              f'{y} against {x}; shares of the grid\'s cells (each judged over all its seeds).', '',
              '| profile | law | stable | within the paper\'s claim | figure |', '|---|---|---|---|---|']
-    for profile in dict.fromkeys(cols['profile']):
-        png = sweep_dir / f'map_{profile}.png'
-        grids = plot_profile(cols, str(profile), x, y, png)
+    figures: dict[str, Path] = {}
+    shares: dict[str, dict[str, tuple[float, float]]] = {}
+    for profile in map(str, dict.fromkeys(cols['profile'])):
+        png = figures[profile] = sweep_dir / f'map_{profile}.png'
+        grids = plot_profile(cols, profile, x, y, png)
+        shares[profile] = {law: (g['stable_share'], g['claim_share']) for law, g in grids.items()}
         for law, g in grids.items():
             lines.append(f'| {profile} | {law} | {100 * g["stable_share"]:.0f} % | {100 * g["claim_share"]:.0f} % | '
                          f'[{png.name}]({png.name}) |')
     path = sweep_dir / 'maps.md'
     path.write_text('\n'.join(lines) + '\n')
-    return path
+    return Maps(path, x, y, figures, shares)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -140,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     try:
-        out = make_maps(path, args.x, args.y)
+        out = make_maps(path, args.x, args.y).path
     except ValueError as exc:
         print(f'maps: {exc}', file=sys.stderr)
         return 2
