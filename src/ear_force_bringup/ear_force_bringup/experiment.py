@@ -27,11 +27,14 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
 from ear_force_common.params import ParamError
+
+if TYPE_CHECKING:
+    from .graph import GraphSpec
 
 
 @dataclass(frozen=True)
@@ -123,12 +126,12 @@ def main(argv: list[str] | None = None) -> int:
     failed: list[str] = []
     t0 = time.monotonic()
     try:
-        base = _session_sets(args)
+        spec, base = _session_sets(args)
     except ParamError as exc:                     # a --set for a node the graph does not run: before any run
         print(f'experiment: {exc}', file=sys.stderr)
         return 2
     if not args.fresh_graph:
-        failed += _run_live(args, mode, cells, stamp, logs, bags, name, base)
+        failed += _run_live(args, mode, cells, stamp, logs, bags, name, spec, base)
     else:
         failed += _run_fresh(args, mode, cells, stamp, logs, bags, name)
     print(f'{len(bags)} of {len(cells)} runs recorded in {time.monotonic() - t0:.0f} s under {args.bag_dir}/')
@@ -141,8 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if not failed else 1
 
 
-def _session_sets(args: argparse.Namespace) -> dict[str, dict[str, object]]:
-    """The session's ``--set`` items by node, each checked against the graph profile (ParamError naming it)."""
+def _session_sets(args: argparse.Namespace) -> tuple[GraphSpec, dict[str, dict[str, object]]]:
+    """The graph profile and the session's ``--set`` items by node, each checked against it (ParamError naming it)."""
     from .graph import GraphSpec
     from .launch import _parse_set, check_set_node
 
@@ -152,20 +155,18 @@ def _session_sets(args: argparse.Namespace) -> dict[str, dict[str, object]]:
         node, key, value = _parse_set(item)
         check_set_node(spec, node, f'--set {item}', True, bool(args.live))   # every cell is recorded
         base.setdefault(node, {})[key] = value
-    return base
+    return spec, base
 
 
 def _run_live(args: argparse.Namespace, mode: str, cells: list[Cell], stamp: str, logs: Path, bags: list[Path],
-              name: str, base: dict[str, dict[str, object]]) -> list[str]:
-    """Every cell on one running graph (see ear_force_bringup.session)."""
+              name: str, spec: GraphSpec, base: dict[str, dict[str, object]]) -> list[str]:
+    """Every cell on one running graph (see ear_force_bringup.session), of the graph profile ``spec``."""
     from tqdm import tqdm
 
-    from .graph import GraphSpec
     from .session import run_cells
 
     failed: list[str] = []
     t0 = time.monotonic()
-    spec = GraphSpec.from_yaml(args.graph, root=Path.cwd())
     with tqdm(total=len(cells), unit='run', file=sys.stderr, desc=name) as bar:
         def done(cell: Cell, bag: Path | None, why: str) -> None:
             if bag is not None:
