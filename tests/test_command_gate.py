@@ -601,3 +601,11 @@ def test_every_actuator_side_reason_is_a_known_trip_reason() -> None:
 
     assert {*TRIP_REASONS, HOLD_REASON} <= set(REASONS)
     assert not {*TRIP_REASONS, HOLD_REASON} & RETRACT_REASONS     # a foreign publisher holds 0 V, never retracts
+
+
+def test_the_late_limit_is_checked_only_on_wall_clock_stamps() -> None:
+    from ear_force_safety.command_gate import late_limit_ns
+
+    assert late_limit_ns(0.05, True) == 50_000_000          # real time: the safety layer's sample_age_limit_s
+    assert late_limit_ns(2.0, True) == 2_000_000_000
+    assert late_limit_ns(0.05, False) == 0                  # lockstep, sim time: stamps of the /clock, off

@@ -171,6 +171,12 @@ class PublisherWatch:
         return self.state, False
 
 
+def late_limit_ns(sample_age_limit_s: float, wall_clock_stamps: bool) -> int:
+    """The gate's ``max_late_ns`` for the safety layer's ``sample_age_limit_s``: checked only where the stamps are
+    the wall clock's (real time); 0, off, in lockstep and on sim time, where they are the /clock's."""
+    return int(round(sample_age_limit_s * 1e9)) if wall_clock_stamps else 0
+
+
 class CommandGate:
     """The per-message checks on stage/command (see the module doc).
 

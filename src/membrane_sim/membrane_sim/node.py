@@ -79,7 +79,14 @@ from ear_force_common.ros import (
     run_nodes,
     stamp_ns,
 )
-from ear_force_safety.command_gate import GATE_SCHEMA, ArmState, CommandGate, Decision, sequence_numbers_available
+from ear_force_safety.command_gate import (
+    GATE_SCHEMA,
+    ArmState,
+    CommandGate,
+    Decision,
+    late_limit_ns,
+    sequence_numbers_available,
+)
 from ear_force_safety.core import SAFETY_SCHEMA, CommandGuard
 from ear_force_safety.node import retract_reason
 
@@ -163,11 +170,10 @@ class MembraneSimNode(Node):
         ns, period = self.get_namespace(), g['graph_check_period_s']
         # Real time: a command answering a sample older than sample_age_limit_s is refused (the gate's 'late'); off in
         # lockstep and on sim time, where the stamps are the /clock's.
-        sim_time = bool(self.get_parameter('use_sim_time').value)
+        wall_clock = self.mode != 'lockstep' and not self.get_parameter('use_sim_time').value
         self.gate = CommandGate(g['commander'], ns, 0 if self.mode == 'lockstep' else
                                 int(round(g['command_max_age_s'] * 1e9)), period,
-                                0 if self.mode == 'lockstep' or sim_time else
-                                int(round(guard_params['sample_age_limit_s'] * 1e9)))
+                                late_limit_ns(guard_params['sample_age_limit_s'], wall_clock))
         self.arm = ArmState(g['supervisor'], g['commander'], ns, g['require_supervisor'], g['require_operator'],
                             period)
         topics = (itf.COMMAND, itf.SAFETY_TRIPPED, itf.SAFETY_STATUS, itf.CONTROLLER_ENABLED)

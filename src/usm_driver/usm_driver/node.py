@@ -81,6 +81,7 @@ from ear_force_safety.command_gate import (
     ArmState,
     CommandGate,
     Decision,
+    late_limit_ns,
     sequence_numbers_available,
 )
 from ear_force_safety.core import SAFETY_SCHEMA
@@ -166,8 +167,7 @@ class UsmDriverNode(LifecycleNode):
         ns, period = self.get_namespace(), g['graph_check_period_s']
         # Real time: a command answering a sample older than sample_age_limit_s is refused here, at the actuator
         # (the supervisor trips sample_late on the same limit, but it runs behind with the rest of the graph).
-        sim_time = bool(self.get_parameter('use_sim_time').value)          # the stamps are the /clock's: off
-        late = 0 if sim_time else int(round(self.safety['sample_age_limit_s'] * 1e9))
+        late = late_limit_ns(self.safety['sample_age_limit_s'], not self.get_parameter('use_sim_time').value)
         self.gate = CommandGate(g['commander'], ns, int(round(g['command_max_age_s'] * 1e9)), period, late)
         self.arm = ArmState(g['supervisor'], g['commander'], ns, g['require_supervisor'], g['require_operator'],
                             period)
