@@ -30,8 +30,10 @@ class Recorder(System):
         self.calls: list[tuple] = []
         super().__init__(
             set_fifo=_refuse if 'fifo' in refuse else lambda tid, prio, reset: self.calls.append(('fifo', tid, prio)),
-            threads=lambda: [11, 12, 13],
-            fifo_priority=lambda tid: 55 if tid == 13 else 0,      # 13: a driver's boosted I/O thread
+            threads=lambda: [11, 12, 13, 14, 15],
+            fifo_priority=lambda tid: {13: 55, 15: 50}.get(tid, 0),      # 13: a driver's boosted I/O thread
+            thread_name=lambda tid: {14: 'dds.asyn.0.0', 15: 'dds.asyn.1.0'}.get(tid, 'python'),
+            set_other=lambda tid: self.calls.append(('other', tid)),
             mlockall=_refuse_mem if 'memlock' in refuse else lambda: self.calls.append(('mlockall',)),
             set_affinity=_refuse if 'cpu' in refuse else lambda cpu: self.calls.append(('cpu', cpu)),
             freeze_gc=lambda: self.calls.append(('gc',)))
@@ -46,8 +48,10 @@ def test_every_setting_is_applied_to_every_thread() -> None:
     assert warnings == []
     # 13 runs above the node already (a driver's I/O thread, IO_PRIORITY_BOOST): it is not lowered to 50
     assert [c for c in sys_.calls if c[0] == 'fifo'] == [('fifo', 11, 50), ('fifo', 12, 50)]
+    # 14, 15: Fast DDS's retransmission sender stays time-shared; 15 was FIFO (started by a FIFO thread): moved
+    assert [c for c in sys_.calls if c[0] == 'other'] == [('other', 15)]
     assert ('mlockall',) in sys_.calls and ('cpu', 1) in sys_.calls and ('gc',) in sys_.calls
-    assert got == {'sched': 'fifo 50', 'memory_locked': True, 'cpu': 1, 'gc_frozen': True}
+    assert got == {'sched': 'fifo 50', 'memory_locked': True, 'cpu': 1, 'gc_frozen': True, 'time_shared_threads': 2}
 
 
 def test_a_hardware_io_thread_goes_above_its_node_or_warns_once() -> None:
@@ -82,7 +86,8 @@ def test_a_refused_limit_is_one_warning_naming_the_limits_line_and_the_rest_goes
 def test_nothing_asked_nothing_done() -> None:
     sys_, warnings = Recorder(set()), []
     assert apply(RealtimeSettings(), warnings.append, sys_) == {'sched': 'other', 'memory_locked': False,
-                                                                 'cpu': -1, 'gc_frozen': False}
+                                                                 'cpu': -1, 'gc_frozen': False,
+                                                                 'time_shared_threads': 0}
     assert sys_.calls == [] and warnings == []
 
 
@@ -170,3 +175,39 @@ print(json.dumps({'sched': got['sched'], 'before': before, 'after': after, 'move
     assert res['sched'] == 'fifo 10', res
     assert set(res['before']) == {os.SCHED_FIFO} and res['moved'] == len(res['before']) >= 2, res
     assert set(res['after']) == {os.SCHED_OTHER} and res['again'] == 0, res
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO needs root or an rtprio line in limits.d')
+def test_a_nodes_dds_retransmission_sender_stays_time_shared() -> None:
+    """The real Fast DDS threads of an rclpy node: every one FIFO but ``dds.asyn.*`` (realtime.TIME_SHARED_THREADS).
+
+    The name is Fast DDS's (2.14 in Jazzy): a rename in a later Fast DDS fails here rather than silently putting
+    the retransmission sender back at FIFO, where it once pinned two cores (docs/safety.md, "Real-time soak").
+    """
+    code = r"""
+import os, json, rclpy
+from rclpy.node import Node
+from ear_force_common.realtime import RealtimeSettings, apply, leave_fifo
+rclpy.init()
+node = Node('rt_probe')
+got = apply(RealtimeSettings(priority=10), print)
+threads = {}
+for t in os.listdir('/proc/self/task'):
+    name = open(f'/proc/self/task/{t}/comm').read().strip()
+    threads.setdefault(name, set()).add(os.sched_getscheduler(int(t)) & 0xff)
+leave_fifo()
+node.destroy_node(); rclpy.shutdown()
+print(json.dumps({'got': got, 'threads': {k: sorted(v) for k, v in threads.items()}}))
+"""
+    from graph_util import ros_env
+
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60, env=ros_env())
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    threads = res['threads']
+    asyn = [k for k in threads if k.startswith('dds.asyn')]
+    assert asyn, f'no dds.asyn thread in this Fast DDS: {sorted(threads)}'
+    assert all(threads[k] == [os.SCHED_OTHER] for k in asyn), threads
+    assert res['got']['time_shared_threads'] == len(asyn)
+    others = {k: v for k, v in threads.items() if not k.startswith('dds.asyn')}
+    assert len(others) >= 3 and all(v == [os.SCHED_FIFO] for v in others.values()), threads

@@ -8,6 +8,10 @@ What ros2_control's controller_manager does for its update loop (``thread_priori
   receive threads are included on purpose: a force sample reaches the controller's callback
   through them, so a FIFO executor behind a time-shared receive thread would still wait
   (measured: 93 % of the steps on time with the executor thread alone at FIFO, 99.5 % with all).
+  Except Fast DDS's flow-controller sender (``dds.asyn.*``, :data:`TIME_SHARED_THREADS`), which stays
+  on the default scheduler: it sends the retransmissions to a reader that fell behind, and at FIFO
+  it spun on them at a full core per writer process, which starved that reader further, then the
+  launcher and the supervisor (docs/safety.md, "Real-time soak").
   The recorder and the launcher's monitor run at the lower :data:`OBSERVER_PRIORITY`: on two
   cores a FIFO graph leaves a time-shared observer too little CPU to keep up at 1 kHz.
 * ``realtime.lock_memory``: ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault in the loop
@@ -118,6 +122,24 @@ def _mlockall() -> None:
         raise OSError(err, os.strerror(err))
 
 
+TIME_SHARED_THREADS = ('dds.asyn',)
+"""Thread-name prefixes that :func:`apply` leaves on the default scheduler. Fast DDS 2.14's ``dds.asyn.<p>.<i>``
+is the participant's flow-controller sender: the new samples of Jazzy's synchronous writers go out in the
+publishing thread, the retransmissions that a reader NACKs go out here. Reproduced 2026-12-15 on the sim's
+real-time graph (one process per node, 2 cores): a reliable observer of force and encoder stopped for 3 s
+(SIGSTOP) left membrane_sim's and force_controller's ``dds.asyn.0.0`` at SCHED_FIFO 50 spinning at 97 % of a
+core each, for good (55 s of CPU each in a minute); the launcher's monitor (FIFO 20) starved and the run
+never ended. Time-shared, a spinning sender takes only what the FIFO threads leave."""
+
+
+def _thread_name(tid: int) -> str:
+    try:
+        with open(f'/proc/self/task/{tid}/comm') as f:
+            return f.read().strip()
+    except OSError:
+        return ''
+
+
 def _threads() -> list[int]:
     """Thread ids of this process (Linux: /proc/self/task); just this thread where that is unreadable."""
     try:
@@ -139,6 +161,9 @@ class System:
     fifo_priority: Callable[[int], int] = lambda tid: (os.sched_getparam(tid).sched_priority
                                                        if os.sched_getscheduler(tid) & 0xff == os.SCHED_FIFO else 0)
     """A thread's SCHED_FIFO priority (0: another policy)."""
+    set_other: Callable[[int], None] = lambda tid: os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+    thread_name: Callable[[int], str] = _thread_name
+    """A thread's name (Linux: /proc/self/task/<tid>/comm; '' where unreadable)."""
     mlockall: Callable[[], None] = _mlockall
     set_affinity: Callable[[int], None] = lambda cpu: os.sched_setaffinity(0, {cpu})
     freeze_gc: Callable[[], None] = gc.freeze
@@ -149,16 +174,23 @@ def apply(settings: RealtimeSettings, warn: Callable[[str], None], system: Syste
 
     Returns:
         What was applied, for /diagnostics and the launcher: ``{'sched': 'fifo 50' | 'other',
-        'memory_locked': bool, 'cpu': int, 'gc_frozen': bool}``.
+        'memory_locked': bool, 'cpu': int, 'gc_frozen': bool, 'time_shared_threads': int}`` (the last: the
+        threads left on the default scheduler by name, :data:`TIME_SHARED_THREADS`).
     """
     sys_ = system or System()
-    got: dict[str, Any] = {'sched': 'other', 'memory_locked': False, 'cpu': -1, 'gc_frozen': False}
+    got: dict[str, Any] = {'sched': 'other', 'memory_locked': False, 'cpu': -1, 'gc_frozen': False,
+                           'time_shared_threads': 0}
     if settings.priority > 0:
         try:
             for tid in sys_.threads():
                 try:
                     if sys_.fifo_priority(tid) > settings.priority:
                         continue              # a hardware I/O thread that runs above its node (IO_PRIORITY_BOOST)
+                    if sys_.thread_name(tid).startswith(TIME_SHARED_THREADS):
+                        if sys_.fifo_priority(tid) > 0:
+                            sys_.set_other(tid)   # started by a FIFO thread, and so FIFO itself
+                        got['time_shared_threads'] += 1
+                        continue              # the DDS retransmission sender (TIME_SHARED_THREADS)
                     sys_.set_fifo(tid, settings.priority, settings.reset_on_fork)
                 except ProcessLookupError:
                     pass                      # a thread that ended since the listing
