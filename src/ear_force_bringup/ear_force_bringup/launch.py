@@ -35,7 +35,7 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
@@ -56,6 +56,14 @@ PERIOD_I = itf.STATE_CHANNELS.index('period_s')
 LATENESS_I = itf.STATE_CHANNELS.index('lateness_s')
 MONITOR_DEPTH = 100_000
 """The launcher's own readers keep a deep queue: they must not lose samples while busy."""
+
+
+LIGHT_MONITOR = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+"""The command reader of a light monitor (an experiment session in real time): the session needs only the newest
+command's stamp (has the controller stepped to the profile's end?), and its cell's recorder keeps every stream.
+Best effort, so a session that falls behind costs the controller no retransmissions. Measured 2026-12-15 (2 cores):
+with the full monitor (five deep reliable 1 kHz readers, about 35 % of a core) beside the graph (160 %) and the
+recorder, the soak's session starved and missed its parameter answers."""
 
 
 def _deep(topic: itf.Topic) -> QoSProfile:
@@ -88,17 +96,23 @@ def monitor_realtime(mode: str, priority: int, executor_kind: str, tag: str = 'l
 class Monitor(Node):
     """The launcher's node: watches the graph's topics and records what it needs."""
 
-    def __init__(self, use_sim_time: bool) -> None:
+    def __init__(self, use_sim_time: bool, streams: bool = True) -> None:
+        """``streams`` False: of the 1 kHz streams only the commands, best effort, and no timing (an experiment
+        session in real time, whose recorder keeps the streams: see :data:`LIGHT_MONITOR`)."""
         super().__init__('launcher', parameter_overrides=[Parameter('use_sim_time', value=use_sim_time)])
         self.force: dict[int, float] = {}
         self.desired: dict[int, float] = {}
         self.position: dict[int, float] = {}
         self.command: dict[int, float] = {}
         self.status = ''
-        self.create_subscription(WrenchStamped, itf.WRENCH.name, self.on_force, _deep(itf.WRENCH))
-        self.create_subscription(JointState, itf.DESIRED.name, self.on_desired, _deep(itf.DESIRED))
-        self.create_subscription(JointState, itf.JOINT_STATES.name, self.on_joint, _deep(itf.JOINT_STATES))
-        self.create_subscription(JointState, itf.COMMAND.name, self.on_command, _deep(itf.COMMAND))
+        self.streams = streams
+        if streams:
+            self.create_subscription(WrenchStamped, itf.WRENCH.name, self.on_force, _deep(itf.WRENCH))
+            self.create_subscription(JointState, itf.DESIRED.name, self.on_desired, _deep(itf.DESIRED))
+            self.create_subscription(JointState, itf.JOINT_STATES.name, self.on_joint, _deep(itf.JOINT_STATES))
+            self.create_subscription(JointState, itf.COMMAND.name, self.on_command, _deep(itf.COMMAND))
+        else:
+            self.create_subscription(JointState, itf.COMMAND.name, self.on_command, LIGHT_MONITOR)
         self.create_subscription(String, itf.TRAJECTORY_STATUS.name, self.on_status, qos(itf.TRAJECTORY_STATUS))
         self.recorder = ''
         self.create_subscription(String, 'recorder/status', self.on_recorder, qos(itf.LATCHED))
@@ -107,7 +121,7 @@ class Monitor(Node):
         self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, self.on_safety, qos(itf.SAFETY_STATUS))
         self.period: list[float] = []
         self.lateness: list[float] = []
-        if not use_sim_time:     # timing is only meaningful on the wall clock
+        if not use_sim_time and streams:     # timing is only meaningful on the wall clock
             self.create_subscription(JointState, itf.CONTROLLER_STATE.name, self.on_state,
                                      _deep(itf.CONTROLLER_STATE))
         self.start_client = self.create_client(Trigger, itf.SRV_TRAJ_START)

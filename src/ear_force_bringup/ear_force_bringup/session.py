@@ -91,7 +91,9 @@ class Session:
 
         rclpy.init()
         handle_sigterm()
-        self.monitor = Monitor(use_sim_time=(self.mode == 'lockstep'))
+        # Lockstep: the full monitor (the sim waits for its readers, lockstep_readers). Real time: a light one, the
+        # commands only (launch.LIGHT_MONITOR); the cell's recorder keeps the streams.
+        self.monitor = Monitor(use_sim_time=(self.mode == 'lockstep'), streams=(self.mode == 'lockstep'))
         from rclpy.logging import LoggingSeverity
 
         self.monitor.get_logger().set_level(LoggingSeverity.WARN)      # the progress bar says what runs
@@ -269,7 +271,7 @@ class Session:
             raise RuntimeError(f'the recorder exited with {codes} (log {log_dir})')
         if mon.safety:
             raise RuntimeError(f'safety trip: {mon.safety}')
-        return {'wall_s': time.monotonic() - t0, 'samples': len(mon.force), 'start_ns': mon.start_ns}
+        return {'wall_s': time.monotonic() - t0, 'commands': len(mon.command), 'start_ns': mon.start_ns}
 
 
     def _disable(self) -> None:

@@ -143,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
             result = 'ok'
             try:
                 info = session.run_cell(cell.law, cell.gains, cell.profile, cell.seed, bag, out / 'cells' / bag.name)
-                result = f'ok ({info["samples"]} samples, {info["wall_s"]:.1f} s)'
+                result = f'ok ({info["commands"]} commands, {info["wall_s"]:.1f} s)'
                 in_a_row = 0
                 if not args.keep_bags:
                     shutil.rmtree(bag, ignore_errors=True)
