@@ -10,3 +10,7 @@ force_controller:
     # A stage identification run (docs/hardware.md, step 6): a voltage file to play instead of the
     # law while enabled (python -m force_analysis.identify --write-excitation FILE); '' = the law.
     excitation_file: ''
+    # force_controller/view: one message per 1/rate_hz of sample time with the step's inputs and
+    # outputs, for viewers (the live view) that should not read the 1 kHz streams; 0 = off.
+    view:
+      rate_hz: 50.0

@@ -33,40 +33,29 @@ def test_the_decimator_passes_the_first_stamp_of_each_period_whatever_the_arriva
     assert ch.Decimator(0).take(5) and ch.Decimator(0).take(5)         # 0: every sample
 
 
-def test_a_non_finite_value_goes_out_as_null_and_a_short_message_is_skipped() -> None:
-    assert ch.force_message(1, math.nan)['force_n'] is None
-    assert ch.force_message(1, math.inf)['force_n'] is None
-    assert ch.force_message(1_500_000_001, 0.125) == {'header': {'stamp': {'sec': 1, 'nsec': 500_000_001}},
-                                                       'force_n': 0.125}
-    assert ch.desired_message(0, [], []) is None and ch.command_message(0, []) is None
-    assert ch.position_message(0, [], []) is None
-    assert ch.desired_message(0, [0.1], [])['desired_force_rate_n_per_s'] is None
-    assert ch.position_message(0, [1e-4], [])['velocity_m_per_s'] is None
-    assert ch.state_messages(0, [], []) is None
-    assert ch.state_messages(0, ['e_f_n', 'u_v'], [0.1]) is None                    # names and values disagree
-    out = ch.state_messages(0, ['u_v', 'e_f_n'], [1.5, -math.inf])                 # read by name, not position
-    assert out[ch.CONTROLLER.topic]['u_v'] == 1.5 and out[ch.ERROR.topic]['error_n'] is None
-    assert out[ch.CONTROLLER.topic]['s'] is None and set(out[ch.TIMING.topic]) == {'header', *ch.TIMING_FIELDS}
+def test_a_non_finite_value_goes_out_as_null_and_a_malformed_view_is_skipped() -> None:
+    names = list(itf.VIEW_CHANNELS)
+    values = [float(i) for i in range(len(names))]
+    out = ch.view_messages(1_500_000_001, names, values)
+    assert set(out) == {c.topic for c in ch.CHANNELS if c.decimated}
+    assert out[ch.FORCE.topic] == {'header': {'stamp': {'sec': 1, 'nsec': 500_000_001}},
+                                   'force_n': values[names.index('force_n')]}
+    assert out[ch.COMMAND.topic]['voltage_v'] == values[names.index('u_v')]      # the step's command
+    assert out[ch.POSITION.topic]['velocity_m_per_s'] == values[names.index('velocity_m_per_s')]
+    assert out[ch.ERROR.topic]['error_n'] == values[names.index('e_f_n')]
+    for c in ch.CHANNELS:
+        if c.decimated:
+            assert set(out[c.topic]) == {'header', *c.fields}, c.topic
+    assert ch.view_messages(0, [], []) is None
+    assert ch.view_messages(0, ['force_n', 'u_v'], [0.1]) is None                  # names and values disagree
+    out = ch.view_messages(0, ['u_v', 'force_n'], [1.5, -math.inf])               # read by name, not position
+    assert out[ch.COMMAND.topic]['voltage_v'] == 1.5 and out[ch.FORCE.topic]['force_n'] is None
+    assert out[ch.FORCE.topic]['force_n'] is None and out[ch.CONTROLLER.topic]['s'] is None
+    assert ch.view_messages(0, ['force_n'], [math.nan])[ch.FORCE.topic]['force_n'] is None
     json.dumps(out, allow_nan=False)                                               # valid JSON: no NaN
     trip = ch.safety_message(5, 2, 'tripped: force_limit', {'reason': 'force_limit'})
     assert trip['tripped'] is True and trip['reason'] == 'force_limit'
     assert ch.safety_message(5, 0, 'ok', {})['tripped'] is False
-
-
-def test_the_stamp_is_read_from_the_serialized_bytes_as_rclpy_wrote_them() -> None:
-    from geometry_msgs.msg import WrenchStamped
-    from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import JointState
-
-    from ear_force_common.ros import to_stamp
-
-    for ns in (0, 1_000_000, 1_797_342_769_021_307_644, 2**31 * 1_000_000_000 - 1):
-        for msg in (WrenchStamped(), JointState(name=['voltage_v'], position=[1.5]), JointState()):
-            msg.header.stamp = to_stamp(ns)
-            msg.header.frame_id = 'tool'
-            assert ch.peek_stamp_ns(serialize_message(msg)) == ns
-    assert ch.peek_stamp_ns(b'') is None and ch.peek_stamp_ns(b'\x00\x01\x00\x00abc') is None
-    assert ch.peek_stamp_ns(b'\x07' * 16) is None                    # not a CDR encapsulation header
 
 
 def test_every_channel_has_a_schema_with_its_fields() -> None:
@@ -129,8 +118,9 @@ def test_the_live_parameters_refuse_what_they_should() -> None:
 
 @pytest.mark.ros
 def test_the_live_view_serves_the_lockstep_graph_value_for_value_as_recorded(tmp_path: Path) -> None:
-    """launch --live --record in lockstep; a Foxglove client subscribes to /live/force, /live/command and /live/safety;
-    every force value it receives equals force.z in the bag for the same stamp, decimated to 50 Hz by stamp."""
+    """launch --live --record in lockstep; a Foxglove client subscribes to /live/force, /live/command, /live/position
+    and /live/safety; every force, command and position it receives equals the bag's for the same stamp (the view
+    comes from force_controller/view, not from those streams), decimated to 50 Hz by stamp."""
     import subprocess
     import sys
 
@@ -145,7 +135,8 @@ def test_the_live_view_serves_the_lockstep_graph_value_for_value_as_recorded(tmp
            '--set', f'live.port={port}', '--set', 'trajectory_server.scurve.duration_s=4.0']
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ros_env(),
                             cwd=ROOT)
-    client = FoxgloveClient(f'ws://127.0.0.1:{port}', [ch.FORCE.topic, ch.COMMAND.topic, ch.SAFETY.topic])
+    client = FoxgloveClient(f'ws://127.0.0.1:{port}', [ch.FORCE.topic, ch.COMMAND.topic, ch.POSITION.topic,
+                                                        ch.SAFETY.topic])
     out, _ = proc.communicate(timeout=240)
     assert proc.returncode == 0, out
     assert f'live view: ws://127.0.0.1:{port}' in out, out
@@ -157,11 +148,18 @@ def test_the_live_view_serves_the_lockstep_graph_value_for_value_as_recorded(tmp
     assert client.advertised[ch.FORCE.topic]['encoding'] == 'json' and 'force_n' in schema['properties']
 
     bag_force: dict[int, float] = {}
+    bag_command: dict[int, float] = {}
+    bag_position: dict[int, float] = {}
     with AnyReader([tmp_path / 'bags' / 'live'], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
-        conns = [c for c in reader.connections if c.topic == '/' + itf.WRENCH.name]
+        conns = [c for c in reader.connections if c.topic in ('/' + itf.WRENCH.name, '/' + itf.COMMAND.name,
+                                                              '/' + itf.JOINT_STATES.name)]
         for conn, _, raw in reader.messages(connections=conns):
             msg = reader.deserialize(raw, conn.msgtype)
-            bag_force[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = msg.wrench.force.z
+            ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            if conn.topic == '/' + itf.WRENCH.name:
+                bag_force[ns] = msg.wrench.force.z
+            else:
+                (bag_command if conn.topic == '/' + itf.COMMAND.name else bag_position)[ns] = msg.position[0]
     got = client.received[ch.FORCE.topic]
     print(f'\nlive: {len(got)} force messages received, {len(bag_force)} force samples in the bag; '
           f'{len(client.received[ch.COMMAND.topic])} commands, {len(client.received[ch.SAFETY.topic])} safety')
@@ -177,15 +175,22 @@ def test_the_live_view_serves_the_lockstep_graph_value_for_value_as_recorded(tmp
     assert sum(t % 20_000_000 == 0 for t in stamps) >= 0.5 * len(stamps)   # mostly the period's first sample
     assert any(m['force_n'] > 0.15 for _, m in got)                  # the S-curve's plateau is in the view
     assert client.received[ch.COMMAND.topic] and client.received[ch.SAFETY.topic]
+    for _, msg in client.received[ch.COMMAND.topic]:                 # the same step's command, as recorded
+        stamp = msg['header']['stamp']['sec'] * 1_000_000_000 + msg['header']['stamp']['nsec']
+        assert msg['voltage_v'] == bag_command[stamp], (stamp, msg['voltage_v'], bag_command[stamp])
+    assert client.received[ch.POSITION.topic]
+    for _, msg in client.received[ch.POSITION.topic]:                # the encoder sample the step used
+        stamp = msg['header']['stamp']['sec'] * 1_000_000_000 + msg['header']['stamp']['nsec']
+        assert msg['position_m'] == bag_position[stamp], (stamp, msg['position_m'], bag_position[stamp])
+        assert msg['velocity_m_per_s'] is not None
     assert client.received[ch.SAFETY.topic][-1][1]['tripped'] is False
 
 
 @pytest.mark.ros
 def test_the_live_node_skips_malformed_messages_and_serves_non_finite_values_as_null(monkeypatch) -> None:
-    """Empty JointStates on every input, a state with fewer names than values, a NaN force: counted and skipped,
-    or null; the node never raises; the client receives valid JSON."""
+    """Empty view messages, views with fewer names than values, a NaN force: counted and skipped, or null; the
+    node never raises; the client receives valid JSON. And it reads no 1 kHz stream of the loop at all."""
     import rclpy
-    from geometry_msgs.msg import WrenchStamped
     from graph_util import clean_stale_fastdds_shm, private_rclpy
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
@@ -198,44 +203,32 @@ def test_the_live_node_skips_malformed_messages_and_serves_non_finite_values_as_
         live = LiveNode(context=ctx, parameter_overrides=[Parameter('port', value=0),
                                                           Parameter('rate_hz', value=1000.0)])
         try:
+            assert {s.topic_name for s in live.subs} == {'/' + itf.CONTROLLER_VIEW.name, '/' + itf.SAFETY_STATUS.name}
             client = FoxgloveClient(live.url, [ch.FORCE.topic], connect_timeout_s=10.0)
             pub = rclpy.create_node('attacker', context=ctx)
             executor.add_node(live)
             executor.add_node(pub)
-            wrench = pub.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
-            js = {t.name: pub.create_publisher(JointState, t.name, qos(t))
-                  for t in (itf.DESIRED, itf.COMMAND, itf.JOINT_STATES, itf.CONTROLLER_STATE)}
+            view = pub.create_publisher(JointState, itf.CONTROLLER_VIEW.name, qos(itf.CONTROLLER_VIEW))
             deadline = time.monotonic() + 20.0
-            while not (client.subscribed.is_set() and all(p.get_subscription_count() for p in js.values())
-                       and wrench.get_subscription_count()):
+            while not (client.subscribed.is_set() and view.get_subscription_count()):
                 assert time.monotonic() < deadline, 'the live node and the client did not connect'
                 executor.spin_once(timeout_sec=0.01)
             k = 0
             while live.skipped < 40 or len(client.received[ch.FORCE.topic]) < 20:
                 assert time.monotonic() < deadline + 20.0, (live.skipped, len(client.received[ch.FORCE.topic]))
-                k += 1
-                stamp = to_stamp(k * 1_000_000)
-                for p in js.values():
-                    empty = JointState()
-                    empty.header.stamp = stamp
-                    p.publish(empty)                                                     # stamped, but empty
-                bad = JointState(name=['e_f_n'], position=[0.1, 0.2])
-                bad.header.stamp = stamp
-                js[itf.CONTROLLER_STATE.name].publish(bad)                               # names and values disagree
-                w = WrenchStamped()
-                w.header.stamp = stamp
-                w.wrench.force.z = math.nan if k % 2 else 0.01 * k
-                wrench.publish(w)
+                k += 3
+                for i, msg in enumerate((JointState(),                                    # stamped, but empty
+                                         JointState(name=['force_n'], position=[0.1, 0.2]),   # names and values
+                                         JointState(name=list(itf.VIEW_CHANNELS),
+                                                    position=[math.nan if k % 2 else 0.01 * k]
+                                                    + [0.0] * (len(itf.VIEW_CHANNELS) - 1)))):
+                    msg.header.stamp = to_stamp((k + i) * 1_000_000)
+                    view.publish(msg)
                 executor.spin_once(timeout_sec=0.001)
             assert not FAILURE.failed
-            # Bytes that are not the type (a raw writer): a stamp can be read, the message cannot: skipped, no raise.
-            n = live.skipped
-            not_a_joint_state = b'\x00\x01\x00\x00' + (10**9).to_bytes(4, 'little') + bytes(5)
-            live._raw(itf.JOINT_STATES, JointState, live.on_position)(not_a_joint_state)
-            assert live.skipped == n + 1 and not FAILURE.failed
             values = [m['force_n'] for _, m in client.received[ch.FORCE.topic]]
             assert None in values and any(v is not None for v in values)               # NaN as null, the rest as sent
             assert all(v is None or math.isfinite(v) for v in values)
-            assert live.logged[ch.COMMAND.topic] == 0 and live.logged[ch.CONTROLLER.topic] == 0
+            assert live.logged[ch.FORCE.topic] == live.logged[ch.COMMAND.topic] > 0     # one view, every channel
         finally:
             live.close()

@@ -138,18 +138,26 @@ class GraphSpec:
         return files
 
 
-def lockstep_readers(spec: GraphSpec, recorder: bool, live: bool = False) -> dict[str, int]:
+def lockstep_readers(spec: GraphSpec, recorder: bool) -> dict[str, int]:
     """Each lockstep writer's ``min_subscribers``: every reader its first sample must reach.
 
     membrane_sim's force/encoder and the controller's command are read by the controller (or
     membrane_sim), the launcher's monitor, a recorder and the safety supervisor; the desired force by
     the controller, the monitor and a recorder. A writer that starts with fewer matched loses sample 0
-    for the others (the monitor then saw every run one sample late). The live view (``live``) reads every one
-    of them too (best effort): with it the run starts once the view has matched, so it shows the whole run.
+    for the others (the monitor then saw every run one sample late). The live view (``live``) reads none
+    of them: it reads the controller's view stream, whose readers (a recorder, the live view) are
+    :func:`lockstep_view_readers`.
     """
     supervisor = int(any(e.node == 'safety_supervisor' for e in spec.nodes))
-    base = 2 + int(recorder) + int(live)
+    base = 2 + int(recorder)
     return {'membrane_sim': base + supervisor, 'trajectory_server': base, 'force_controller': base + supervisor}
+
+
+def lockstep_view_readers(recorder: bool, live: bool) -> dict[str, dict[str, int]]:
+    """The lockstep overrides that make force_controller's first step wait for the readers of its view stream
+    (force_controller/view: a recorder, the live view), so the bag and the view hold the whole run."""
+    n = int(recorder) + int(live)
+    return {'force_controller': {'view.min_subscribers': n}} if n else {}
 
 
 def _executable(entry: NodeEntry) -> list[str]:

@@ -50,7 +50,7 @@ from ear_force_safety import operator
 from ear_force_safety.token import TOKEN_ENV, token_path
 from force_analysis.traces import align, paper_case, stats_window
 
-from .graph import LIVE, MODES, RECORDER, Graph, GraphSpec, lockstep_readers, resolve_profile
+from .graph import LIVE, MODES, RECORDER, Graph, GraphSpec, lockstep_readers, lockstep_view_readers, resolve_profile
 
 PERIOD_I = itf.STATE_CHANNELS.index('period_s')
 LATENESS_I = itf.STATE_CHANNELS.index('lateness_s')
@@ -402,8 +402,11 @@ def run(args: argparse.Namespace) -> int:
         check_set_node(spec, sched.node, f'--at {item}', bool(args.record), bool(args.live))
     if args.mode == 'lockstep':
         # Every writer waits for all its readers (node, launcher, recorder, supervisor) before the first sample.
-        for node, n in lockstep_readers(spec, bool(args.record), bool(args.live)).items():
+        for node, n in lockstep_readers(spec, bool(args.record)).items():
             overrides.setdefault(node, {}).setdefault('min_subscribers', n)
+        for node, values in lockstep_view_readers(bool(args.record), bool(args.live)).items():
+            for key, n in values.items():
+                overrides.setdefault(node, {}).setdefault(key, n)
     # The profile the trajectory_server will run: its parameter file plus our overrides.
     traj_files = [e for e in spec.nodes if e.node == 'trajectory_server']
     profile_params: dict[str, Any] = {}

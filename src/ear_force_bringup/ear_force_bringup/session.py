@@ -45,7 +45,7 @@ from ear_force_common.realtime import OBSERVER_PRIORITY
 from ear_force_common.ros import STOP, BackgroundExecutor, handle_sigterm
 from ear_force_safety import operator
 
-from .graph import LIVE, RECORDER, Graph, GraphSpec, lockstep_readers
+from .graph import LIVE, RECORDER, Graph, GraphSpec, lockstep_readers, lockstep_view_readers
 from .launch import Monitor, _call, _set_remote, monitor_realtime, operator_call, run_metadata, use_run_token
 
 WAIT_S = 60.0
@@ -63,8 +63,11 @@ class Session:
         over.setdefault('trajectory_server', {})['autostart'] = False
         if mode == 'lockstep':
             # Readers of every stream: the node, this monitor, each cell's recorder, the supervisor.
-            for node, n in lockstep_readers(spec, recorder=True, live=live).items():
+            for node, n in lockstep_readers(spec, recorder=True).items():
                 over.setdefault(node, {}).setdefault('min_subscribers', n)
+            for node, values in lockstep_view_readers(recorder=True, live=live).items():
+                for key, n in values.items():
+                    over.setdefault(node, {}).setdefault(key, n)
         if live:                                       # the live view for the whole session (experiment --live)
             over['live'] = {'use_sim_time': mode == 'lockstep', **over.get('live', {})}
         self.overrides = over

@@ -38,6 +38,9 @@ LATCHED = QosSpec('reliable', 'transient_local', 1)
 VIEW = QosSpec('best_effort', 'volatile', 10)
 """A viewer's readers of the 1 kHz streams (the live view): best effort, so a writer never waits for it or
 resends to it; a viewer that falls behind loses samples, the loop and the bag do not."""
+VIEW_STREAM = QosSpec('reliable', 'volatile', 50)
+"""The controller's decimated view stream (50 Hz): reliable for the recorder (a viewer reads it best effort), a 1 s
+history."""
 DIAGNOSTICS = QosSpec('reliable', 'volatile', 10)
 CLOCK = QosSpec('reliable', 'volatile', 100)
 """/clock as published by membrane_sim in lockstep (rclpy's own /clock reader is best effort: compatible)."""
@@ -85,6 +88,10 @@ COMMAND = Topic(
 CONTROLLER_STATE = Topic(
     'force_controller/state', 'sensor_msgs/msg/JointState', STREAM, 1000.0, 'force_controller',
     'controller internals per step, channels STATE_CHANNELS; stamp = the force sample')
+CONTROLLER_VIEW = Topic(
+    'force_controller/view', 'sensor_msgs/msg/JointState', VIEW_STREAM, 50.0, 'force_controller',
+    "for viewers (the live view), at force_controller's view.rate_hz (50 Hz) by sample stamp: one step's inputs "
+    'and outputs in one message, channels VIEW_CHANNELS; stamp = the force sample')
 CONTROLLER_LAW = Topic(
     'force_controller/law', 'std_msgs/msg/String', LATCHED, None, 'force_controller',
     'the active law (pi | mb_itsmfc | mf_itsmfc | aitsmfc | cs_itsmfc), latched')
@@ -116,7 +123,7 @@ GUARD_ARMED = Topic(
     "whether the actuator's guard passes the controller's commands (false: 0 V or a retract, before the "
     "supervisor's first cleared state and after any trip until it re-arms); on every change; latched")
 
-TOPICS: tuple[Topic, ...] = (JOINT_STATES, WRENCH, DESIRED, COMMAND, CONTROLLER_STATE, CONTROLLER_LAW,
+TOPICS: tuple[Topic, ...] = (JOINT_STATES, WRENCH, DESIRED, COMMAND, CONTROLLER_STATE, CONTROLLER_VIEW, CONTROLLER_LAW,
                              CONTROLLER_ENABLED, GUARD_ARMED, TRAJECTORY_STATUS, DIAGNOSTICS_TOPIC, CLOCK_TOPIC,
                              SAFETY_TRIPPED, SAFETY_STATUS)
 
@@ -135,6 +142,13 @@ STATE_CHANNELS: tuple[str, ...] = (
 """force_controller/state channels: the law's signals (NaN where a law has none: PI has no s),
 whether the output is enabled, and per-step timing: wall time since the previous step, the
 law's compute time, and wall time from the sample stamp to the command (real time only)."""
+
+VIEW_INPUTS: tuple[str, ...] = ('force_n', 'desired_force_n', 'desired_force_rate_n_per_s', 'position_m',
+                                 'velocity_m_per_s')
+VIEW_CHANNELS: tuple[str, ...] = VIEW_INPUTS + STATE_CHANNELS
+"""force_controller/view channels: what the step used (the force sample's force.z, the desired force and its rate
+as the controller's input gate passed them, the encoder's position and velocity, NaN where the driver gives
+none), then the force_controller/state channels of the same step (its command is ``u_v``)."""
 
 # Services (std_srvs) and their names, relative to the node.
 SRV_ENABLE = 'force_controller/enable'        # std_srvs/SetBool: False -> 0 V; True refused (operator token)
@@ -170,6 +184,7 @@ def markdown() -> str:
         rate = '—' if t.rate_hz is None else f'{t.rate_hz:g} Hz'
         lines.append(f'| `{t.name}` | `{t.type}` | {q} | {rate} | {t.publisher} | {t.description} |')
     lines += ['', '`force_controller/state` channels, in order: ' + ', '.join(f'`{c}`' for c in STATE_CHANNELS)
+              + '.', '', '`force_controller/view` channels, in order: ' + ', '.join(f'`{c}`' for c in VIEW_CHANNELS)
               + '.', '', '| service | type | what |', '|---|---|---|',
               f'| `{SRV_ENABLE}` | `std_srvs/srv/SetBool` | false (anyone): the controller commands 0 V; true: '
               'refused, enabling needs the operator token (`enable_token` with `enabled: true`, '

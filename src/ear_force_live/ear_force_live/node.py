@@ -11,23 +11,23 @@ Parameters (read-only, :data:`LIVE_SCHEMA`): ``host`` (127.0.0.1: loopback only;
 another address serves the experiment to the network, with a warning), ``port``
 (0: any free port; the line ``live view: ws://HOST:PORT`` names it), ``rate_hz``.
 
-It cannot disturb the loop: its readers of the 1 kHz streams are best effort
-(:data:`ear_force_common.interfaces.VIEW`: a writer never waits for them or resends
-to them), it runs time-shared (no ``realtime.*``), in its own process, and never
-publishes on the graph's topics. A viewer that falls behind loses samples of the
-view, not of the loop or the bag. Malformed messages are skipped and counted
-(``/diagnostics``), never an exception.
+It cannot disturb the loop: it reads none of the 1 kHz streams, only the controller's
+``force_controller/view`` (50 Hz: one message per 20 ms of sample time with the step's
+inputs and outputs, :data:`ear_force_common.interfaces.CONTROLLER_VIEW`), best effort
+(:data:`ear_force_common.interfaces.VIEW`: the writer never waits for it or resends to
+it), and the safety status. It runs time-shared (no ``realtime.*``), in its own process,
+and never publishes on the graph's topics. A viewer that falls behind loses samples of
+the view, not of the loop or the bag. Malformed messages are skipped and counted
+(``/diagnostics``), never an exception. A graph whose controller runs with
+``view.rate_hz: 0`` has nothing to show but the safety status.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from ear_force_common import interfaces as itf
@@ -35,7 +35,7 @@ from ear_force_common.params import ParamError
 from ear_force_common.ros import Diagnostics, declare_schema, guarded, qos, read_schema, run_nodes, stamp_ns
 
 from . import channels as ch
-from .channels import LIVE_SCHEMA, is_loopback
+from .channels import LIVE_SCHEMA, Decimator, is_loopback
 
 
 class LiveNode(Node):
@@ -62,47 +62,19 @@ class LiveNode(Node):
                                       'the experiment (no authentication)')
         self.channels = {c.topic: foxglove.Channel(c.topic, schema=c.schema(), context=self.foxglove_context)
                          for c in ch.CHANNELS}
-        period_ns = int(round(1e9 / p['rate_hz']))
-        # One decimator per source topic: the three channels of force_controller/state go out for the same stamps.
-        self.decimators = {c.source.name: ch.Decimator(period_ns) for c in ch.CHANNELS if c.decimated}
+        self.decimator = Decimator.at(p['rate_hz'])
+        """The view's messages by stamp at rate_hz (the controller sends at most its view.rate_hz)."""
         self.logged = dict.fromkeys(self.channels, 0)
         self.skipped = 0
-        """Malformed messages (too short for their value) not served."""
-        # The 1 kHz streams arrive serialized: the stamp is read from the bytes, and only a message the decimation
-        # keeps is deserialized (``_raw``).
-        view = qos(itf.VIEW)
-        self.subs = [self.create_subscription(cls, topic.name, guarded(self, self._raw(topic, cls, handler)), view,
-                                              raw=True)
-                     for topic, cls, handler in ((itf.WRENCH, WrenchStamped, self.on_force),
-                                                 (itf.DESIRED, JointState, self.on_desired),
-                                                 (itf.COMMAND, JointState, self.on_command),
-                                                 (itf.JOINT_STATES, JointState, self.on_position),
-                                                 (itf.CONTROLLER_STATE, JointState, self.on_state))]
+        """Malformed messages (no values, names and values that disagree) not served."""
+        self.subs = [self.create_subscription(JointState, itf.CONTROLLER_VIEW.name, guarded(self, self.on_view),
+                                              qos(itf.VIEW))]
         self.subs.append(self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name,
                                                   guarded(self, self.on_safety), qos(itf.SAFETY_STATUS)))
         self.diag = Diagnostics(self)
         self.create_timer(1.0, guarded(self, self.report))
         self.get_logger().info(f'live view: {self.url} ({len(self.channels)} channels at {p["rate_hz"]:g} Hz; '
                                'layout config/foxglove/ear_force_live.json)')
-
-    def _raw(self, topic: itf.Topic, cls: Any, handler: Callable[[Any], None]) -> Callable[[bytes], None]:
-        """A raw-subscription callback: the stamp from the bytes, the decimation, then deserialize and hand over."""
-        dec = self.decimators[topic.name]
-
-        def on_bytes(data: bytes) -> None:
-            ns = ch.peek_stamp_ns(data)
-            if ns is None:
-                self.skipped += 1
-                return
-            if dec.take(ns):
-                try:
-                    msg = deserialize_message(data, cls)
-                except Exception:          # noqa: BLE001 - bytes that are not the type (a raw foreign writer)
-                    self.skipped += 1
-                    return
-                handler(msg)
-
-        return on_bytes
 
     def _log(self, topic: str, stamp: int, msg: dict[str, Any] | None) -> None:
         """Log a message built from a sample the decimation kept (None: malformed, skipped)."""
@@ -112,31 +84,15 @@ class LiveNode(Node):
         self.channels[topic].log(msg, log_time=max(stamp, 0))
         self.logged[topic] += 1
 
-    def on_force(self, msg: WrenchStamped) -> None:
+    def on_view(self, msg: JointState) -> None:
         ns = stamp_ns(msg.header.stamp)
-        self._log(ch.FORCE.topic, ns, ch.force_message(ns, msg.wrench.force.z))
-
-    def on_desired(self, msg: JointState) -> None:
-        ns = stamp_ns(msg.header.stamp)
-        self._log(ch.DESIRED.topic, ns, ch.desired_message(ns, msg.position, msg.velocity))
-
-    def on_command(self, msg: JointState) -> None:
-        ns = stamp_ns(msg.header.stamp)
-        self._log(ch.COMMAND.topic, ns, ch.command_message(ns, msg.position))
-
-    def on_position(self, msg: JointState) -> None:
-        ns = stamp_ns(msg.header.stamp)
-        self._log(ch.POSITION.topic, ns, ch.position_message(ns, msg.position, msg.velocity))
-
-    def on_state(self, msg: JointState) -> None:
-        ns = stamp_ns(msg.header.stamp)
-        out = ch.state_messages(ns, msg.name, msg.position)
-        if out is None:
-            self.skipped += 1
+        if len(msg.name) != len(msg.position) or not msg.name:
+            self.skipped += 1            # malformed: skipped before the decimation, so it takes no good one's slot
             return
-        for topic, m in out.items():
-            self.channels[topic].log(m, log_time=max(ns, 0))
-            self.logged[topic] += 1
+        if not self.decimator.take(ns):
+            return
+        for topic, m in ch.view_messages(ns, msg.name, msg.position).items():
+            self._log(topic, ns, m)
 
     def on_safety(self, msg: DiagnosticStatus) -> None:
         ns = self.get_clock().now().nanoseconds

@@ -56,7 +56,8 @@ from std_msgs.msg import Bool, String
 from std_srvs.srv import SetBool, Trigger
 
 from ear_force_common import interfaces as itf
-from ear_force_common.params import ParamError
+from ear_force_common.decimation import Decimator
+from ear_force_common.params import ParamError, ParamSpec, Schema
 from ear_force_common.realtime import LoopStats
 from ear_force_common.ros import (
     Diagnostics,
@@ -80,6 +81,15 @@ from .laws import LAW_NAMES, LAWS, make_law
 
 SYNC_MODES = ('latest', 'stamp')
 NAN = math.nan
+VIEW_SCHEMA = Schema('view', (
+    ParamSpec('view.rate_hz', 50.0, 'Hz', 'force_controller/view: one message per this much sample time, by stamp, '
+              "with the step's inputs and outputs, for viewers (the live view) that should not read five 1 kHz "
+              'streams; 0: off', lo=0.0, hi=1000.0, live=False),
+    ParamSpec('view.min_subscribers', 0, '-', 'stamp sync: take the first step only once this many readers are '
+              'matched to force_controller/view too (lockstep with a recorder or the live view: the whole run in '
+              'it)', lo=0, hi=100, live=False),
+))
+"""The view stream's parameters (ear_force_common.interfaces.CONTROLLER_VIEW)."""
 
 
 class ForceControllerNode(Node):
@@ -97,8 +107,14 @@ class ForceControllerNode(Node):
         for name, cls in LAWS.items():
             declare_schema(self, cls.schema, prefix=name + '.')
         declare_schema(self, INPUTS_SCHEMA, prefix='inputs.')
+        declare_schema(self, VIEW_SCHEMA)
+        view = read_schema(self, VIEW_SCHEMA)
+        self.view_min_subscribers = int(view['view.min_subscribers'])
+        self.view = Decimator.at(view['view.rate_hz']) if view['view.rate_hz'] > 0 else None
+        """Which steps go out on force_controller/view (None: no view stream)."""
         self.schemas = {name + '.': cls.schema for name, cls in LAWS.items()}
         self.schemas['inputs.'] = INPUTS_SCHEMA
+        self.schemas[''] = VIEW_SCHEMA
         self.gate = SampleGate(read_schema(self, INPUTS_SCHEMA, 'inputs.'))
         self.min_subscribers = int(self.declare_parameter('min_subscribers', 1, ParameterDescriptor(
             read_only=True, description='stamp sync: take the first step only once this many readers are matched '
@@ -124,6 +140,8 @@ class ForceControllerNode(Node):
 
         self.joint: tuple[int, float | None] | None = None
         """(stamp, position), position None when that stamp's encoder sample was faulty."""
+        self.joint_velocity = NAN
+        """The newest sound encoder sample's velocity [m/s] (NaN: the driver gives none); for the view only."""
         self.desired: tuple[int, float, float] | None = None
         self.force: tuple[int, float] | None = None
         self.desired_by_stamp: dict[int, tuple[int, float, float]] = {}
@@ -149,6 +167,9 @@ class ForceControllerNode(Node):
         self.state_msg = JointState(name=list(itf.STATE_CHANNELS), position=[0.0] * len(itf.STATE_CHANNELS))
         self.pub_cmd = self.create_publisher(JointState, itf.COMMAND.name, qos(itf.COMMAND))
         self.pub_state = self.create_publisher(JointState, itf.CONTROLLER_STATE.name, qos(itf.CONTROLLER_STATE))
+        self.view_msg = JointState(name=list(itf.VIEW_CHANNELS), position=[0.0] * len(itf.VIEW_CHANNELS))
+        self.pub_view = (self.create_publisher(JointState, itf.CONTROLLER_VIEW.name, qos(itf.CONTROLLER_VIEW))
+                         if self.view is not None else None)
         self.pub_law = self.create_publisher(String, itf.CONTROLLER_LAW.name, qos(itf.CONTROLLER_LAW))
         self.pub_enabled = self.create_publisher(Bool, itf.CONTROLLER_ENABLED.name, qos(itf.CONTROLLER_ENABLED))
         self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.on_force), qos(itf.WRENCH))
@@ -270,6 +291,7 @@ class ForceControllerNode(Node):
         reason = self.gate.encoder(msg.name, msg.position, ns, self._now_ns())
         if reason is None:
             self.joint = (ns, msg.position[0])
+            self.joint_velocity = float(msg.velocity[0]) if len(msg.velocity) else NAN
         elif reason in ANSWERED:
             self.joint = (ns, None)          # this stamp's force sample is answered with the held command
             self._refused('encoder')
@@ -329,8 +351,10 @@ class ForceControllerNode(Node):
                 desired = self.desired_by_stamp.get(force[0])
                 if desired is None:
                     return
-                if self.steps == 0 and self.pub_cmd.get_subscription_count() < self.min_subscribers:
-                    return                # not every reader of the command is matched yet
+                if self.steps == 0 and (self.pub_cmd.get_subscription_count() < self.min_subscribers or (
+                        self.pub_view is not None
+                        and self.pub_view.get_subscription_count() < self.view_min_subscribers)):
+                    return                # not every reader of the command (and the view) is matched yet
             for ns in [ns for ns in self.desired_by_stamp if ns <= force[0]]:
                 del self.desired_by_stamp[ns]
         if joint[1] is None:
@@ -390,6 +414,13 @@ class ForceControllerNode(Node):
             float(st.get('lambda_hat', NAN)), float(st.get('m_hat', NAN)), float(st.get('b_hat', NAN)),
             float(st.get('k_hat', NAN)), float(u), 1.0 if self.enabled else 0.0, period, compute, lateness]
         self.pub_state.publish(state)
+        if self.view is not None and self.view.take(ns):
+            # After the command and the state: the loop's latency does not wait for the viewers' message.
+            view = self.view_msg
+            view.header.stamp.sec, view.header.stamp.nanosec = sec, nsec
+            view.position = [f_n, m.desired_force_n, m.desired_force_rate_n_per_s, x_m, self.joint_velocity,
+                             *state.position]
+            self.pub_view.publish(view)
         if self.realtime_loop:
             self.loop.step(period, lateness)
 
