@@ -228,7 +228,38 @@ class Session:
         self.recorder = Graph(empty, self.mode, log_dir, overrides=rec_over, standalone=[RECORDER])
         mon.recorder = ''
         mon.clear_trace()
+        return self._start_recorded(traj, log_dir, timeout_s)
+
+    def _start_recorded(self, traj: dict[str, Any], log_dir: Path, timeout_s: float) -> dict[str, Any]:
+        """Start the cell's recorder and run the cell (:meth:`_record_cell`); on any failure stop that recorder.
+
+        A cell that fails after its recorder started (an enable refused, a trip while it started, a call
+        unanswered) must not leave the recorder running: the soak once had five of them at once, each a full
+        reader of the 1 kHz streams, and the load they added tripped the cells after.
+        """
+        assert self.recorder is not None
         self.recorder.start()
+        try:
+            return self._record_cell(traj, log_dir, timeout_s)
+        except Exception:
+            self._abandon_recorder()
+            raise
+
+    def _abandon_recorder(self) -> None:
+        """After a failed cell: 0 V and the cell's recorder stopped (it keeps what it recorded); never raises."""
+        if self.recorder is None:
+            return
+        try:
+            self._disable()
+        except RuntimeError:
+            pass                                        # the recorder still goes; the next cell disables again
+        self.recorder.stop()
+        self.recorder = None
+
+    def _record_cell(self, traj: dict[str, Any], log_dir: Path, timeout_s: float) -> dict[str, Any]:
+        """The recorded part of :meth:`run_cell`: from the recorder's start to the cell's end."""
+        mon = self.monitor
+        assert mon is not None and self.recorder is not None
         deadline = time.monotonic() + WAIT_S
         while mon.recorder != 'recording':
             self._spin(0.05)

@@ -1,0 +1,54 @@
+"""The experiment session's cell life cycle (ear_force_bringup.session), without a graph."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from ear_force_bringup.session import Session
+
+
+class FakeRecorder:
+    def __init__(self) -> None:
+        self.started = self.stopped = 0
+
+    def start(self) -> None:
+        self.started += 1
+
+    def stop(self) -> dict[str, int]:
+        self.stopped += 1
+        return {'recorder': 0}
+
+
+@pytest.mark.parametrize('disable_fails', [False, True])
+def test_a_cell_that_fails_after_its_recorder_started_stops_that_recorder(disable_fails: bool) -> None:
+    """The soak once had five recorders running at once: every cell whose enable was refused left its own."""
+    session = object.__new__(Session)              # no graph: only the recorder's life cycle is under test
+    session.recorder = FakeRecorder()
+    calls: list[str] = []
+
+    def disable() -> None:
+        calls.append('disable')
+        if disable_fails:
+            raise RuntimeError('force_controller/enable: no answer within 10 s')
+
+    def record(*_: object) -> dict:
+        raise RuntimeError('enable refused: a safety trip is latched')
+
+    session._disable = disable
+    session._record_cell = record
+    recorder = session.recorder
+    with pytest.raises(RuntimeError, match='enable refused'):
+        session._start_recorded({}, Path('.'), 1.0)
+    assert recorder.started == recorder.stopped == 1 and session.recorder is None and calls == ['disable']
+    session._abandon_recorder()                    # nothing left to stop: no error
+    assert recorder.stopped == 1
+
+
+def test_a_cell_that_runs_through_keeps_its_recorder_for_its_own_stop() -> None:
+    session = object.__new__(Session)
+    session.recorder = FakeRecorder()
+    session._record_cell = lambda *_: {'wall_s': 1.0}
+    assert session._start_recorded({}, Path('.'), 1.0) == {'wall_s': 1.0}
+    assert session.recorder.started == 1 and session.recorder.stopped == 0
