@@ -122,8 +122,9 @@ def test_a_session_records_split_bags_that_analyse_like_whole_ones(tmp_path: Pat
 
 
 def test_a_session_with_the_live_view_runs_it_beside_the_graph_and_waits_for_its_readers(tmp_path: Path) -> None:
-    """experiment --live: the session's graph gets the live node as a process of its own (on sim time in lockstep),
-    and in lockstep every writer waits for one reader more (the view sees the whole run); without it, neither."""
+    """experiment --live: the session's graph gets the live node as a process of its own (on sim time in lockstep);
+    in lockstep the 1 kHz writers wait for the same readers either way (the view reads none of them), and the
+    controller's first step waits for the view stream's readers: the cell's recorder, and the live node."""
     from ear_force_bringup.graph import LIVE, GraphSpec, lockstep_readers
     from ear_force_bringup.session import Session
 
@@ -133,8 +134,9 @@ def test_a_session_with_the_live_view_runs_it_beside_the_graph_and_waits_for_its
     assert plain.graph.standalone == [] and live.graph.standalone == [LIVE]
     assert live.overrides['live']['use_sim_time'] is True and 'live' not in plain.overrides
     for node, n in lockstep_readers(spec, recorder=True).items():
-        assert plain.overrides[node]['min_subscribers'] == n
-        assert live.overrides[node]['min_subscribers'] == n + 1
+        assert plain.overrides[node]['min_subscribers'] == live.overrides[node]['min_subscribers'] == n
+    assert plain.overrides['force_controller']['view.min_subscribers'] == 1
+    assert live.overrides['force_controller']['view.min_subscribers'] == 2
 
 
 def test_live_options_for_a_graph_without_the_view_are_refused(tmp_path: Path) -> None:

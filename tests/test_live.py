@@ -216,14 +216,16 @@ def test_the_live_node_skips_malformed_messages_and_serves_non_finite_values_as_
             k = 0
             while live.skipped < 40 or len(client.received[ch.FORCE.topic]) < 20:
                 assert time.monotonic() < deadline + 20.0, (live.skipped, len(client.received[ch.FORCE.topic]))
-                k += 3
-                for i, msg in enumerate((JointState(),                                    # stamped, but empty
-                                         JointState(name=['force_n'], position=[0.1, 0.2]),   # names and values
-                                         JointState(name=list(itf.VIEW_CHANNELS),
-                                                    position=[math.nan if k % 2 else 0.01 * k]
-                                                    + [0.0] * (len(itf.VIEW_CHANNELS) - 1)))):
-                    msg.header.stamp = to_stamp((k + i) * 1_000_000)
-                    view.publish(msg)
+                k += 1                                     # one message per spin: the reader keeps up
+                if k % 3 == 0:
+                    msg = JointState()                                                   # stamped, but empty
+                elif k % 3 == 1:
+                    msg = JointState(name=['force_n'], position=[0.1, 0.2])              # names and values disagree
+                else:
+                    msg = JointState(name=list(itf.VIEW_CHANNELS), position=[math.nan if k % 4 == 1 else 0.01 * k]
+                                     + [0.0] * (len(itf.VIEW_CHANNELS) - 1))
+                msg.header.stamp = to_stamp(k * 1_000_000)
+                view.publish(msg)
                 executor.spin_once(timeout_sec=0.001)
             assert not FAILURE.failed
             values = [m['force_n'] for _, m in client.received[ch.FORCE.topic]]
