@@ -156,11 +156,13 @@ class Session:
         return future.result().message
 
     def recover(self) -> None:
-        """After a trip: the operator's reset, (hardware) the driver's re-arm, the guard armed, then enable.
+        """After a trip: the operator's reset, (hardware) the driver's re-arm, the guard armed; the controller stays
+        disabled (0 V) until the cell enables it right before its profile.
 
-        The guard re-arms only while the controller is disabled (it disabled itself on the trip), so
-        the enable waits for stage/armed; the re-arm is retried while the supervisor's cleared state is
-        still on its way to the driver.
+        The guard re-arms only while the controller is disabled (it disabled itself on the trip); the re-arm is
+        retried while the supervisor's cleared state is still on its way to the driver. No enable here: the
+        30-minute soak enabled the law at this point, seconds before the cell's recorder was up, and the law,
+        at 0 N desired on an idle plant, wound the stage back into position_min (a trip "between cells").
         """
         mon = self.monitor
         operator_call(self.executor, mon, operator.reset, self.graph)
@@ -178,7 +180,6 @@ class Session:
             if time.monotonic() > deadline:
                 raise RuntimeError(f'the stage guard did not re-arm within {WAIT_S:g} s after the reset '
                                    '(see membrane_sim/usm_driver diagnostics: arm_state)')
-        operator_call(self.executor, mon, operator.enable, self.graph)
         mon.safety = ''
 
     def _set(self, node: str, values: dict[str, Any]) -> None:
