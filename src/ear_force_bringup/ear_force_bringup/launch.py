@@ -35,7 +35,7 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
@@ -58,12 +58,12 @@ MONITOR_DEPTH = 100_000
 """The launcher's own readers keep a deep queue: they must not lose samples while busy."""
 
 
-LIGHT_MONITOR = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-"""The command reader of a light monitor (an experiment session in real time): the session needs only the newest
-command's stamp (has the controller stepped to the profile's end?), and its cell's recorder keeps every stream.
-Best effort, so a session that falls behind costs the controller no retransmissions. Measured 2026-12-15 (2 cores):
-with the full monitor (five deep reliable 1 kHz readers, about 35 % of a core) beside the graph (160 %) and the
-recorder, the soak's session starved and missed its parameter answers."""
+LIGHT_MONITOR = itf.VIEW
+"""The QoS of a light monitor's command reader (an experiment session in real time): the session needs only the
+newest command's stamp (has the controller stepped to the profile's end?), and its cell's recorder keeps every
+stream. Best effort, so a session that falls behind costs the controller no retransmissions. Measured 2026-12-15
+(2 cores): with the full monitor (five deep reliable 1 kHz readers, about 35 % of a core) beside the graph
+(160 %) and the recorder, the soak's session starved and missed its parameter answers."""
 
 
 def _deep(topic: itf.Topic) -> QoSProfile:
@@ -105,14 +105,13 @@ class Monitor(Node):
         self.position: dict[int, float] = {}
         self.command: dict[int, float] = {}
         self.status = ''
-        self.streams = streams
         if streams:
             self.create_subscription(WrenchStamped, itf.WRENCH.name, self.on_force, _deep(itf.WRENCH))
             self.create_subscription(JointState, itf.DESIRED.name, self.on_desired, _deep(itf.DESIRED))
             self.create_subscription(JointState, itf.JOINT_STATES.name, self.on_joint, _deep(itf.JOINT_STATES))
             self.create_subscription(JointState, itf.COMMAND.name, self.on_command, _deep(itf.COMMAND))
         else:
-            self.create_subscription(JointState, itf.COMMAND.name, self.on_command, LIGHT_MONITOR)
+            self.create_subscription(JointState, itf.COMMAND.name, self.on_command, qos(LIGHT_MONITOR))
         self.create_subscription(String, itf.TRAJECTORY_STATUS.name, self.on_status, qos(itf.TRAJECTORY_STATUS))
         self.recorder = ''
         self.create_subscription(String, 'recorder/status', self.on_recorder, qos(itf.LATCHED))

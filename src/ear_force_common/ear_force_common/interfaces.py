@@ -36,8 +36,9 @@ recorder that stalled for 0.15 s while lockstep ran at 1.5 kHz lost 231 samples 
 LATCHED = QosSpec('reliable', 'transient_local', 1)
 """State that a late joiner must still get (active law, profile status)."""
 VIEW = QosSpec('best_effort', 'volatile', 10)
-"""A viewer's readers of the 1 kHz streams (the live view): best effort, so a writer never waits for it or
-resends to it; a viewer that falls behind loses samples, the loop and the bag do not."""
+"""A viewer's readers (the live view's of force_controller/view, an experiment session's of the commands in real
+time): best effort, so a writer never waits for it or resends to it; a viewer that falls behind loses samples,
+the loop and the bag do not."""
 VIEW_STREAM = QosSpec('reliable', 'volatile', 50)
 """The controller's decimated view stream (50 Hz): reliable for the recorder (a viewer reads it best effort), a 1 s
 history."""

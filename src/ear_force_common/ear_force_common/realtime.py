@@ -232,7 +232,7 @@ def leave_fifo(system: System | None = None) -> int:
     for tid in sys_.threads():
         try:
             if sys_.fifo_priority(tid) > 0:
-                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+                sys_.set_other(tid)
                 moved += 1
         except OSError:
             pass                           # a thread that ended since the listing, or a refusal

@@ -76,22 +76,20 @@ class LiveNode(Node):
         self.get_logger().info(f'live view: {self.url} ({len(self.channels)} channels at {p["rate_hz"]:g} Hz; '
                                'layout config/foxglove/ear_force_live.json)')
 
-    def _log(self, topic: str, stamp: int, msg: dict[str, Any] | None) -> None:
-        """Log a message built from a sample the decimation kept (None: malformed, skipped)."""
-        if msg is None:
-            self.skipped += 1
-            return
+    def _log(self, topic: str, stamp: int, msg: dict[str, Any]) -> None:
+        """Log a message on its channel at its sample stamp."""
         self.channels[topic].log(msg, log_time=max(stamp, 0))
         self.logged[topic] += 1
 
     def on_view(self, msg: JointState) -> None:
         ns = stamp_ns(msg.header.stamp)
-        if len(msg.name) != len(msg.position) or not msg.name:
+        out = ch.view_messages(ns, msg.name, msg.position)
+        if out is None:
             self.skipped += 1            # malformed: skipped before the decimation, so it takes no good one's slot
             return
         if not self.decimator.take(ns):
             return
-        for topic, m in ch.view_messages(ns, msg.name, msg.position).items():
+        for topic, m in out.items():
             self._log(topic, ns, m)
 
     def on_safety(self, msg: DiagnosticStatus) -> None:
