@@ -71,6 +71,8 @@ class LiveNode(Node):
                                               qos(itf.VIEW))]
         self.subs.append(self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name,
                                                   guarded(self, self.on_safety), qos(itf.SAFETY_STATUS)))
+        self.safety: tuple[int, str, dict[str, str]] | None = None
+        """The latest safety/status (level, message, values), repeated every second (report)."""
         self.diag = Diagnostics(self)
         self.create_timer(1.0, guarded(self, self.report))
         self.get_logger().info(f'live view: {self.url} ({len(self.channels)} channels at {p["rate_hz"]:g} Hz; '
@@ -96,10 +98,16 @@ class LiveNode(Node):
         ns = self.get_clock().now().nanoseconds
         level = msg.level[0] if isinstance(msg.level, bytes) else int(msg.level)
         values = {kv.key: kv.value for kv in msg.values}
+        self.safety = (level, msg.message, values)
         self._log(ch.SAFETY.topic, ns, ch.safety_message(ns, level, msg.message, values))
 
     def report(self) -> None:
-        """/diagnostics: the URL, messages served per channel, malformed ones skipped."""
+        """/diagnostics: the URL, messages served per channel, malformed ones skipped. And the safety state again:
+        safety/status is latched and comes once, often before a viewer has connected (seen in CI: a client that
+        subscribed after it got no safety message at all), so the view repeats the latest state every second."""
+        if self.safety is not None:
+            ns = self.get_clock().now().nanoseconds
+            self._log(ch.SAFETY.topic, ns, ch.safety_message(ns, *self.safety))
         self.diag.publish(DiagnosticStatus.OK, f'serving {self.url}',
                           {'url': self.url, 'skipped': self.skipped,
                            **{f'served{t.replace("/", "_")}': n for t, n in self.logged.items()}})
