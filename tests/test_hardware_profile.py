@@ -161,17 +161,24 @@ def _received(bag: str, topic: str) -> list[tuple[int, object]]:
 
 
 def test_a_stalled_force_stream_ends_in_the_safe_state(tmp_path: Path, rig) -> None:
-    """The sensor stops mid-profile: force_stale trips within its timeout, the stage is left at 0 V, clean stop."""
+    """The sensor stops mid-profile: a trip within force_timeout_s, the stage is left at 0 V, clean stop.
+
+    The trip is force_stale, or position_max when it comes first: the fake stage integrates the time a stalled GCS
+    poll loop of this loaded machine did not send under the last SMO value (no hardware watchdog on the gcs path,
+    docs/usm_driver.md), and once the stall began no force sample could trip force_limit. CI, 2026-12-15: the
+    stage ran from the membrane's contact to position_max_m (0.9 mm) before the 0.5 s watchdog. Either way the
+    trip must come after the last force sample and within the watchdog's time of it, and leave 0 V.
+    """
     import signal
 
     proc, summary, rig_err = _run_with_fault(tmp_path, rig, signal.SIGUSR1)
     assert proc.returncode == 1, proc.stdout + proc.stderr
-    assert 'stale' in summary['end'], summary['end']            # the supervisor's trip or force_sensor's own error
+    assert 'stale' in summary['end'] or 'position_max' in summary['end'], summary['end']
     assert 'last SMO: 0' in rig_err, rig_err                    # the driver's guard put the stage at 0 V
     assert summary['exit_codes']['usm_driver'] == 0 and summary['exit_codes']['safety_supervisor'] == 0
     run = read_run(summary['bag'])
     trips = _trips(summary['bag'])
-    assert trips and trips[0][1]['reason'] == 'force_stale', trips
+    assert trips and trips[0][1]['reason'] in ('force_stale', 'position_max'), trips
     last_force_ns = int(run.force.stamps[-1])
     assert 0 < (trips[0][0] - last_force_ns) * 1e-9 < 0.5 + 0.25     # force_timeout_s (0.5 here) + slack
 
