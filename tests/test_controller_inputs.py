@@ -468,7 +468,7 @@ def test_launcher_monitor_skips_and_counts_malformed_messages(monkeypatch) -> No
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    from ear_force_bringup.launch import LATENESS_I, Monitor
+    from ear_force_bringup.launch import FORCE_I, LATENESS_I, POSITION_I, U_I, Monitor
 
     env = ros_env()
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -490,13 +490,19 @@ def test_launcher_monitor_skips_and_counts_malformed_messages(monkeypatch) -> No
             mon.on_status(String(data='running: scurve @ not-a-stamp'))
             mon.on_status(String(data=''))
             mon.on_status(String(data='running'))
-            for msg in (JointState(), JointState(position=[0.001] * LATENESS_I)):
-                mon.on_state(msg)
+            n = len(itf.STATE_CHANNELS)
+            for msg in (JointState(), JointState(position=[0.001] * LATENESS_I), JointState(position=[0.0] * (n - 1))):
+                mon.on_step(msg)                                  # short: no step's inputs
+            for i in (FORCE_I, POSITION_I, U_I):                  # a non-finite input or command
+                for bad_value in (math.nan, math.inf):
+                    p = [0.0] * n
+                    p[i] = bad_value
+                    mon.on_step(JointState(position=p))
             mon.on_safety(DiagnosticStatus(level=DiagnosticStatus.ERROR, message=''))
             mon.on_recorder(String(data=''))
             assert mon.force == mon.desired == mon.position == mon.command == {}
             assert mon.period == mon.lateness == []
-            assert mon.skipped == {'force': 5, 'desired': 4, 'joint': 4, 'command': 4, 'status': 1, 'state': 2}
+            assert mon.skipped == {'force': 5, 'desired': 4, 'joint': 4, 'command': 4, 'status': 1, 'state': 9}
             assert mon.safety == 'tripped'
             good = WrenchStamped()
             good.header.frame_id, good.header.stamp.nanosec, good.wrench.force.z = itf.TOOL_FRAME, 5 * MS, 0.1
@@ -505,6 +511,16 @@ def test_launcher_monitor_skips_and_counts_malformed_messages(monkeypatch) -> No
             js.header.stamp.nanosec = 5 * MS
             mon.on_desired(js)
             assert mon.force == {5 * MS: 0.1} and mon.desired == {5 * MS: 0.2} and mon.latest_ns == 5 * MS
+            # A good step: its inputs and command go into the trace; a NaN desired force (none yet) stays out.
+            p = [0.0] * n
+            p[FORCE_I], p[POSITION_I], p[U_I] = 0.05, 1e-4, 0.3
+            p[itf.STATE_CHANNELS.index('desired_force_n')] = math.nan
+            step = JointState(position=p)
+            step.header.stamp.nanosec = 6 * MS
+            mon.on_step(step)
+            assert mon.force[6 * MS] == 0.05 and mon.position[6 * MS] == 1e-4 and mon.command[6 * MS] == 0.3
+            assert 6 * MS not in mon.desired and mon.latest_command_ns == 6 * MS
+            assert mon.period == [0.0] and mon.window_k == (6, 6)          # the profile is 'running'
         finally:
             mon.destroy_node()
     finally:

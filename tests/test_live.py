@@ -64,7 +64,7 @@ def test_every_channel_has_a_schema_with_its_fields() -> None:
     for c in ch.CHANNELS:
         props = c.schema()['properties']
         assert set(props) == {'header', *c.fields}, c.topic
-    assert set(ch.CONTROLLER.fields) == set(itf.STATE_CHANNELS)
+    assert set(ch.CONTROLLER.fields) == set(itf.STEP_CHANNELS)
 
 
 def _layout_paths(node: Any) -> list[str]:

@@ -54,6 +54,8 @@ from .graph import LIVE, MODES, RECORDER, Graph, GraphSpec, lockstep_readers, lo
 
 PERIOD_I = itf.STATE_CHANNELS.index('period_s')
 LATENESS_I = itf.STATE_CHANNELS.index('lateness_s')
+U_I = itf.STATE_CHANNELS.index('u_v')
+FORCE_I, DESIRED_I, POSITION_I = (itf.STATE_CHANNELS.index(c) for c in itf.STEP_INPUTS)
 MONITOR_DEPTH = 100_000
 """The launcher's own readers keep a deep queue: they must not lose samples while busy."""
 
@@ -97,21 +99,35 @@ class Monitor(Node):
     """The launcher's node: watches the graph's topics and records what it needs."""
 
     def __init__(self, use_sim_time: bool, streams: bool = True) -> None:
-        """``streams`` False: of the 1 kHz streams only the commands, best effort, and no timing (an experiment
-        session in real time, whose recorder keeps the streams: see :data:`LIGHT_MONITOR`)."""
+        """What the monitor reads of the 1 kHz streams:
+
+        * lockstep (``use_sim_time``): force, desired force, encoder and command, each deep and reliable (the sim
+          waits for every reader; the trace is every sample of each stream);
+        * real time: the controller's state only, deep and reliable: one message per step with what the step
+          used and gave (itf.STATE_CHANNELS), so the trace is the loop's own and the timing is the loop's.
+          Measured 2026-12-23 (2 cores): the five readers took about 22 % of a core beside the graph;
+        * ``streams`` False: only the commands, best effort, and no timing (an experiment session in real time,
+          whose recorder keeps the streams: see :data:`LIGHT_MONITOR`).
+        """
         super().__init__('launcher', parameter_overrides=[Parameter('use_sim_time', value=use_sim_time)])
         self.force: dict[int, float] = {}
         self.desired: dict[int, float] = {}
         self.position: dict[int, float] = {}
         self.command: dict[int, float] = {}
         self.status = ''
-        if streams:
-            self.create_subscription(WrenchStamped, itf.WRENCH.name, self.on_force, _deep(itf.WRENCH))
-            self.create_subscription(JointState, itf.DESIRED.name, self.on_desired, _deep(itf.DESIRED))
-            self.create_subscription(JointState, itf.JOINT_STATES.name, self.on_joint, _deep(itf.JOINT_STATES))
-            self.create_subscription(JointState, itf.COMMAND.name, self.on_command, _deep(itf.COMMAND))
+        self.steps_only = streams and not use_sim_time
+        """Real time: the trace comes from force_controller/state (:meth:`on_step`)."""
+        self.stream_topics: set[str] = set()
+        """The 1 kHz topics this monitor reads: each must have a publisher before the graph counts as matched."""
+        if self.steps_only:
+            self._stream(JointState, itf.CONTROLLER_STATE, self.on_step, _deep(itf.CONTROLLER_STATE))
+        elif streams:
+            self._stream(WrenchStamped, itf.WRENCH, self.on_force, _deep(itf.WRENCH))
+            self._stream(JointState, itf.DESIRED, self.on_desired, _deep(itf.DESIRED))
+            self._stream(JointState, itf.JOINT_STATES, self.on_joint, _deep(itf.JOINT_STATES))
+            self._stream(JointState, itf.COMMAND, self.on_command, _deep(itf.COMMAND))
         else:
-            self.create_subscription(JointState, itf.COMMAND.name, self.on_command, qos(LIGHT_MONITOR))
+            self._stream(JointState, itf.COMMAND, self.on_command, qos(LIGHT_MONITOR))
         self.create_subscription(String, itf.TRAJECTORY_STATUS.name, self.on_status, qos(itf.TRAJECTORY_STATUS))
         self.recorder = ''
         self.create_subscription(String, 'recorder/status', self.on_recorder, qos(itf.LATCHED))
@@ -120,9 +136,6 @@ class Monitor(Node):
         self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, self.on_safety, qos(itf.SAFETY_STATUS))
         self.period: list[float] = []
         self.lateness: list[float] = []
-        if not use_sim_time and streams:     # timing is only meaningful on the wall clock
-            self.create_subscription(JointState, itf.CONTROLLER_STATE.name, self.on_state,
-                                     _deep(itf.CONTROLLER_STATE))
         self.start_client = self.create_client(Trigger, itf.SRV_TRAJ_START)
         self.sim_start_client = self.create_client(Trigger, itf.SRV_SIM_START)
         self.ctrl_reset_client = self.create_client(Trigger, itf.SRV_CTRL_RESET)
@@ -134,7 +147,10 @@ class Monitor(Node):
         """The wall time each trajectory_server status was first heard: the profile's window is running -> end."""
         self.window_force = 0
         self.window_command = 0
-        """Force samples (clock ticks) and commands (controller steps) heard while the profile ran."""
+        """Force samples (clock ticks) and commands (controller steps) heard while the profile ran (lockstep)."""
+        self.window_k: tuple[int, int] | None = None
+        """Real time: the first and last sample index stepped while the profile ran: the ticks it spans, counted
+        by stamp (samples the controller never stepped count as ticks too)."""
         self.latest_ns = -1
         self.first_force_ns: int | None = None
         self.latest_command_ns = -1
@@ -149,6 +165,10 @@ class Monitor(Node):
         self.skipped: dict[str, int] = {}
         """Messages the launcher skipped, per stream: empty, short, non-finite, a force in another frame
         (never recorded, never raised on)."""
+
+    def _stream(self, msg_type: Any, topic: itf.Topic, callback: Any, profile: QoSProfile) -> None:
+        self.create_subscription(msg_type, topic.name, callback, profile)
+        self.stream_topics.add(topic.recorded)
 
     def _skip(self, stream: str) -> None:
         """Count a message the launcher cannot use (empty, short, non-finite, a force in another frame)."""
@@ -196,16 +216,33 @@ class Monitor(Node):
             return
         self.position[stamp_ns(msg.header.stamp)] = value
 
-    def on_state(self, msg: JointState) -> None:
+    def on_step(self, msg: JointState) -> None:
+        """force_controller/state (real time): the step's force, desired force, position and command, and its
+        timing while the profile runs. A message without the channels, or with a non-finite force, position or
+        command, is skipped (counted); a NaN desired force (the controller had none yet) is left out of the trace."""
         if self.frozen:
             return
-        if self.status != 'running':
-            return
-        if len(msg.position) <= max(PERIOD_I, LATENESS_I):
+        p = msg.position
+        if len(p) < len(itf.STATE_CHANNELS) or not all(math.isfinite(p[i]) for i in (FORCE_I, POSITION_I, U_I)):
             self._skip('state')
             return
-        self.period.append(msg.position[PERIOD_I])          # NaN for a first step: timing() drops it
-        self.lateness.append(msg.position[LATENESS_I])
+        ns = stamp_ns(msg.header.stamp)
+        if self.first_wall is None:
+            self.first_wall = time.monotonic()
+        self.force[ns], self.position[ns], self.command[ns] = float(p[FORCE_I]), float(p[POSITION_I]), float(p[U_I])
+        if math.isfinite(p[DESIRED_I]):
+            self.desired[ns] = float(p[DESIRED_I])
+        self.latest_ns = max(self.latest_ns, ns)
+        self.latest_command_ns = max(self.latest_command_ns, ns)
+        if self.first_force_ns is None or ns < self.first_force_ns:
+            self.first_force_ns = ns
+        if self.status == 'running':
+            self.window_command += 1
+            k = itf.sample_index(ns)
+            lo, hi = self.window_k or (k, k)
+            self.window_k = (min(lo, k), max(hi, k))
+            self.period.append(p[PERIOD_I])          # NaN for a first step: timing() drops it
+            self.lateness.append(p[LATENESS_I])
 
     def on_command(self, msg: JointState) -> None:
         if self.frozen:
@@ -261,15 +298,18 @@ class Monitor(Node):
         t1 = min((self.status_wall[s] for s in ('finished', 'stopped') if s in self.status_wall),
                  default=time.monotonic())
         wall = max(t1 - t0, 1e-9)
-        return {'profile_wall_s': wall, 'ticks': self.window_force, 'steps': self.window_command,
-                'ticks_stepped_fraction': self.window_command / self.window_force if self.window_force else math.nan,
+        ticks = self.window_force
+        if self.steps_only:
+            ticks = 0 if self.window_k is None else self.window_k[1] - self.window_k[0] + 1
+        return {'profile_wall_s': wall, 'ticks': ticks, 'steps': self.window_command,
+                'ticks_stepped_fraction': self.window_command / ticks if ticks else math.nan,
                 'steps_per_wall_s': self.window_command / wall}
 
     def matched(self) -> bool:
         """Every reader of the launcher has found its publisher (so nothing from the start is missed)."""
         return all(s.get_publisher_count() > 0 for s in self.subscriptions
-                   if s.topic_name not in ('/recorder/status', itf.CONTROLLER_STATE.recorded,
-                                          itf.SAFETY_STATUS.recorded))
+                   if s.topic_name in self.stream_topics or s.topic_name not in (
+                       '/recorder/status', itf.CONTROLLER_STATE.recorded, itf.SAFETY_STATUS.recorded))
 
     def flowing(self) -> bool:
         return all((self.force, self.desired, self.position, self.command))
@@ -279,6 +319,7 @@ class Monitor(Node):
         for stream in (self.force, self.desired, self.position, self.command):
             stream.clear()
         self.status, self.start_ns, self.first_force_ns, self.latest_command_ns = '', -1, None, -1
+        self.window_k = None
 
     def trace(self) -> dict[str, np.ndarray]:
         """The aligned trace of what the launcher received (see force_analysis.traces.align)."""
@@ -523,6 +564,8 @@ def run(args: argparse.Namespace) -> int:
                 status = 0 if monitor.status == 'finished' else 1
                 reason = monitor.status
                 _drain_to(executor, monitor, first_ns, hi)
+                if monitor.safety:        # a trip while the graph still ran (2026-12-23: force_limit 0.3 s after)
+                    raise RuntimeError(f'safety trip: {monitor.safety} (after the profile was {monitor.status})')
                 break
             if graph.failed():
                 raise RuntimeError(f'node exited during the run: {graph.failure_report()}')

@@ -137,19 +137,26 @@ STAGE_JOINT = 'stage'
 TOOL_FRAME = 'tool'
 DESIRED_CHANNEL = 'desired_force_n'
 COMMAND_CHANNEL = 'voltage_v'
-STATE_CHANNELS: tuple[str, ...] = (
+STEP_CHANNELS: tuple[str, ...] = (
     'e_f_n', 'e_f_dot_n_per_s', 's', 'lambda_hat', 'm_hat', 'b_hat', 'k_hat', 'u_v',
     'enabled', 'period_s', 'compute_s', 'lateness_s')
-"""force_controller/state channels: the law's signals (NaN where a law has none: PI has no s),
-whether the output is enabled, and per-step timing: wall time since the previous step, the
-law's compute time, and wall time from the sample stamp to the command (real time only)."""
+"""What one controller step gave: the law's signals (NaN where a law has none: PI has no s), whether the output
+is enabled, and its timing: wall time since the previous step, the law's compute time, and wall time from the
+sample stamp to the command (real time only)."""
+STEP_INPUTS: tuple[str, ...] = ('force_n', 'desired_force_n', 'position_m')
+"""What the step used: the force sample's force.z, the desired force as the input gate passed it (NaN while the
+controller has none yet: the law then steps on 0 N), and the encoder position."""
+STATE_CHANNELS: tuple[str, ...] = STEP_CHANNELS + STEP_INPUTS
+"""force_controller/state channels: STEP_CHANNELS, then STEP_INPUTS (appended 2026-12-23; a bag from before has
+the first twelve only). One message per step with the step's inputs and outputs, so an observer of the loop
+(the launcher in real time) reads one 1 kHz stream instead of five."""
 
 VIEW_INPUTS: tuple[str, ...] = ('force_n', 'desired_force_n', 'desired_force_rate_n_per_s', 'position_m',
                                  'velocity_m_per_s')
-VIEW_CHANNELS: tuple[str, ...] = VIEW_INPUTS + STATE_CHANNELS
+VIEW_CHANNELS: tuple[str, ...] = VIEW_INPUTS + STEP_CHANNELS
 """force_controller/view channels: what the step used (the force sample's force.z, the desired force and its rate
 as the controller's input gate passed them, the encoder's position and velocity, NaN where the driver gives
-none), then the force_controller/state channels of the same step (its command is ``u_v``)."""
+none), then the STEP_CHANNELS of the same step (its command is ``u_v``)."""
 
 # Services (std_srvs) and their names, relative to the node.
 SRV_ENABLE = 'force_controller/enable'        # std_srvs/SetBool: False -> 0 V; True refused (operator token)

@@ -90,7 +90,7 @@ COMMAND = LiveChannel('/live/command', itf.CONTROLLER_VIEW, ('voltage_v',),
                       'the voltage command [V] (force_controller)')
 POSITION = LiveChannel('/live/position', itf.CONTROLLER_VIEW, ('position_m', 'velocity_m_per_s'),
                        'the stage encoder [m], and its velocity [m/s] where the driver gives one')
-CONTROLLER = LiveChannel('/live/controller', itf.CONTROLLER_VIEW, itf.STATE_CHANNELS,
+CONTROLLER = LiveChannel('/live/controller', itf.CONTROLLER_VIEW, itf.STEP_CHANNELS,
                          "the controller's state channels (force_controller/state, ear_force_common.interfaces)")
 TIMING = LiveChannel('/live/timing', itf.CONTROLLER_VIEW, TIMING_FIELDS,
                      "the loop's timing per step [s]: period, the law's compute time, stamp-to-command lateness")
@@ -131,7 +131,7 @@ def view_messages(stamp_ns: int, names: Sequence[str], values: Sequence[float]) 
             COMMAND.topic: {'header': h, 'voltage_v': v.get('u_v')},
             POSITION.topic: {'header': h, 'position_m': v.get('position_m'),
                              'velocity_m_per_s': v.get('velocity_m_per_s')},
-            CONTROLLER.topic: {'header': h, **{c: v.get(c) for c in itf.STATE_CHANNELS}},
+            CONTROLLER.topic: {'header': h, **{c: v.get(c) for c in itf.STEP_CHANNELS}},
             ERROR.topic: {'header': h, 'error_n': v.get('e_f_n')},
             TIMING.topic: {'header': h, **{c: v.get(c) for c in TIMING_FIELDS}}}
 

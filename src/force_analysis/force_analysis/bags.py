@@ -223,7 +223,7 @@ other types have none (an empty stream). A type without a header is stamped with
 log time (:attr:`RunData.notes` says so)."""
 
 _STATE_SPEC = fastbag.TopicSpec(F_STATE, itf.CONTROLLER_STATE.type,
-                                [_vec(c, 'position', i) for i, c in enumerate(itf.STATE_CHANNELS)],
+                                [_vec(c, 'position', i) for i, c in enumerate(itf.STEP_CHANNELS)],
                                 names_of=lambda m: list(m.name))
 _FIXED_TYPES = {F_STATE: itf.CONTROLLER_STATE.type, F_STATUS: itf.TRAJECTORY_STATUS.type}
 
@@ -408,11 +408,12 @@ def _read_fast(path: Path, topics: Mapping[str, str]) -> RunData:
         streams[role] = (Series(stamps, values), Series(stamps, cat(topic, 'rate')[1]) if reading.rate else Series())
     (run.force, _), (run.desired, run.desired_rate) = streams['force'], streams['desired']
     (run.position, run.velocity), (run.command, _) = streams['position'], streams['command']
-    stamps, _ = cat(F_STATE, itf.STATE_CHANNELS[0])
+    stamps, _ = cat(F_STATE, itf.STEP_CHANNELS[0])
     if stamps.size:
-        names = next((p.names for p in merged[F_STATE] if p.names), list(itf.STATE_CHANNELS))
+        # The step's channels (a bag from before 2026-12-23 has no others); its inputs are the bag's own streams.
+        names = next((p.names for p in merged[F_STATE] if p.names), list(itf.STEP_CHANNELS))
         run.state_stamps = stamps
-        run.state = {name: cat(F_STATE, col)[1] for name, col in zip(names, itf.STATE_CHANNELS, strict=False)}
+        run.state = {name: cat(F_STATE, col)[1] for name, col in zip(names, itf.STEP_CHANNELS, strict=False)}
     return run
 
 

@@ -81,6 +81,8 @@ from .laws import LAW_NAMES, LAWS, make_law
 
 SYNC_MODES = ('latest', 'stamp')
 NAN = math.nan
+N_STEP = len(itf.STEP_CHANNELS)
+"""The state's step channels (then its inputs, itf.STEP_INPUTS): the view repeats these after its own inputs."""
 VIEW_SCHEMA = Schema('view', (
     ParamSpec('view.rate_hz', 50.0, 'Hz', 'force_controller/view: one message per this much sample time, by stamp, '
               "with the step's inputs and outputs, for viewers (the live view) that should not read five 1 kHz "
@@ -412,14 +414,15 @@ class ForceControllerNode(Node):
         state.position = [
             float(st.get('e_f', m.desired_force_n - f_n)), float(st.get('e_f_dot', NAN)), float(st.get('s', NAN)),
             float(st.get('lambda_hat', NAN)), float(st.get('m_hat', NAN)), float(st.get('b_hat', NAN)),
-            float(st.get('k_hat', NAN)), float(u), 1.0 if self.enabled else 0.0, period, compute, lateness]
+            float(st.get('k_hat', NAN)), float(u), 1.0 if self.enabled else 0.0, period, compute, lateness,
+            f_n, desired[1] if desired else NAN, x_m]                   # itf.STEP_INPUTS
         self.pub_state.publish(state)
         if self.view is not None and self.view.take(ns):
             # After the command and the state: the loop's latency does not wait for the viewers' message.
             view = self.view_msg
             view.header.stamp.sec, view.header.stamp.nanosec = sec, nsec
             view.position = [f_n, m.desired_force_n, m.desired_force_rate_n_per_s, x_m, self.joint_velocity,
-                             *state.position]
+                             *state.position[:N_STEP]]
             self.pub_view.publish(view)
         if self.realtime_loop:
             self.loop.step(period, lateness)
