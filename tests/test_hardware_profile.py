@@ -45,6 +45,11 @@ SHARED_MACHINE = [# The fake FS1500NS is a process on the same 2 cores: its fram
                   # starve it (seen: no sensor frame for 2 s, 18.8 s to come up). On the lab PC the rig is not on
                   # the CPU; here the graph, the recorder and the launcher's monitor stay time-shared.
                   '--monitor-priority', '0',
+                  # The fake C-867 answers a GCS poll over localhost in about 0.1 ms: free-running, the driver polled
+                  # at 1.5 kHz, and every reader of the encoder took those samples too, on 2 cores that the fakes
+                  # share (0 % idle; the controller then stepped at 400 Hz on samples 0.5 s old and overshot). The
+                  # encoder's nominal rate (interfaces: 1 kHz), as a real link's round trip bounds it on the bench.
+                  '--set', 'usm_driver.gcs.poll_rate_hz=1000',
                   *[a for n in ('force_sensor', 'usm_driver', 'force_controller', 'trajectory_server',
                                 'safety_supervisor', 'recorder') for a in ('--set', f'{n}.realtime.priority=0')]]
 
@@ -64,7 +69,10 @@ def test_the_hardware_profile_runs_an_s_curve_against_the_fakes(tmp_path: Path, 
     On a quiet machine the profile finishes (exit 0). When this 2-core machine is loaded, the Python
     GCS poll loop can stall for a few hundred ms and the stage runs on under its last voltage; then
     the supervisor's force limit trips and the tool retracts (exit 1, seen once in a fresh-clone CI
-    run). Both are a correct end; anything else (a hang, a node dying, the stage left driven) fails. How far
+    run). On this machine saturated by the graph and the fakes (2026-12-23: 1-3 % idle through the run, the
+    controller up to 0.5 s behind its input) the loop also ends in sample_late (the supervisor checked a force
+    sample older than its 0.5 s budget) or, running on, in position_max. These are correct ends; anything else (a
+    hang, a node dying, another trip, the stage left driven) fails. How far
     over the limit such a stall takes the force is not bounded on this path (no hardware watchdog), and not
     asserted.
     """
@@ -78,7 +86,8 @@ def test_the_hardware_profile_runs_an_s_curve_against_the_fakes(tmp_path: Path, 
         '--set', f'force_sensor.serial.port={link}',
         '--set', 'trajectory_server.scurve.amplitude_n=0.05', '--set', 'trajectory_server.scurve.duration_s=3.0',
         *SHARED_MACHINE, timeout_s=240.0)
-    tripped = summary.get('end', '').startswith('safety trip: tripped: force_limit')
+    tripped = summary.get('end', '').startswith(tuple(f'safety trip: tripped: {why}'
+                                                      for why in ('force_limit', 'sample_late', 'position_max')))
     assert (proc.returncode, summary.get('end')) == (0, 'finished') or (proc.returncode == 1 and tripped), \
         proc.stdout + proc.stderr
     assert summary['exit_codes'] == {'recorder': 0, 'safety_supervisor': 0, 'usm_driver': 0, 'force_sensor': 0,
@@ -104,8 +113,9 @@ def test_the_hardware_profile_runs_an_s_curve_against_the_fakes(tmp_path: Path, 
     assert "'#24': 1" in err and 'last SMO: 0' in err, err    # stopped at shutdown, the stage left at 0 V
 
 
-def _run_with_fault(tmp_path: Path, rig, signum: int) -> tuple[subprocess.CompletedProcess, dict, str]:
-    """The hardware profile on a 3 s S-curve; ``signum`` goes to the rig 1.5 s after the graph is up."""
+def _run_with_fault(tmp_path: Path, rig, signum: int, *extra: str) -> tuple[subprocess.CompletedProcess, dict, str]:
+    """The hardware profile on a 3 s S-curve; ``signum`` goes to the rig 1.5 s after the graph is up; ``extra``
+    arguments go to the launcher last."""
     import json
     import signal  # noqa: F401 - the caller passes signal.SIGUSR1/2
     import time
@@ -119,7 +129,7 @@ def _run_with_fault(tmp_path: Path, rig, signum: int) -> tuple[subprocess.Comple
            '--set', f'usm_driver.gcs.tcp_port={port}', '--set', 'usm_driver.gcs.timeout_ms=1000',
            '--set', 'usm_driver.gcs.errcheck=false', '--set', f'force_sensor.serial.port={link}',
            '--set', 'trajectory_server.scurve.amplitude_n=0.05', '--set', 'trajectory_server.scurve.duration_s=3.0',
-           *SHARED_MACHINE]
+           *SHARED_MACHINE, *extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ros_env(), cwd=ROOT)
     lines = []
     for line in proc.stdout:
@@ -163,15 +173,20 @@ def _received(bag: str, topic: str) -> list[tuple[int, object]]:
 def test_a_stalled_force_stream_ends_in_the_safe_state(tmp_path: Path, rig) -> None:
     """The sensor stops mid-profile: a trip within force_timeout_s, the stage is left at 0 V, clean stop.
 
-    The trip is force_stale, or position_max when it comes first: the fake stage integrates the time a stalled GCS
-    poll loop of this loaded machine did not send under the last SMO value (no hardware watchdog on the gcs path,
-    docs/usm_driver.md), and once the stall began no force sample could trip force_limit. CI, 2026-12-15: the
-    stage ran from the membrane's contact to position_max_m (0.9 mm) before the 0.5 s watchdog. Either way the
-    trip must come after the last force sample and within the watchdog's time of it, and leave 0 V.
+    The encoder's and the command's watchdogs wait 2 s here: with no force the controller stops stepping, and its
+    commands' watchdog (0.5 s in SHARED_MACHINE) raced force_stale (command_stale came first once, 2026-12-23).
+    The trip is force_stale, or position_max when that comes first: on this saturated 2-core machine the
+    controller steps up to inputs.max_age_s (0.5 s here, 50 ms on the bench) behind its input, so after the stall
+    it goes on commanding from its backlog for up to that long, and the relaxed command_max_age_s passes those
+    commands; no force sample can trip force_limit meanwhile (CI, 2026-12-15: the stage ran on to position_max_m,
+    0.9 mm). Either way the trip must come after the last force sample and within the watchdog's time of it, and
+    leave 0 V.
     """
     import signal
 
-    proc, summary, rig_err = _run_with_fault(tmp_path, rig, signal.SIGUSR1)
+    proc, summary, rig_err = _run_with_fault(tmp_path, rig, signal.SIGUSR1,
+                                             '--set', 'safety_supervisor.position_timeout_s=2.0',
+                                             '--set', 'safety_supervisor.command_trip_timeout_s=2.0')
     assert proc.returncode == 1, proc.stdout + proc.stderr
     assert 'stale' in summary['end'] or 'position_max' in summary['end'], summary['end']
     assert 'last SMO: 0' in rig_err, rig_err                    # the driver's guard put the stage at 0 V
