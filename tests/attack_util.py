@@ -93,9 +93,12 @@ class Attacker:
     Args:
         domain_id: the graph's ROS_DOMAIN_ID.
         name: the node name (it names the intruder in the graph: the actuator side may report it).
+        streams: listen to the 1 kHz streams (force, command, encoder, desired force). A real-time test that needs
+            none of them passes False: four Python readers at 1 kHz take a core of this 2-core machine from the graph
+            (the controller fell 150 ms behind its inputs and did not answer its enable call within 10 s).
     """
 
-    def __init__(self, domain_id: int, name: str = 'intruder') -> None:
+    def __init__(self, domain_id: int, name: str = 'intruder', streams: bool = True) -> None:
         self.name = name
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
@@ -118,10 +121,11 @@ class Attacker:
         n = self.node
         deep = qos(itf.WRENCH)
         deep.depth = DEEP
-        n.create_subscription(WrenchStamped, itf.WRENCH.name, self._on_force, deep)
-        n.create_subscription(JointState, itf.COMMAND.name, self._on_command, deep)
-        n.create_subscription(JointState, itf.JOINT_STATES.name, self._on_joint, deep)
-        n.create_subscription(JointState, itf.DESIRED.name, lambda m: None, deep)   # a reader like the launcher's
+        if streams:
+            n.create_subscription(WrenchStamped, itf.WRENCH.name, self._on_force, deep)
+            n.create_subscription(JointState, itf.COMMAND.name, self._on_command, deep)
+            n.create_subscription(JointState, itf.JOINT_STATES.name, self._on_joint, deep)
+            n.create_subscription(JointState, itf.DESIRED.name, lambda m: None, deep)   # a reader like the launcher's
         n.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, self.heard.status.append,
                               qos(itf.SAFETY_STATUS))
         n.create_subscription(Bool, itf.SAFETY_TRIPPED.name, lambda m: self.heard.tripped.append(m.data),

@@ -768,3 +768,51 @@ def test_a_bad_parameter_file_is_refused_at_start(tmp_path: Path, case: str) -> 
     else:
         v.failures.append(f'no line names {path.name}, {node} and {key}: {out.strip()[-300:]!r}')
     v.finish()
+
+
+def test_a_forged_controller_state_stops_the_run_and_stays_out_of_its_trace(tmp_path: Path) -> None:
+    """Real time: the launcher's trace comes from force_controller/state alone. A second writer there is named and
+    ends the run (exit 1); none of its messages reaches trace.npz."""
+    clean_stale_fastdds_shm()
+    run_dir = tmp_path / 'run'
+    args = ['--mode', 'realtime', '--law', 'aitsmfc', '--timeout-s', '120', '--monitor-priority', '0']
+    for k, val in {**SCURVE_LAUNCH, 'scurve.duration_s': 20.0}.items():      # the attack ends it long before
+        args += ['--set', f'trajectory_server.{k}={val}']
+    # Time-shared, as AttackGraph runs the real-time cases: what is tested is the monitor's check, not the loop's
+    # timing. At SCHED_FIFO on this 2-core machine (2026-12-23) a service call to a node took up to 25 s and
+    # 2 launches in 8 ended in 'enable refused: force_controller: no answer within 10 s' (docs/benchmarks.md).
+    for node in ('force_controller', 'membrane_sim', 'trajectory_server', 'safety_supervisor'):
+        args += ['--set', f'{node}.realtime.priority=0']
+    for k, val in STALL_CASE_WATCHDOGS['safety_supervisor'].items():   # a time-shared hiccup is not the attack
+        args += ['--set', f'safety_supervisor.{k}={val}']
+    proc, domain = start_launcher(run_dir, *args)
+    a = Attacker(domain, 'state_forger', streams=False)      # off the 1 kHz streams: the graph keeps its cores
+    forged_n = 0.123456
+    try:
+        def alive() -> str:
+            return '' if proc.poll() is None else f'the launcher exited ({proc.returncode})'
+
+        a.wait_for(lambda: any(s.startswith('running') for s in a.heard.trajectory), 90.0,
+                   'the launcher\'s profile running', alive)
+        deadline = time.monotonic() + WAIT_S
+        while proc.poll() is None and time.monotonic() < deadline:
+            msg = JointState(name=list(itf.STATE_CHANNELS), position=[0.0] * len(itf.STATE_CHANNELS))
+            msg.position[itf.STATE_CHANNELS.index('force_n')] = forged_n
+            msg.header.stamp = to_stamp(time.time_ns() + 5 * MS)     # real time: the graph's clock; just ahead
+            a.publish(itf.CONTROLLER_STATE, JointState, msg)
+            time.sleep(0.01)
+    finally:
+        a.close()
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(timeout=30)
+    out, err = launcher_output(run_dir)
+    assert proc.returncode == 1, out + err
+    summary = json.loads((run_dir / 'summary.json').read_text())
+    # by name once discovery has told it (a first look may come before: 1 run in 8 here)
+    assert re.match(r"another writer on /force_controller/state \((/state_forger|a node discovery has not named yet)",
+                    summary['end']), summary['end']
+    trace = np.load(run_dir / 'trace.npz')
+    assert trace['t_s'].size > 0             # the controller's own steps are there (the check stops the run
+    # within about 0.1 s of the forger's first message: 70-100 steps of a time-shared graph)
+    assert not np.any(trace['measured_force_n'] == forged_n)     # the forger's are not

@@ -47,6 +47,7 @@ from ear_force_common.realtime import LOOP_PRIORITY, OBSERVER_PRIORITY, Realtime
 from ear_force_common.realtime import apply as realtime_apply
 from ear_force_common.ros import STOP, BackgroundExecutor, handle_sigterm, qos, stamp_ns
 from ear_force_safety import operator
+from ear_force_safety.command_gate import UNKNOWN_NAMES, PublisherWatch
 from ear_force_safety.token import TOKEN_ENV, token_path
 from force_analysis.traces import align, paper_case, stats_window
 
@@ -66,6 +67,10 @@ newest command's stamp (has the controller stepped to the profile's end?), and i
 stream. Best effort, so a session that falls behind costs the controller no retransmissions. Measured 2026-12-15
 (2 cores): with the full monitor (five deep reliable 1 kHz readers, about 35 % of a core) beside the graph
 (160 %) and the recorder, the soak's session starved and missed its parameter answers."""
+
+
+UNNAMED = 'a node discovery has not named yet'
+"""How a foreign writer is named before DDS discovery has told its node's name."""
 
 
 def _deep(topic: itf.Topic) -> QoSProfile:
@@ -119,8 +124,11 @@ class Monitor(Node):
         """Real time: the trace comes from force_controller/state (:meth:`on_step`)."""
         self.stream_topics: set[str] = set()
         """The 1 kHz topics this monitor reads: each must have a publisher before the graph counts as matched."""
+        self.state_watch = PublisherWatch(itf.COMMANDER_NODE)
+        """Who publishes force_controller/state (real time: the trace's one source)."""
+        self.state_sub: Any = None
         if self.steps_only:
-            self._stream(JointState, itf.CONTROLLER_STATE, self.on_step, _deep(itf.CONTROLLER_STATE))
+            self.state_sub = self._stream(JointState, itf.CONTROLLER_STATE, self.on_step, _deep(itf.CONTROLLER_STATE))
         elif streams:
             self._stream(WrenchStamped, itf.WRENCH, self.on_force, _deep(itf.WRENCH))
             self._stream(JointState, itf.DESIRED, self.on_desired, _deep(itf.DESIRED))
@@ -166,9 +174,18 @@ class Monitor(Node):
         """Messages the launcher skipped, per stream: empty, short, non-finite, a force in another frame
         (never recorded, never raised on)."""
 
-    def _stream(self, msg_type: Any, topic: itf.Topic, callback: Any, profile: QoSProfile) -> None:
-        self.create_subscription(msg_type, topic.name, callback, profile)
+    def _stream(self, msg_type: Any, topic: itf.Topic, callback: Any, profile: QoSProfile) -> Any:
         self.stream_topics.add(topic.recorded)
+        return self.create_subscription(msg_type, topic.name, callback, profile)
+
+    def foreign_state_writers(self) -> str:
+        """Real time: '' while only force_controller publishes force_controller/state, else who else does (every
+        writer seen since the start). The trace comes from that topic alone, so another writer would forge it."""
+        if self.state_sub is None:
+            return ''
+        self.state_watch.update(self.get_publishers_info_by_topic(itf.CONTROLLER_STATE.recorded), time.monotonic())
+        named = (UNNAMED if any(u and u in n for u in UNKNOWN_NAMES) else n for n in self.state_watch.foreign)
+        return ', '.join(sorted(set(named)))
 
     def _skip(self, stream: str) -> None:
         """Count a message the launcher cannot use (empty, short, non-finite, a force in another frame)."""
@@ -222,6 +239,9 @@ class Monitor(Node):
         command, is skipped (counted); a NaN desired force (the controller had none yet) is left out of the trace."""
         if self.frozen:
             return
+        if self.state_sub is not None and self.state_sub.get_publisher_count() > 1:
+            self._skip('state_writers')  # another writer is there: its messages may be forged (the run loop ends
+            return                       # the run; a writer that replaced the controller: by name, there)
         p = msg.position
         if len(p) < len(itf.STATE_CHANNELS) or not all(math.isfinite(p[i]) for i in (FORCE_I, POSITION_I, U_I)):
             self._skip('state')
@@ -560,6 +580,10 @@ def run(args: argparse.Namespace) -> int:
                           f'{" rejected: " + why if why else ""}', flush=True)
             if monitor.safety:
                 raise RuntimeError(f'safety trip: {monitor.safety}')
+            foreign = monitor.foreign_state_writers()
+            if foreign:
+                raise RuntimeError(f'another writer on {itf.CONTROLLER_STATE.recorded} ({foreign}): the run\'s trace '
+                                   'would not be the controller\'s; stopped')
             if monitor.status in ('finished', 'stopped'):
                 status = 0 if monitor.status == 'finished' else 1
                 reason = monitor.status
@@ -637,6 +661,7 @@ def run(args: argparse.Namespace) -> int:
         if monitor_timing:
             monitor_timing['ticks_stepped_fraction'] = window['ticks_stepped_fraction']
     summary['received'] = received
+    summary['skipped'] = dict(monitor.skipped)      # messages left out of the trace, by reason
     (run_dir / 'summary.json').write_text(json.dumps(summary, indent=1))
     _print_summary(summary)
     if bag_path:
