@@ -649,6 +649,14 @@ LATER = object()
 MALFORMED = {'malformed_streams': _streams, 'malformed_protected_topics': _protected}
 
 
+def _close(a: Attacker, proc: subprocess.Popen) -> None:
+    """The attacker's node down, then the launcher (SIGTERM) if it still runs."""
+    a.close()
+    if proc.poll() is None:
+        proc.terminate()
+        proc.wait(timeout=30)
+
+
 @pytest.mark.parametrize('case', list(MALFORMED))
 def test_malformed_messages_under_the_launcher(tmp_path: Path, case: str) -> None:
     """Empty and short messages on every input topic: no node and not the launcher crashes, the force holds."""
@@ -703,10 +711,7 @@ def test_malformed_messages_under_the_launcher(tmp_path: Path, case: str) -> Non
     except AssertionError as exc:
         v.failures.append(str(exc).split('\n')[0])
     finally:
-        a.close()
-        if proc.poll() is None:
-            proc.terminate()
-            proc.wait(timeout=30)
+        _close(a, proc)
     out, err = launcher_output(run_dir)
     summary = json.loads((run_dir / 'summary.json').read_text()) if (run_dir / 'summary.json').is_file() else {}
     if 'Traceback' in out + err:
@@ -802,10 +807,7 @@ def test_a_forged_controller_state_stops_the_run_and_stays_out_of_its_trace(tmp_
             a.publish(itf.CONTROLLER_STATE, JointState, msg)
             time.sleep(0.01)
     finally:
-        a.close()
-        if proc.poll() is None:
-            proc.terminate()
-            proc.wait(timeout=30)
+        _close(a, proc)
     out, err = launcher_output(run_dir)
     assert proc.returncode == 1, out + err
     summary = json.loads((run_dir / 'summary.json').read_text())

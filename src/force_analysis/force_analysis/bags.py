@@ -468,10 +468,11 @@ def _read_rosbags(path: Path, topics: Mapping[str, str]) -> RunData:
                 if topic == F_STATUS:
                     run.status.append(msg.data)
                     continue
-                if topic == F_STATE:
-                    channels = list(msg.name)
+                if topic == F_STATE:     # the step's channels, as the fast path reads them (its inputs are the
+                    n = len(itf.STEP_CHANNELS)   # bag's own streams; a bag from before 2026-12-23 has no others)
+                    channels = list(msg.name[:n])
                     state_stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
-                    state_rows.append(list(msg.position))
+                    state_rows.append(list(msg.position[:n]))
                     continue
                 role = role_of[topic]
                 reading = reading_of[role]
