@@ -512,7 +512,11 @@ def test_membrane_sim_in_real_time_admits_one_commander_and_rearms_only_from_the
         _spin_until(executor, lambda: sim.arm.armed, 5.0, 'the re-arm')
         assert sim.guard.tripped is None and sim.arm.counters['rearms'] == 1
         n = sim.guard.counters['commands']
-        _spin_until(executor, lambda: sim.guard.counters['commands'] > n + 50, 10.0, 'commands after the re-arm')
+        try:
+            _spin_until(executor, lambda: sim.guard.counters['commands'] > n + 50, 10.0, 'commands after the re-arm')
+        except AssertionError as exc:
+            raise AssertionError(f'{exc}; gate refused {dict(sim.gate.rejected)}, guard {dict(sim.guard.counters)}, '
+                                 f'tripped {sim.guard.tripped}, armed {sim.arm.armed}') from None
         assert max(forces) <= pre_peak + 0.01
     finally:
         if sim is not None:
