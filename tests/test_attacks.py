@@ -786,8 +786,10 @@ def test_a_forged_controller_state_stops_the_run_and_stays_out_of_its_trace(tmp_
     # Time-shared, as AttackGraph runs the real-time cases: what is tested is the monitor's check, not the loop's
     # timing. At SCHED_FIFO on this 2-core machine (2026-12-23) a service call to a node took up to 25 s and
     # 2 launches in 8 ended in 'enable refused: force_controller: no answer within 10 s' (docs/benchmarks.md).
-    for node in ('force_controller', 'membrane_sim', 'trajectory_server', 'safety_supervisor'):
-        args += ['--set', f'{node}.realtime.priority=0']
+    from ear_force_bringup.graph import GraphSpec
+
+    for e in GraphSpec.from_yaml(ROOT / 'config/graph_sim.yaml', root=ROOT).nodes:     # the profile's own nodes
+        args += ['--set', f'{e.node}.realtime.priority=0']
     for k, val in STALL_CASE_WATCHDOGS['safety_supervisor'].items():   # a time-shared hiccup is not the attack
         args += ['--set', f'safety_supervisor.{k}={val}']
     proc, domain = start_launcher(run_dir, *args)

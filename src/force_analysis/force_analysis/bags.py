@@ -126,6 +126,8 @@ class RunData:
 F_WRENCH, F_DESIRED, F_JOINTS, F_COMMAND = (t.recorded for t in (itf.WRENCH, itf.DESIRED, itf.JOINT_STATES,
                                                                    itf.COMMAND))
 F_STATE, F_STATUS = itf.CONTROLLER_STATE.recorded, itf.TRAJECTORY_STATUS.recorded
+N_STEP = len(itf.STEP_CHANNELS)
+"""The controller state's step channels, the part of it both readers keep."""
 WANTED = (F_WRENCH, F_DESIRED, F_JOINTS, F_COMMAND, F_STATE, F_STATUS)
 
 ROLES: dict[str, str] = {'force': F_WRENCH, 'desired': F_DESIRED, 'position': F_JOINTS, 'command': F_COMMAND}
@@ -469,10 +471,10 @@ def _read_rosbags(path: Path, topics: Mapping[str, str]) -> RunData:
                     run.status.append(msg.data)
                     continue
                 if topic == F_STATE:     # the step's channels, as the fast path reads them (its inputs are the
-                    n = len(itf.STEP_CHANNELS)   # bag's own streams; a bag from before 2026-12-23 has no others)
-                    channels = list(msg.name[:n])
+                    # bag's own streams; a bag from before 2026-12-23 has no others)
+                    channels = list(msg.name[:N_STEP])
                     state_stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
-                    state_rows.append(list(msg.position[:n]))
+                    state_rows.append(list(msg.position[:N_STEP]))
                     continue
                 role = role_of[topic]
                 reading = reading_of[role]
