@@ -390,11 +390,13 @@ def test_membrane_sim_in_real_time_admits_one_commander_and_rearms_only_from_the
         # The controller stand-in answers every force sample with its stamp (0 V: the stage rests off the membrane).
         cmd = JointState(name=[itf.COMMAND_CHANNEL], position=[0.0])
         pub_cmd = ctl.create_publisher(JointState, itf.COMMAND.name, qos(itf.COMMAND))
-        latest = {'stamp': None, 'malformed': False, 'n': 0}
+        latest = {'stamp': None, 'malformed': False, 'mute': False, 'n': 0}
 
         def answer(m: WrenchStamped) -> None:
             forces.append(m.wrench.force.z)
             latest['stamp'] = m.header.stamp
+            if latest['mute']:
+                return
             msg = cmd
             if latest['malformed']:               # the commander's own bad commands: wrong channel at 2 V, empty
                 latest['n'] += 1
@@ -482,6 +484,22 @@ def test_membrane_sim_in_real_time_admits_one_commander_and_rearms_only_from_the
 
         # It leaves; the path is clear again, but the guard stays held while the controller is enabled.
         intruder.destroy_publisher(pub_attack)
+        # Two writers filled the sim's command queue faster than this one saturated thread takes from it (one
+        # message per subscription per wait); with one writer again in and out balance, so that backlog would
+        # stay: every later command older than command_max_age_s, refused 'stale' (CI, 2026-12-23: 5452 in 10 s
+        # after the re-arm). Like a controller that drops stale samples, the stand-in is silent until the sim
+        # has taken its backlog (no command taken for 50 force samples).
+        latest['mute'] = True
+        taken = {'n': -1, 'k': 0}
+
+        def drained() -> bool:
+            n = sim.gate.applied + sum(sim.gate.rejected.values())
+            if n != taken['n']:
+                taken['n'], taken['k'] = n, len(forces)
+            return len(forces) - taken['k'] >= 50
+
+        _spin_until(executor, drained, 10.0, "the sim's command backlog taken")
+        latest['mute'] = False
         _spin_until(executor, lambda: sim.gate.clear, 10.0, 'the command path clear again')
         sim.watch_graph()
         assert not sim.arm.armed and sim.guard.tripped is not None
