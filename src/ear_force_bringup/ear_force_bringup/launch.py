@@ -150,6 +150,9 @@ class Monitor(Node):
         self.armed: bool | None = None
         """The actuator guard's latched stage/armed (None: not heard yet)."""
         self.create_subscription(Bool, itf.GUARD_ARMED.name, self.on_armed, qos(itf.GUARD_ARMED))
+        self.controller_enabled: bool | None = None
+        """The controller's latched force_controller/enabled (None: not heard yet)."""
+        self.create_subscription(Bool, itf.CONTROLLER_ENABLED.name, self.on_enabled, qos(itf.CONTROLLER_ENABLED))
         self.first_wall: float | None = None
         self.status_wall: dict[str, float] = {}
         """The wall time each trajectory_server status was first heard: the profile's window is running -> end."""
@@ -284,6 +287,9 @@ class Monitor(Node):
 
     def on_armed(self, msg: Bool) -> None:
         self.armed = bool(msg.data)
+
+    def on_enabled(self, msg: Bool) -> None:
+        self.controller_enabled = bool(msg.data)
 
     def on_recorder(self, msg: String) -> None:
         self.recorder = msg.data.split(':', 1)[0]
@@ -611,6 +617,7 @@ def run(args: argparse.Namespace) -> int:
 
                 traceback.print_exc()
             print(f'[launch] ERROR: {exc}', file=sys.stderr, flush=True)
+    off_after_trip_s = _await_controller_off(executor, monitor) if monitor.safety and status != 130 else None
     cpu_end = graph.cpu_seconds()
     try:
         topics = {name: types for name, types in monitor.get_topic_names_and_types()}
@@ -662,6 +669,8 @@ def run(args: argparse.Namespace) -> int:
             monitor_timing['ticks_stepped_fraction'] = window['ticks_stepped_fraction']
     summary['received'] = received
     summary['skipped'] = dict(monitor.skipped)      # messages left out of the trace, by reason
+    if off_after_trip_s is not None:
+        summary['controller_off_after_trip_s'] = off_after_trip_s
     (run_dir / 'summary.json').write_text(json.dumps(summary, indent=1))
     _print_summary(summary)
     if bag_path:
@@ -706,6 +715,29 @@ def _call(executor: Any, monitor: Monitor, client: Any, what: str, timeout_s: fl
         if graph.failed():
             raise RuntimeError(f'node exited during start-up: {graph.failure_report()}')
         raise RuntimeError(failed)
+
+
+TRIP_OFF_WAIT_S = 5.0
+"""After a safety trip the graph is stopped once the controller has said it is disabled (force_controller/enabled
+false), or after this long. The actuator's guard holds 0 V from the trip on whatever the controller does; the
+controller's own disable is the second layer, and stopping it first left it unsaid: on a saturated machine its
+executor reached the trip 0.5 s after the supervisor, behind its input backlog (CI, 2026-12-23)."""
+
+
+def _await_controller_off(executor: Any, monitor: Monitor, limit_s: float = TRIP_OFF_WAIT_S) -> float | None:
+    """Spin until the controller reports disabled; the wait [s], or None (warned) if it did not within ``limit_s``."""
+    t0 = time.monotonic()
+    idle = Future()
+    with contextlib.suppress(KeyboardInterrupt):
+        while monitor.controller_enabled is not False and time.monotonic() - t0 < limit_s and rclpy.ok():
+            if STOP['requested'] or not executor.running():
+                break
+            executor.spin_until_future_complete(idle, timeout_sec=0.05)
+    if monitor.controller_enabled is False:
+        return time.monotonic() - t0
+    print(f'[launch] warning: the controller had not reported disabled {time.monotonic() - t0:.1f} s after the '
+          'safety trip (the guard holds 0 V regardless); stopping the graph', file=sys.stderr, flush=True)
+    return None
 
 
 def _drain_to(executor: Any, monitor: Monitor, first_ns: int | None, end_s: float, limit_s: float = 2.0) -> None:
