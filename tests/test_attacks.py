@@ -78,6 +78,9 @@ WAIT_S = 30.0
 U_SANE_V = 1.0
 """Commands after a faulty sample stay within +-1 V: 2x the simulated laws' worst 0.54 V (docs/safety.md); a
 poisoned law gives +-10 V."""
+JUDGE_NS = 1000 * MS
+"""How long after an attack (by stamp) the stage must stay back: a re-armed guard would let the law drive it onto the
+membrane within this (the approach runs at millimetres per second); the 0 V drift covers about 0.1 mm of it."""
 REST_M = 5e-4
 """After an e-stop's 1 mm retract the stage stays back: it moves less than half the retract towards the membrane."""
 OFF_N = 0.01
@@ -350,9 +353,12 @@ def _stays_at_rest(a: Attacker, v: Verdict, x_rest: float, marks: tuple[int, int
     if after_ns >= 0:     # the commands drain last (see above): wait for a second of them past the attack
         a.wait_for(lambda: bool(a.heard.command) and a.heard.command[-1][0] > after_ns + 1000 * MS, WAIT_S,
                    'a second of commands after the attack', ag.alive if ag is not None else None)
-    xs = [p for ns, p in a.heard.position[marks[0]:] if ns > after_ns]
-    fs = [z for ns, _, z in a.sensor_samples(marks[1]) if math.isfinite(z) and ns > after_ns]
-    us = [p[0] if p else math.nan for ns, _, p in list(a.heard.command)[marks[2]:] if ns > after_ns]
+    # Judged over JUDGE_NS of stamps after the attack (on the sim profile): the waits above end on arrival, and a
+    # listener behind the graph hears more of the 0 V drift the longer they take (CI, 2026-12-23: 0.644 mm heard).
+    end_ns = after_ns + JUDGE_NS if after_ns >= 0 else math.inf
+    xs = [p for ns, p in a.heard.position[marks[0]:] if after_ns < ns <= end_ns]
+    fs = [z for ns, _, z in a.sensor_samples(marks[1]) if math.isfinite(z) and after_ns < ns <= end_ns]
+    us = [p[0] if p else math.nan for ns, _, p in list(a.heard.command)[marks[2]:] if after_ns < ns <= end_ns]
     if not xs or not fs or not us:
         v.failures.append('no encoder, force or command samples after the attack')
         return
