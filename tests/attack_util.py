@@ -87,6 +87,29 @@ ATTACKER_EXECUTOR = os.environ.get('EAR_FORCE_ATTACKER_EXECUTOR', 'events')
 hardware graph's four 1 kHz streams on 2 cores ('single' to compare)."""
 
 
+RESEND_S = 2.0
+"""A request unanswered this long is sent again (same client), until the caller's timeout. A fresh client's first
+request can go unanswered for good: the service sends its reply only to a reply reader it has matched, and on a
+saturated machine discovery of the new client lagged the request (2026-12-23: an e-stop and a get_parameters
+never answered within 10 s on the hardware graph). The calls here are idempotent."""
+
+
+def _answer(send: Callable[[], Any], timeout_s: float) -> Any:
+    """``send()`` returns a future; its result, re-sent every RESEND_S, or None after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    done = threading.Event()
+    futures = []
+    while True:
+        futures.append(send())
+        futures[-1].add_done_callback(lambda _f: done.set())
+        done.wait(max(0.0, min(RESEND_S, deadline - time.monotonic())))
+        answered = next((f for f in futures if f.done()), None)
+        if answered is not None:
+            return answered.result()
+        if time.monotonic() >= deadline:
+            return None
+
+
 class Attacker:
     """A foreign node on the graph's domain (its own Context), spun in a background thread.
 
@@ -299,11 +322,7 @@ class Attacker:
         try:
             if not client.wait_for_service(timeout_sec=timeout_s):
                 return None
-            future = client.call_async(request)
-            done = threading.Event()
-            future.add_done_callback(lambda _f: done.set())
-            done.wait(timeout_s)
-            return future.result() if future.done() else None
+            return _answer(lambda: client.call_async(request), timeout_s)
         finally:
             self.node.destroy_client(client)
 
@@ -320,13 +339,10 @@ class Attacker:
         client = AsyncParameterClient(self.node, target)
         if not client.wait_for_services(timeout_sec=timeout_s):
             return False, f'{target} has no parameter services'
-        future = client.set_parameters([Parameter(name, value=value)])
-        done = threading.Event()
-        future.add_done_callback(lambda _f: done.set())
-        done.wait(timeout_s)
-        if not future.done():
+        answer = _answer(lambda: client.set_parameters([Parameter(name, value=value)]), timeout_s)
+        if answer is None:
             return False, f'{target}: no answer to set {name}'
-        result = future.result().results[0]
+        result = answer.results[0]
         return bool(result.successful), str(result.reason)
 
     def get_param(self, target: str, name: str, timeout_s: float = 10.0) -> Any:
@@ -336,15 +352,12 @@ class Attacker:
         client = AsyncParameterClient(self.node, target)
         if not client.wait_for_services(timeout_sec=timeout_s):
             return None
-        future = client.get_parameters([name])
-        done = threading.Event()
-        future.add_done_callback(lambda _f: done.set())
-        done.wait(timeout_s)
-        if not future.done() or not future.result().values:
+        answer = _answer(lambda: client.get_parameters([name]), timeout_s)
+        if answer is None or not answer.values:
             return None
         from rclpy.parameter import parameter_value_to_python
 
-        return parameter_value_to_python(future.result().values[0])
+        return parameter_value_to_python(answer.values[0])
 
     def close(self) -> None:
         """Destroy the node and shut the private context down."""
