@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 _domains = itertools.count()
@@ -161,3 +162,13 @@ class OutputLines:
         """Every line, once the process's output ended (or after ``timeout_s``)."""
         self._thread.join(timeout=timeout_s)
         return '\n'.join(self.lines)
+
+
+WALL_CLOCK = pytest.mark.flaky(reruns=2)
+"""For a test that runs a real-time graph (or a graph beside wall-clock fakes) on this shared 2-core machine: up to
+two more runs when it fails (pytest-rerunfailures; each rerun shows as R and in pytest's summary line). Such a test
+asserts the safety logic and the graph's behaviour, but it runs on wall time with the nodes, the fakes and the test's
+own listener time-shared on two cores that they saturate (2026-12-23: 0 % idle through a hardware-profile run), and
+each fresh-clone CI run of 851 tests then failed 3-4 different ones of about 40 such tests (a watchdog trip before the
+case's fault, a service answer after 10 s, a listener behind the stream). A test that fails three runs in a row fails.
+Lockstep tests are deterministic and are not marked."""

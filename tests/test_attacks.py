@@ -61,7 +61,7 @@ from attack_util import (
 )
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
-from graph_util import ROOT, clean_stale_fastdds_shm, ros_env, start_fake_rig
+from graph_util import ROOT, WALL_CLOCK, clean_stale_fastdds_shm, ros_env, start_fake_rig
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
@@ -436,6 +436,7 @@ def test_command_path_lockstep(tmp_path: Path, case: str) -> None:
     _run_case(tmp_path, 'lockstep', case, COMMAND_PATH[case])
 
 
+@WALL_CLOCK
 @pytest.mark.parametrize('case', list(COMMAND_PATH))
 def test_command_path_realtime(tmp_path: Path, case: str) -> None:
     """The same in real time (the sim profile's real-time settings; the supervisor's watchdogs at 2 s, as the hardware
@@ -466,6 +467,7 @@ def rig(tmp_path: Path) -> Iterator[tuple[int, Path]]:
     proc.communicate(timeout=10)
 
 
+@WALL_CLOCK
 @pytest.mark.parametrize('case', list(COMMAND_PATH))
 def test_command_path_hardware(tmp_path: Path, rig: tuple[int, Path], case: str) -> None:
     """The same on the hardware profile (usm_driver + force_sensor) against the fake rig, in real time."""
@@ -524,6 +526,7 @@ def use_sim_time_flip(ag: AttackGraph, v: Verdict) -> None:
     a.wait_sample_time(t + 500 * MS, WAIT_S, ag.alive)
 
 
+@WALL_CLOCK
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
 def test_use_sim_time_flipped(tmp_path: Path, mode: str) -> None:
     """use_sim_time on the supervisor is fixed at start; in real time its watchdogs still see a stall."""
@@ -781,6 +784,7 @@ def test_a_bad_parameter_file_is_refused_at_start(tmp_path: Path, case: str) -> 
     v.finish()
 
 
+@WALL_CLOCK
 def test_a_forged_controller_state_stops_the_run_and_stays_out_of_its_trace(tmp_path: Path) -> None:
     """Real time: the launcher's trace comes from force_controller/state alone. A second writer there is named and
     ends the run (exit 1); none of its messages reaches trace.npz."""

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import pytest
+from graph_util import WALL_CLOCK
 
 from ear_force_common import interfaces as itf
 from ear_force_safety.command_gate import GATE_SCHEMA, HOLD_REASON, ArmState, CommandGate, PublisherWatch
@@ -348,6 +349,7 @@ def _spin_until(executor, cond: Callable[[], bool], timeout_s: float, what: str,
         executor.spin_once(timeout_sec=0.002)
 
 
+@WALL_CLOCK
 @pytest.mark.ros
 def test_membrane_sim_in_real_time_admits_one_commander_and_rearms_only_from_the_supervisor(monkeypatch) -> None:
     """One running sim: bad channel and empty commands, a foreign commander, a foreign Bool(false), the re-arm."""

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from graph_util import ROOT, OutputLines, clean_stale_fastdds_shm, ros_env
+from graph_util import ROOT, WALL_CLOCK, OutputLines, clean_stale_fastdds_shm, ros_env
 
 from force_analysis.bags import read_run
 from force_analysis.metrics import error_stats
@@ -92,6 +92,7 @@ def _stop_rig(proc: subprocess.Popen) -> tuple[str, str]:
     return proc.communicate(timeout=10)
 
 
+@WALL_CLOCK
 def test_the_paper_wiring_tracks_the_s_curve_at_table_i_gains(tmp_path: Path) -> None:
     """AITSMFC, Table I gains, 0.2 N S-curve, through both daq drivers: the run ends safely, and tracks if it finishes.
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from graph_util import ROOT, alive, clean_stale_fastdds_shm, launch, ros_env, trace
+from graph_util import ROOT, WALL_CLOCK, alive, clean_stale_fastdds_shm, launch, ros_env, trace
 
 from ear_force_common import interfaces as itf
 from force_analysis.runner import run_one
@@ -117,6 +117,7 @@ def test_law_switch_mid_run_keeps_the_voltage_continuous(tmp_path: Path) -> None
     assert not np.all(got['command_v'][k + 1:k + 200] == got['command_v'][k])
 
 
+@WALL_CLOCK
 def test_realtime_run_composed(tmp_path: Path) -> None:
     """The composed graph in real time, with our fifth law (the paper's AITSMFC runs in the other graph tests)."""
     proc, summary = launch(tmp_path, '--mode', 'realtime', '--law', 'cs_itsmfc', '--compose', *SHORT)
@@ -148,6 +149,7 @@ profile's 0.5 s. On 2 cores a 0.5 s stall of the per-node real-time graph right 
 command_stale before the SIGINT (CI, 2026-12-15: exit 1, not 130), as in the attack suite's real-time cases."""
 
 
+@WALL_CLOCK
 def test_ctrl_c_stops_everything_and_leaves_no_process(tmp_path: Path) -> None:
     cmd = [sys.executable, '-m', 'ear_force_bringup.launch', '--root', str(ROOT), '--run-dir', str(tmp_path),
            '--mode', 'realtime', '--set', 'trajectory_server.scurve.duration_s=60', *SIGNAL_CASE_WATCHDOGS]
