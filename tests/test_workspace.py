@@ -172,7 +172,14 @@ def test_a_plain_colcon_build_runs_a_lockstep_graph_from_its_install(plain_insta
     import json
     import subprocess
 
+    from graph_util import ros_env
+
     install, env = plain_install
+    # A DDS domain of this test's own (the module's env was made before the build): in a fresh-clone CI run the
+    # graph in the module's domain met another /safety/tripped publisher at start (membrane_sim's guard tripped
+    # foreign_supervisor, 2026-12-23; whose, not found), and the operator token of an in-process launcher call.
+    env = dict(env, ROS_DOMAIN_ID=ros_env()['ROS_DOMAIN_ID'])
+    env.pop('EAR_FORCE_OPERATOR_TOKEN', None)
     run = tmp_path / 'elsewhere'
     run.mkdir()
     probe = ('import ear_force_common.params as p, force_controller.node as n; print(p.__file__); '
