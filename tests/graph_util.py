@@ -80,6 +80,12 @@ def launch(run_dir: Path, *args: str, timeout_s: float = 180.0) -> tuple[subproc
     return proc, summary
 
 
+def node_logs(run_dir: Path, tail: int = 1500) -> str:
+    """The last ``tail`` characters of each node's log in a launcher's run folder: for a failure's message."""
+    logs = sorted(run_dir.glob('*.log')) if run_dir.is_dir() else []
+    return ''.join(f'\n--- {f.name} ---\n{f.read_text(errors="replace")[-tail:]}' for f in logs) or '(no node logs)'
+
+
 def trace(run_dir: Path) -> dict[str, np.ndarray]:
     with np.load(run_dir / 'trace.npz') as data:
         return {k: data[k] for k in data.files}
@@ -100,7 +106,7 @@ def alive(pid: int) -> bool:
 def start_fake_rig(tmp_path: Path) -> tuple[int, Path, subprocess.Popen]:
     """The fake rig (fake C-867 on TCP, fake FS1500NS on a pty) in its own process: (TCP port, sensor link, process).
 
-    The caller terminates the process (a fixture's teardown).
+    The caller stops it with :func:`stop_fake_rig` (a fixture's teardown).
     """
     link = tmp_path / 'fs1500ns'
     proc = subprocess.Popen([sys.executable, '-m', 'ear_force_bringup.fake_rig', '--tcp-port', '0', '--link',
@@ -109,6 +115,16 @@ def start_fake_rig(tmp_path: Path) -> tuple[int, Path, subprocess.Popen]:
     line = proc.stdout.readline()
     assert line.startswith('fake rig ready: tcp 127.0.0.1:'), line + proc.stderr.read()
     return int(line.split('127.0.0.1:', 1)[1].split(',', 1)[0]), link, proc
+
+
+def stop_fake_rig(proc: subprocess.Popen) -> str:
+    """SIGTERM the fake rig and return its stderr (what each fake received); SIGKILL after 10 s, said in the text."""
+    proc.terminate()
+    try:
+        return proc.communicate(timeout=10)[1]
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return 'the fake rig did not stop within 10 s of SIGTERM (killed): ' + proc.communicate()[1]
 
 
 @contextmanager

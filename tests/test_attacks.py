@@ -61,7 +61,7 @@ from attack_util import (
 )
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
-from graph_util import ROOT, WALL_CLOCK, clean_stale_fastdds_shm, ros_env, start_fake_rig
+from graph_util import ROOT, WALL_CLOCK, clean_stale_fastdds_shm, ros_env, start_fake_rig, stop_fake_rig
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
@@ -463,8 +463,7 @@ def rig(tmp_path: Path) -> Iterator[tuple[int, Path]]:
     """The fake rig (fake C-867 on TCP, fake FS1500NS on a pty) in its own process: (TCP port, sensor link)."""
     port, link, proc = start_fake_rig(tmp_path)
     yield port, link
-    proc.terminate()
-    proc.communicate(timeout=10)
+    stop_fake_rig(proc)
 
 
 @WALL_CLOCK

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from graph_util import ROOT, WALL_CLOCK, clean_stale_fastdds_shm, launch, ros_env, start_fake_rig
+from graph_util import ROOT, WALL_CLOCK, clean_stale_fastdds_shm, launch, ros_env, start_fake_rig, stop_fake_rig
 
 from force_analysis.bags import read_run
 
@@ -62,7 +62,7 @@ def rig(tmp_path: Path):
     port, link, proc = start_fake_rig(tmp_path)
     yield port, link, proc
     if proc.poll() is None:
-        _stop_rig(proc)
+        stop_fake_rig(proc)
 
 
 TIMING_TRIPS = ('sample_late', 'command_stale', 'force_stale', 'position_stale')
@@ -125,7 +125,7 @@ def test_the_hardware_profile_runs_an_s_curve_against_the_fakes(tmp_path: Path, 
     # the last SMO on the controller and the stage runs on until the driver resumes (docs/usm_driver.md, "Which
     # path"; 0.352 N seen in CI, 8th session, on a 0.05 N S-curve). What must hold is below: 0 V and #24 at the end.
     assert run.counts['/safety/status'] >= 1
-    err = _stop_rig(rig_proc)
+    err = stop_fake_rig(rig_proc)
     assert "'#24': 1" in err and 'last SMO: 0' in err, err    # stopped at shutdown, the stage left at 0 V
 
 
@@ -178,19 +178,9 @@ def _one_fault_run(tmp_path: Path, signum: int, *extra: str) -> tuple[subprocess
         rig_proc.send_signal(signum)
         out, err = proc.communicate(timeout=120)
     finally:
-        rig_err = _stop_rig(rig_proc)
+        rig_err = stop_fake_rig(rig_proc)
     summary = json.loads((run_dir / 'summary.json').read_text())
     return subprocess.CompletedProcess(cmd, proc.returncode, ''.join(lines) + out, err), summary, rig_err, fault_ns
-
-
-def _stop_rig(rig_proc: subprocess.Popen) -> str:
-    """SIGTERM the fake rig and return its stderr (what each fake received); SIGKILL after 10 s, said in the text."""
-    rig_proc.terminate()
-    try:
-        return rig_proc.communicate(timeout=10)[1]
-    except subprocess.TimeoutExpired:
-        rig_proc.kill()
-        return 'the fake rig did not stop within 10 s of SIGTERM (killed): ' + rig_proc.communicate()[1]
 
 
 def _trips(bag: str) -> list[tuple[int, dict[str, str]]]:

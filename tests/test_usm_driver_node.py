@@ -26,6 +26,10 @@ from usm_driver.fake_c867 import FakeC867, TcpTransport
 
 pytestmark = pytest.mark.ros
 
+WAIT_S = 30.0
+"""The limit of a wait for an event (returns at the event): on a saturated 2-core machine the graph's discovery and
+this process's executor lag by seconds (CI, 2026-12-23: the intruder's departure not seen within 5 s)."""
+
 
 def _wait(cond: Callable[[], bool], timeout_s: float, what: str) -> float:
     t0 = time.monotonic()
@@ -107,9 +111,9 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         spinner.start()
 
         def call(client: Any, request: Any, what: str) -> Any:
-            _wait(client.service_is_ready, 20.0, f'the {what} service')
+            _wait(client.service_is_ready, WAIT_S, f'the {what} service')
             future = client.call_async(request)
-            _wait(future.done, 10.0, f'the {what} response')
+            _wait(future.done, WAIT_S, f'the {what} response')
             return future.result()
 
         def transition(label: str) -> bool:
@@ -121,14 +125,13 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         assert state() == 'unconfigured' and not samples
         assert transition('configure')
         assert state() == 'inactive'
-        _wait(lambda: len(samples) > 20, 20.0, 'joint states after configure')
+        _wait(lambda: len(samples) > 20, WAIT_S, 'joint states after configure')
         js = samples[-1]
         assert list(js.name) == [itf.STAGE_JOINT] and js.position[0] == pytest.approx(0.0, abs=1e-9)
         with fake.lock:
             fake.stage.x_mm = 0.25                           # the stage is moved by hand: 0.25 mm = 0.00025 m
-        n = len(samples)
-        _wait(lambda: len(samples) > n + 5, 5.0, 'more samples')
-        assert samples[-1].position[0] == pytest.approx(0.00025, abs=1e-9)
+        # Samples read before the move may still be queued (seen: 5 more samples, all still at 0 m): wait for it.
+        _wait(lambda: samples[-1].position[0] == pytest.approx(0.00025, abs=1e-9), WAIT_S, 'the moved stage, in m')
         assert fake.smo == 0 and fake.servo is False        # nothing moves while inactive
         stamps = [s.header.stamp.sec + s.header.stamp.nanosec * 1e-9 for s in samples[-20:]]
         assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
@@ -152,14 +155,26 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
                 time.sleep(0.002)
             return fake.log[i:]
 
-        def command_until(volts: float, text: str, timeout_s: float = 10.0) -> None:
-            """Publish a command every 2 ms until the fake has received ``text``."""
+        def decided() -> int:
+            """How many commands the driver's gate has decided on (applied or refused)."""
+            return driver.gate.applied + sum(driver.gate.rejected.values())
+
+        def command_until(volts: float, text: str, timeout_s: float = WAIT_S) -> None:
+            """Publish a command, each once the gate has decided on the last (at most every 2 ms), until the fake
+            has received ``text``. Paced by the driver: its executor shares this process, and on a saturated
+            machine a backlog of commands behind it would be older than sample_age_limit_s, all refused 'late'
+            (CI, 2026-12-23: 'SMO 1 164' did not reach the fake within 10 s)."""
             i = len(fake.log)
             msg = JointState(name=[itf.COMMAND_CHANNEL], position=[volts])
             end = time.monotonic() + timeout_s
             while text not in fake.log[i:]:
-                assert time.monotonic() < end, f'{text!r} did not reach the fake within {timeout_s} s'
+                assert time.monotonic() < end, (f'{text!r} did not reach the fake within {timeout_s} s '
+                                                f'(gate: {driver.gate.rejected}, applied {driver.gate.applied})')
+                n = decided()
                 publish_command(msg)
+                answer = time.monotonic() + 0.5
+                while decided() == n and time.monotonic() < answer:
+                    time.sleep(0.001)
                 time.sleep(0.002)
 
         def rearm() -> None:
@@ -167,7 +182,7 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
             tripped_pub.publish(Bool(data=False))
             status_pub.publish(ok_status)
             enabled_pub.publish(Bool(data=False))
-            _wait(lambda: driver.arm.state == 'operator', 5.0, 'the re-arm conditions (then the operator)')
+            _wait(lambda: driver.arm.state == 'operator', WAIT_S, 'the re-arm conditions (then the operator)')
             assert driver.driver.guard.tripped is not None      # still held: the operator re-arms on the hardware
             ok, why = driver.operator_rearm()
             assert ok, why
@@ -175,8 +190,8 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
 
         assert smo not in command_for(0.05, 0.1)            # inactive: commands are ignored
         assert transition('activate') and state() == 'active'
-        _wait(lambda: pub.get_subscription_count() > 0, 10.0, 'the command reader')
-        _wait(lambda: driver.arm.armed, 10.0, "the supervisor's cleared state")
+        _wait(lambda: pub.get_subscription_count() > 0, WAIT_S, 'the command reader')
+        _wait(lambda: driver.arm.armed, WAIT_S, "the supervisor's cleared state")
         command_until(0.05, smo)                            # the command reaches the fake as SMO
         dt = _wait(lambda: fake.smo == 0, 1.0, 'SMO 0 after the commands stop')   # stale -> 0 V
         # A graph that runs behind: force and command stamped 100 ms ago, more than sample_age_limit_s (50 ms, from
@@ -199,14 +214,14 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         assert transition('deactivate') and state() == 'inactive'
         assert fake.smo == 0 and fake.servo is False
         n = len(samples)
-        _wait(lambda: len(samples) > n + 10, 5.0, 'samples while inactive')
+        _wait(lambda: len(samples) > n + 10, WAIT_S, 'samples while inactive')
         assert transition('activate')
         command_until(0.05, smo)
         # safety/tripped (latched, as the supervisor publishes it): 0 V while true; a retracting
         # reason on safety/status: the guard's retract (negative SMO); false, status OK, the controller
         # disabled and the operator's re-arm: commands pass again.
         tripped_pub.publish(Bool(data=True))
-        _wait(lambda: driver.driver.guard.tripped is not None, 5.0, 'the trip from safety/tripped')
+        _wait(lambda: driver.driver.guard.tripped is not None, WAIT_S, 'the trip from safety/tripped')
         assert smo not in command_for(0.05, 0.1)[5:]
         status_pub.publish(DiagnosticStatus(level=DiagnosticStatus.ERROR, name='safety_supervisor',
                                             values=[KeyValue(key='reason', value='force_limit')]))
@@ -223,16 +238,16 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         wrench.wrench.force.z = 0.4
         wrench.header.stamp = driver.get_clock().now().to_msg()
         wrench_pub.publish(wrench)
-        _wait(lambda: driver.driver.guard.tripped is not None, 5.0, 'the force-limit trip from force/wrench')
+        _wait(lambda: driver.driver.guard.tripped is not None, WAIT_S, 'the force-limit trip from force/wrench')
         assert driver.driver.guard.tripped.reason == 'force_limit'
         command_until(0.05, retract)
         tripped_pub.publish(Bool(data=True))                # the supervisor trips too, then is reset
-        _wait(lambda: driver.arm.tripped is True, 5.0, "the supervisor's trip")
+        _wait(lambda: driver.arm.tripped is True, WAIT_S, "the supervisor's trip")
         rearm()
         command_until(0.05, smo)
         # The supervisor disappears: a trip (0 V); it comes back: released only by the re-arm.
         supervisor.destroy_publisher(tripped_pub)
-        _wait(lambda: driver.supervisor_lost == 1 and driver.driver.guard.tripped is not None, 10.0,
+        _wait(lambda: driver.supervisor_lost == 1 and driver.driver.guard.tripped is not None, WAIT_S,
               'a trip when the safety/tripped publisher went away')
         assert driver.driver.guard.tripped.reason == 'supervisor_lost'
         assert smo not in command_for(0.05, 0.1)[5:]
@@ -242,35 +257,35 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         # A second publisher on stage/command (the same commands, from another node): a trip, 0 V; after it
         # left, the re-arm as above. A command on another channel is never applied.
         intruder = node.create_publisher(JointState, itf.COMMAND.name, qos(itf.COMMAND))
-        _wait(lambda: driver.driver.guard.tripped is not None, 5.0, 'the foreign-commander trip')
+        _wait(lambda: driver.driver.guard.tripped is not None, WAIT_S, 'the foreign-commander trip')
         assert driver.driver.guard.tripped.reason == 'foreign_commander'
         assert smo not in command_for(0.05, 0.1)[5:]
         node.destroy_publisher(intruder)
-        _wait(lambda: driver.gate.watch.state == 'ok', 5.0, 'the intruder gone')
+        _wait(lambda: driver.gate.watch.state == 'ok', WAIT_S, 'the intruder gone')
         rearm()
         command_until(0.05, smo)
         n = driver.gate.rejected['channel']
         wrong = JointState(name=['not_voltage'], position=[0.05])
         for _ in range(20):
             publish_command(wrong)
-        _wait(lambda: driver.gate.rejected['channel'] >= n + 20, 5.0, 'the wrong channel refused')
+        _wait(lambda: driver.gate.rejected['channel'] >= n + 20, WAIT_S, 'the wrong channel refused')
         # The supervisor's e-stop (its safety/estop latches 'estop' on safety/status): #24 at the controller.
         status_pub.publish(DiagnosticStatus(level=DiagnosticStatus.ERROR, name='safety', message='tripped: estop',
                                             values=[KeyValue(key='reason', value='estop')]))
-        _wait(lambda: fake.counts.get('#24') == 1 and driver.driver.estopped, 5.0, '#24 on the supervisor\'s e-stop')
+        _wait(lambda: fake.counts.get('#24') == 1 and driver.driver.estopped, WAIT_S, '#24 on the supervisor\'s e-stop')
         response = call(estop, Trigger.Request(), 'e-stop')   # usm_driver/estop: #24 again, at once
         assert response.success
-        _wait(lambda: fake.counts.get('#24') == 2, 5.0, '#24 on usm_driver/estop')
+        _wait(lambda: fake.counts.get('#24') == 2, WAIT_S, '#24 on usm_driver/estop')
         assert smo not in command_for(0.05, 0.6)             # after an e-stop: no command passes
         assert fake.smo == 0
-        _wait(lambda: any(d.level == b'\x02' and 'tripped' in d.message for d in diags), 5.0,
+        _wait(lambda: any(d.level == b'\x02' and 'tripped' in d.message for d in diags), WAIT_S,
               'the e-stop in the diagnostics')
         gcs_rates = [float({kv.key: kv.value for kv in d.values}.get('rate_hz', 0)) for d in diags]
         # The controller dies: ErrorProcessing, then Unconfigured, said in the diagnostics.
         t0 = time.monotonic()
         transport.close()
-        fault_s = _wait(lambda: state() == 'unconfigured', 5.0, 'unconfigured after the link died')
-        _wait(lambda: any(d.level == b'\x02' and d.message.startswith('fault:') for d in diags), 5.0,
+        fault_s = _wait(lambda: state() == 'unconfigured', WAIT_S, 'unconfigured after the link died')
+        _wait(lambda: any(d.level == b'\x02' and d.message.startswith('fault:') for d in diags), WAIT_S,
               'the fault in the diagnostics')
         print(f'\nusm_driver node: stale command -> SMO 0 after {dt * 1e3:.0f} ms; controller lost -> unconfigured '
               f'after {fault_s * 1e3:.0f} ms (link closed: EOF); gcs rates reported {max(gcs_rates):.0f} Hz')

@@ -172,7 +172,7 @@ def test_a_plain_colcon_build_runs_a_lockstep_graph_from_its_install(plain_insta
     import json
     import subprocess
 
-    from graph_util import ros_env
+    from graph_util import node_logs, ros_env
 
     install, env = plain_install
     # A DDS domain of this test's own (the module's env was made before the build): in a fresh-clone CI run the
@@ -192,7 +192,7 @@ def test_a_plain_colcon_build_runs_a_lockstep_graph_from_its_install(plain_insta
     cmd = (f'. {install}/local_setup.sh && exec python -m ear_force_bringup.launch --mode lockstep --law aitsmfc '
            f'--run-dir {run / "run"} --set trajectory_server.scurve.duration_s=2.0')
     proc = subprocess.run(['bash', '-c', cmd], cwd=run, env=env, capture_output=True, text=True, timeout=180)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:] + node_logs(run / 'run')
     summary = json.loads((run / 'run' / 'summary.json').read_text())
     assert summary['end'] == 'finished' and set(summary['exit_codes'].values()) == {0}, summary
 
