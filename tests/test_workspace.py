@@ -190,8 +190,10 @@ def test_a_plain_colcon_build_runs_a_lockstep_graph_from_its_install(plain_insta
     for line in where.stdout.split():
         assert line.startswith(str(install)), where.stdout     # modules and config from the new install only
     cmd = (f'. {install}/local_setup.sh && exec python -m ear_force_bringup.launch --mode lockstep --law aitsmfc '
-           f'--run-dir {run / "run"} --set trajectory_server.scurve.duration_s=2.0')
-    proc = subprocess.run(['bash', '-c', cmd], cwd=run, env=env, capture_output=True, text=True, timeout=180)
+           f'--run-dir {run / "run"} --set trajectory_server.scurve.duration_s=2.0 --startup-timeout-s 150')
+    # 150 s to come up: at the end of a fresh-clone CI run on the saturated machine it did not within 60 s (the node
+    # logs were not kept then; they are in the message now).
+    proc = subprocess.run(['bash', '-c', cmd], cwd=run, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:] + node_logs(run / 'run')
     summary = json.loads((run / 'run' / 'summary.json').read_text())
     assert summary['end'] == 'finished' and set(summary['exit_codes'].values()) == {0}, summary
