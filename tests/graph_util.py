@@ -188,3 +188,7 @@ own listener time-shared on two cores that they saturate (2026-12-23: 0 % idle t
 each fresh-clone CI run of 851 tests then failed 3-4 different ones of about 40 such tests (a watchdog trip before the
 case's fault, a service answer after 10 s, a listener behind the stream). A test that fails three runs in a row fails.
 Lockstep tests are deterministic and are not marked."""
+HARDWARE_WALL_CLOCK = pytest.mark.flaky(reruns=4)
+"""WALL_CLOCK for the hardware profile against the fake rig (six nodes, the recorder and the rig on two cores; more
+than the machine has, issue 9): up to four more runs. In a local full run of 2026-12-23 one case failed twice before it
+passed, and a fresh-clone CI run failed another three times in a row (its services unanswered for 10 s)."""

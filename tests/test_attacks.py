@@ -61,7 +61,15 @@ from attack_util import (
 )
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
-from graph_util import ROOT, WALL_CLOCK, clean_stale_fastdds_shm, ros_env, start_fake_rig, stop_fake_rig
+from graph_util import (
+    HARDWARE_WALL_CLOCK,
+    ROOT,
+    WALL_CLOCK,
+    clean_stale_fastdds_shm,
+    ros_env,
+    start_fake_rig,
+    stop_fake_rig,
+)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
@@ -466,7 +474,7 @@ def rig(tmp_path: Path) -> Iterator[tuple[int, Path]]:
     stop_fake_rig(proc)
 
 
-@WALL_CLOCK
+@HARDWARE_WALL_CLOCK
 @pytest.mark.parametrize('case', list(COMMAND_PATH))
 def test_command_path_hardware(tmp_path: Path, rig: tuple[int, Path], case: str) -> None:
     """The same on the hardware profile (usm_driver + force_sensor) against the fake rig, in real time."""

@@ -15,11 +15,19 @@ import sys
 from pathlib import Path
 
 import pytest
-from graph_util import ROOT, WALL_CLOCK, clean_stale_fastdds_shm, launch, ros_env, start_fake_rig, stop_fake_rig
+from graph_util import (
+    HARDWARE_WALL_CLOCK,
+    ROOT,
+    clean_stale_fastdds_shm,
+    launch,
+    ros_env,
+    start_fake_rig,
+    stop_fake_rig,
+)
 
 from force_analysis.bags import read_run
 
-pytestmark = [pytest.mark.ros, WALL_CLOCK]
+pytestmark = [pytest.mark.ros, HARDWARE_WALL_CLOCK]
 
 SHARED_MACHINE = [# The fake FS1500NS is a process on the same 2 cores: its frames stalled 671 ms once at start-up (a
                   # fresh-clone CI run, force_sensor exited on its own 0.5 s stale timeout). The node's timeout at

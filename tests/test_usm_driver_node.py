@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from graph_util import WALL_CLOCK
 
 from usm_driver import units
 from usm_driver.fake_c867 import FakeC867, TcpTransport
@@ -31,15 +32,17 @@ WAIT_S = 30.0
 this process's executor lag by seconds (CI, 2026-12-23: the intruder's departure not seen within 5 s)."""
 
 
-def _wait(cond: Callable[[], bool], timeout_s: float, what: str) -> float:
+def _wait(cond: Callable[[], bool], timeout_s: float, what: str | Callable[[], str]) -> float:
+    """Wait for ``cond``; ``what`` names it in the failure (a callable: evaluated then, to say the state)."""
     t0 = time.monotonic()
     while not cond():
         if time.monotonic() - t0 > timeout_s:
-            raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
+            raise AssertionError(f'timed out after {timeout_s} s waiting for {what() if callable(what) else what}')
         time.sleep(0.005)
     return time.monotonic() - t0
 
 
+@WALL_CLOCK
 def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -177,12 +180,19 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
                     time.sleep(0.001)
                 time.sleep(0.002)
 
+        def arm_state(what: str) -> Callable[[], str]:
+            """``what``, and what the driver's arm state holds (for a wait's failure)."""
+            return lambda: (f'{what}: {driver.arm.describe()}; tripped {driver.arm.tripped}, status_ok '
+                            f'{driver.arm.status_ok}, enabled {driver.arm.controller_enabled}; publishers '
+                            f'{ {t: w.state for t, w in driver.arm.watch.items()} }; {driver.arm.values()}')
+
         def rearm() -> None:
             """The supervisor's cleared state, the controller disabled, then the operator's re-arm."""
             tripped_pub.publish(Bool(data=False))
             status_pub.publish(ok_status)
             enabled_pub.publish(Bool(data=False))
-            _wait(lambda: driver.arm.state == 'operator', WAIT_S, 'the re-arm conditions (then the operator)')
+            _wait(lambda: driver.arm.state == 'operator', WAIT_S,
+                  arm_state('the re-arm conditions (then the operator)'))
             assert driver.driver.guard.tripped is not None      # still held: the operator re-arms on the hardware
             ok, why = driver.operator_rearm()
             assert ok, why
@@ -191,7 +201,7 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
         assert smo not in command_for(0.05, 0.1)            # inactive: commands are ignored
         assert transition('activate') and state() == 'active'
         _wait(lambda: pub.get_subscription_count() > 0, WAIT_S, 'the command reader')
-        _wait(lambda: driver.arm.armed, WAIT_S, "the supervisor's cleared state")
+        _wait(lambda: driver.arm.armed, WAIT_S, arm_state("the supervisor's cleared state"))
         command_until(0.05, smo)                            # the command reaches the fake as SMO
         dt = _wait(lambda: fake.smo == 0, 1.0, 'SMO 0 after the commands stop')   # stale -> 0 V
         # A graph that runs behind: force and command stamped 100 ms ago, more than sample_age_limit_s (50 ms, from
