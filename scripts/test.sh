@@ -9,9 +9,9 @@ bash scripts/setup.sh
 echo "[test] ruff check src tests scripts"
 ruff check src tests scripts
 
-echo "[test] python -m pytest tests -q $*"
+echo "[test] python -m pytest tests -q -rfER $*"
 rc=0
-python -m pytest tests -q "$@" || rc=$?
+python -m pytest tests -q -rfER "$@" || rc=$?
 if [ "$rc" -eq 5 ]; then
     echo "[test] ERROR: pytest collected no tests" >&2
     exit 1
