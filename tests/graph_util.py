@@ -20,6 +20,12 @@ ROOT = Path(__file__).resolve().parents[1]
 _domains = itertools.count()
 
 
+WAIT_S = 30.0
+"""Wall-time limit of a test's wait for an event (the wait returns at the event): on the saturated 2-core machine
+the graph's discovery and a test process's executor lag by seconds (CI, 2026-12-23: the usm_driver node test did not
+see an intruder's departure within 5 s)."""
+
+
 def ros_env() -> dict[str, str]:
     """The environment of one graph run: its own DDS domain, discovery on localhost only."""
     domain = 110 + (os.getpid() * 7 + next(_domains)) % 100      # 110..209, away from env.sh's 1..101
@@ -188,6 +194,7 @@ own listener time-shared on two cores that they saturate (2026-12-23: 0 % idle t
 each fresh-clone CI run of 851 tests then failed 3-4 different ones of about 40 such tests (a watchdog trip before the
 case's fault, a service answer after 10 s, a listener behind the stream). A test that fails three runs in a row fails.
 Lockstep tests are deterministic and are not marked."""
+
 HARDWARE_WALL_CLOCK = pytest.mark.flaky(reruns=4)
 """WALL_CLOCK for the hardware profile against the fake rig (six nodes, the recorder and the rig on two cores; more
 than the machine has, issue 9): up to four more runs. In a local full run of 2026-12-23 one case failed twice before it

@@ -64,6 +64,7 @@ from geometry_msgs.msg import WrenchStamped
 from graph_util import (
     HARDWARE_WALL_CLOCK,
     ROOT,
+    WAIT_S,
     WALL_CLOCK,
     clean_stale_fastdds_shm,
     ros_env,
@@ -81,8 +82,6 @@ pytestmark = pytest.mark.ros
 MS = 1_000_000
 T_ATTACK_NS = 1400 * MS
 """The attacks start 1.4 s into the profile: the S-curve below has reached its 0.2 N plateau."""
-WAIT_S = 30.0
-"""Wall-time limit for any one wait (generous: the machine is shared)."""
 U_SANE_V = 1.0
 """Commands after a faulty sample stay within +-1 V: 2x the simulated laws' worst 0.54 V (docs/safety.md); a
 poisoned law gives +-10 V."""

@@ -20,16 +20,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from graph_util import WALL_CLOCK
+from graph_util import WAIT_S, WALL_CLOCK
 
 from usm_driver import units
 from usm_driver.fake_c867 import FakeC867, TcpTransport
 
 pytestmark = pytest.mark.ros
 
-WAIT_S = 30.0
-"""The limit of a wait for an event (returns at the event): on a saturated 2-core machine the graph's discovery and
-this process's executor lag by seconds (CI, 2026-12-23: the intruder's departure not seen within 5 s)."""
 
 
 def _wait(cond: Callable[[], bool], timeout_s: float, what: str | Callable[[], str]) -> float:
