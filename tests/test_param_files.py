@@ -320,3 +320,64 @@ def test_launcher_reports_a_nodes_one_line_error(tmp_path) -> None:
     assert want in proc.stderr
     assert want in summary['end']
     assert 'Traceback' not in proc.stdout + proc.stderr
+
+
+def _written(graph) -> dict:
+    import yaml
+
+    return {node: entry['ros__parameters'] for node, entry in
+            yaml.safe_load(graph._overrides_file().read_text()).items()}
+
+
+def test_the_supervisors_limits_reach_the_guards(tmp_path) -> None:
+    """One limit for the graph: what the supervisor is given (its file, the profile, --set) the driver's guard gets
+    as safety.<key>, so it acts on the first sample over it; non-safety keys stay the supervisor's."""
+    from ear_force_bringup.graph import Graph, GraphSpec
+
+    spec = GraphSpec.from_yaml(ROOT / 'config' / 'graph_sim.yaml', root=ROOT)
+    origin = '--set safety_supervisor.force_limit_n=0.1'
+    graph = Graph(spec, 'lockstep', tmp_path, overrides={SAFETY: {'force_limit_n': 0.1}},
+                  origins={(SAFETY, 'force_limit_n'): origin})
+    sim = _written(graph)['membrane_sim']
+    assert sim['safety.force_limit_n'] == 0.1                          # --set
+    assert sim['safety.force_timeout_s'] == 0.5                        # the profile's lockstep entry
+    assert sim['safety.voltage_limit_v'] == 5.0                        # config/safety.yaml
+    assert not {'safety.check_period_s', 'safety.use_sim_time', 'check_period_s'} & set(sim)
+    assert _written(graph)[SAFETY]['force_limit_n'] == 0.1
+    # A guard's error about a handed value names the option it came from.
+    line = f"{graph.overrides_path}: membrane_sim: safety.force_limit_n = 5 must be at most 1 [N]"
+    assert graph.explain(line) == f'{origin}: membrane_sim: safety.force_limit_n = 5 must be at most 1 [N]'
+
+
+def test_a_guards_own_safety_value_wins(tmp_path) -> None:
+    from ear_force_bringup.graph import Graph, GraphSpec
+
+    spec = GraphSpec.from_yaml(ROOT / 'config' / 'graph_sim.yaml', root=ROOT)
+    graph = Graph(spec, 'realtime', tmp_path, overrides={SAFETY: {'force_limit_n': 0.1, 'command_timeout_s': 0.2},
+                                                         'membrane_sim': {'safety.force_limit_n': 0.08}})
+    sim = _written(graph)['membrane_sim']
+    assert sim['safety.force_limit_n'] == 0.08                         # the guard's own --set
+    assert sim['safety.command_timeout_s'] == 0.1                      # the profile's realtime entry for the sim
+    assert sim['safety.sample_age_limit_s'] == 2.0
+
+
+def test_the_hardware_drivers_guard_gets_the_supervisors_limits(tmp_path) -> None:
+    """The hardware profile: usm_driver's guard (docs/hardware.md's excitation limits are set once)."""
+    from ear_force_bringup.graph import Graph, GraphSpec
+
+    spec = GraphSpec.from_yaml(ROOT / 'config' / 'graph_hardware.yaml', root=ROOT)
+    graph = Graph(spec, 'realtime', tmp_path, overrides={SAFETY: {'position_max_m': 0.003,
+                                                                  'velocity_limit_m_per_s': 0.03}})
+    written = _written(graph)
+    assert written['usm_driver']['safety.position_max_m'] == 0.003
+    assert written['usm_driver']['safety.velocity_limit_m_per_s'] == 0.03
+    assert not any(k.startswith('safety.') for k in written['force_sensor'])
+
+
+def test_guard_overrides_hands_only_safety_keys_the_guard_lacks() -> None:
+    from ear_force_safety.core import guard_overrides
+
+    assert guard_overrides({'force_limit_n': 0.1, 'check_period_s': 0.001, 'use_sim_time': True,
+                            'position_max_m': 0.001}, {'safety.position_max_m': 0.0005}) == \
+        {'safety.force_limit_n': 0.1}
+    assert guard_overrides({}, {}) == {}

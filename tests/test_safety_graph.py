@@ -14,7 +14,8 @@ pytestmark = pytest.mark.ros
 
 
 def test_a_force_over_the_limit_trips_retracts_and_fails_the_run(tmp_path: Path) -> None:
-    """Supervisor limit 0.1 N under a 0.2 N S-curve: trip on the first sample over it, retract, 0 N, exit 1."""
+    """Supervisor limit 0.1 N under a 0.2 N S-curve: the guard trips on the first sample over it (the launcher hands
+    it the supervisor's limit), retracts, 0 N; the supervisor trips too and the run exits 1."""
     clean_stale_fastdds_shm()
     proc, summary = launch(tmp_path / 'run', '--mode', 'lockstep', '--law', 'aitsmfc', '--record', '--bag-dir',
                            str(tmp_path / 'bags'), '--set', 'safety_supervisor.force_limit_n=0.1',
@@ -28,16 +29,17 @@ def test_a_force_over_the_limit_trips_retracts_and_fails_the_run(tmp_path: Path)
     over = np.flatnonzero(f > 0.1)
     assert over.size, 'the force never passed the limit'
     k_trip = over[0]
-    # The trip reaches the plant through safety/tripped; from then on the command is the guard's retract and the
-    # force falls to 0. The supervisor is not in the lockstep loop, so sim time runs on while it catches up: the
-    # retract began 24 samples after the first sample over the limit on a quiet machine, 85 in a loaded CI run
-    # (2026-12-23, where the tool was off 118 samples after it). The retract itself is the guard's, in sim time.
-    assert f.max() < 0.13, f.max()
+    # The supervisor's limit is the graph's: the launcher hands it to membrane_sim's guard (safety.force_limit_n),
+    # which trips on the first sample over it and retracts from the next command on, in sim time, as
+    # deterministic as the loop. (Before, the guard kept 0.30 N and only the supervisor, outside the lockstep
+    # loop, caught it: 24 samples later on a quiet machine, 85 in a loaded CI run, peak 0.157 N.)
+    # The plant's momentum and the sensor's noise carry it a little past the sample that tripped.
+    assert f.max() < f[k_trip] + 0.002, (f.max(), f[k_trip])
     x = run.position.values
     backing = np.flatnonzero(x[k_trip:] < x[k_trip] - 5e-5)           # 0.05 mm back from where it tripped
     assert backing.size, 'the stage never retracted'
     k_back = k_trip + int(backing[0])
     print(f'\nretract from sample {k_trip} + {k_back - k_trip}; peak {f.max():.4f} N')
-    assert k_back - k_trip < 300, 'the trip took more than 0.3 s of sim time to reach the plant'
+    assert k_back - k_trip < 30, 'the retract took more than 30 ms of sim time to move the stage back 0.05 mm'
     assert np.all(f[k_back + 100:] < 0.01), 'the tool did not come off the membrane within 0.1 s of the retract'
     assert x[k_trip] - x[-1] > 0.9e-3, (x[k_trip], x[-1])        # retracted by about retract_distance_m (1 mm)

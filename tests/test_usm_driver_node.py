@@ -387,11 +387,12 @@ def test_usm_driver_has_no_safety_limits_without_its_file(monkeypatch: pytest.Mo
     """No config/safety.yaml found: an error, not the schema's defaults (issue 11: they were taken silently)."""
     import usm_driver.node as node
     from ear_force_common.params import ParamError
+    from ear_force_safety import core
 
     def missing(name: str) -> None:
         raise ParamError(f'config/{name} not found (looked in nowhere)')
 
-    monkeypatch.setattr(node, 'find_config', missing)
+    monkeypatch.setattr(core, 'find_config', missing)
     with pytest.raises(ParamError, match=r'usm_driver: its safety limits: config/safety.yaml not found'):
         node.safety_schema()
 

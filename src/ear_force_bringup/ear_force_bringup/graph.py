@@ -32,7 +32,8 @@ from typing import Any
 
 import yaml
 
-from ear_force_common.params import ParamError, find_config
+from ear_force_common.params import ParamError, find_config, load_ros_params
+from ear_force_safety.core import GUARD_NODES, SAFETY_NODE, guard_overrides
 
 MODES = ('lockstep', 'realtime')
 
@@ -214,9 +215,38 @@ class Graph:
             values = dict(self.spec.modes[self.mode].get(entry.node, {}))
             values.update(self.overrides.get(entry.node, {}))
             doc[entry.node] = {'ros__parameters': values}
+        self._hand_supervisor_limits_to_guards(doc)
         path = self.overrides_path
         path.write_text(yaml.safe_dump(doc, sort_keys=False))
         return path
+
+    def _given(self, entry: NodeEntry, launcher: dict[str, Any]) -> dict[str, Any]:
+        """The parameters a node is given: its parameter files in order, then the launcher's entry for it."""
+        values: dict[str, Any] = {}
+        for f in self.spec.param_files(entry):
+            values.update(load_ros_params(f, entry.node))
+        values.update(launcher)
+        return values
+
+    def _hand_supervisor_limits_to_guards(self, doc: dict[str, Any]) -> None:
+        """Every safety value the supervisor is given goes to the drivers' guards too (``safety.<key>``), unless a
+        guard is given that key itself (:func:`ear_force_safety.core.guard_overrides`); each such value is named
+        by the option or profile entry it came from in a guard's error (:meth:`explain`)."""
+        entries = {e.node: e for e in self.spec.nodes}
+        supervisor = entries.get(SAFETY_NODE)
+        if supervisor is None:
+            return
+        given = self._given(supervisor, doc[SAFETY_NODE]['ros__parameters'])
+        for node in GUARD_NODES:
+            if node not in entries:
+                continue
+            launcher = doc[node]['ros__parameters']
+            handed = guard_overrides(given, self._given(entries[node], launcher))
+            launcher.update(handed)
+            for key in handed:
+                origin = self.origins.get((SAFETY_NODE, key[len('safety.'):]))
+                if origin is not None:
+                    self.origins.setdefault((node, key), origin)
 
     def start(self) -> None:
         """Start every process (logs in the run folder)."""

@@ -24,12 +24,13 @@ Defaults and their justification: docs/safety.md.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from ear_force_common.params import ParamSpec, Schema
+from ear_force_common.params import ParamError, ParamSpec, Schema, find_config, load_ros_params
 
 _S = 'safety: '
 
@@ -139,6 +140,43 @@ def _finite(*values: float | None) -> bool:
         if v is not None and not math.isfinite(v):
             return False
     return True
+
+
+SAFETY_FILE, SAFETY_NODE = 'safety.yaml', 'safety_supervisor'
+"""The lab's safety limits: config/safety.yaml, the safety_supervisor node's section."""
+
+GUARD_NODES = ('membrane_sim', 'usm_driver')
+"""The nodes whose :class:`CommandGuard` declares SAFETY_SCHEMA under ``safety.``; the launcher gives them the
+supervisor's values (:func:`guard_overrides`)."""
+
+
+def lab_safety_schema(who: str) -> Schema:
+    """SAFETY_SCHEMA with config/safety.yaml's values as defaults: the guards and the supervisor read one file.
+
+    Raises:
+        ParamError: the file is not found (find_config: the workspace, or the installed copy through the ament
+            index) or holds a bad value. No fallback to the schema's own defaults: the limits that guard the
+            stage are the lab's file or nothing.
+    """
+    try:
+        path = find_config(SAFETY_FILE)
+    except ParamError as exc:
+        raise ParamError(f'{who}: its safety limits: {exc}') from None
+    values = SAFETY_SCHEMA.resolve(load_ros_params(path, SAFETY_NODE), strict=False)   # a bad value raises
+    return Schema(SAFETY_SCHEMA.name, tuple(dataclasses.replace(s, default=values[s.name])
+                                            for s in SAFETY_SCHEMA.specs))
+
+
+def guard_overrides(supervisor: Mapping[str, Any], guard: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``safety.<key>`` values a guard gets from the supervisor's: every SAFETY_SCHEMA key the supervisor is
+    given (its parameter files, the profile's mode entry, ``--set``) that the guard is not given itself.
+
+    One limit for the graph: ``--set safety_supervisor.force_limit_n=0.1`` is enforced by the driver's guard on
+    the first sample over it too, not only by the supervisor a topic hop (and, in lockstep, an unbounded stretch
+    of sim time) later. A guard's own ``safety.<key>`` wins (a stricter guard, or a hold only the guard has).
+    """
+    names = {s.name for s in SAFETY_SCHEMA.specs}
+    return {f'safety.{k}': v for k, v in supervisor.items() if k in names and f'safety.{k}' not in guard}
 
 
 def resolve(params: Mapping[str, Any] | None) -> dict[str, Any]:

@@ -87,7 +87,7 @@ from ear_force_safety.command_gate import (
     late_limit_ns,
     sequence_numbers_available,
 )
-from ear_force_safety.core import SAFETY_SCHEMA, CommandGuard
+from ear_force_safety.core import CommandGuard, lab_safety_schema
 from ear_force_safety.node import retract_reason
 
 from .plant import CONFIG_FILE, Plant, PlantParams
@@ -160,9 +160,11 @@ class MembraneSimNode(Node):
         self.pub_wrench = self.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
         self.pub_clock = (self.create_publisher(Clock, itf.CLOCK_TOPIC.name, qos(itf.CLOCK_TOPIC))
                           if self.mode == 'lockstep' else None)
-        # The guard's parameters: SAFETY_SCHEMA (= config/safety.yaml) under 'safety.', read once.
-        declare_schema(self, SAFETY_SCHEMA, prefix='safety.')
-        guard_params = read_schema(self, SAFETY_SCHEMA, 'safety.')
+        # The guard's parameters: SAFETY_SCHEMA under 'safety.', config/safety.yaml's values the defaults (the lab's
+        # limits, as usm_driver reads them), read once. The launcher adds the supervisor's own (guard_overrides).
+        safety_schema = lab_safety_schema('membrane_sim')
+        declare_schema(self, safety_schema, prefix='safety.')
+        guard_params = read_schema(self, safety_schema, 'safety.')
         self.guard = CommandGuard(guard_params)
         # One commander, and re-arming only from the supervisor (ear_force_safety.command_gate).
         declare_schema(self, GATE_SCHEMA)

@@ -62,7 +62,7 @@ from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.daq import import_nidaqmx
-from ear_force_common.params import ParamError, Schema, find_config, load_ros_params
+from ear_force_common.params import ParamError, Schema
 from ear_force_common.realtime import io_thread_priority
 from ear_force_common.ros import (
     Diagnostics,
@@ -84,7 +84,7 @@ from ear_force_safety.command_gate import (
     late_limit_ns,
     sequence_numbers_available,
 )
-from ear_force_safety.core import SAFETY_SCHEMA
+from ear_force_safety.core import lab_safety_schema
 from ear_force_safety.node import retract_reason
 from ear_force_safety.operator import TokenParameter
 
@@ -92,24 +92,15 @@ from .driver import DRIVER_SCHEMA, Driver, DriverError, Sample
 from .gcs import GcsBackend, GcsController
 
 SAFETY_PREFIX = 'safety.'
-SAFETY_FILE, SAFETY_NODE = 'safety.yaml', 'safety_supervisor'
 
 
 def safety_schema() -> Schema:
-    """SAFETY_SCHEMA with config/safety.yaml's values as defaults: driver and supervisor read one file.
+    """SAFETY_SCHEMA with config/safety.yaml's values as defaults (:func:`ear_force_safety.core.lab_safety_schema`).
 
     Raises:
-        ParamError: the file is not found (find_config: the workspace, or the installed copy through the ament
-            index) or holds a bad value. No fallback to the schema's own defaults: the limits that guard the
-            stage are the lab's file or nothing.
+        ParamError: the file is not found or holds a bad value.
     """
-    try:
-        path = find_config(SAFETY_FILE)
-    except ParamError as exc:
-        raise ParamError(f'usm_driver: its safety limits: {exc}') from None
-    values = SAFETY_SCHEMA.resolve(load_ros_params(path, SAFETY_NODE), strict=False)   # a bad value raises
-    return Schema(SAFETY_SCHEMA.name, tuple(dataclasses.replace(s, default=values[s.name])
-                                            for s in SAFETY_SCHEMA.specs))
+    return lab_safety_schema('usm_driver')
 
 
 GATE = Schema(GATE_SCHEMA.name, tuple(dataclasses.replace(s, default=True) if s.name == 'require_operator' else s
