@@ -119,9 +119,11 @@ class Attacker:
         streams: listen to the 1 kHz streams (force, command, encoder, desired force). A real-time test that needs
             none of them passes False: four Python readers at 1 kHz take a core of this 2-core machine from the graph
             (the controller fell 150 ms behind its inputs and did not answer its enable call within 10 s).
+        desired: listen to the desired force too (nothing is done with it): lockstep needs the reader, where the
+            attacker stands in for the launcher's monitor; in real time it is only load.
     """
 
-    def __init__(self, domain_id: int, name: str = 'intruder', streams: bool = True) -> None:
+    def __init__(self, domain_id: int, name: str = 'intruder', streams: bool = True, desired: bool = True) -> None:
         self.name = name
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
@@ -148,7 +150,8 @@ class Attacker:
             n.create_subscription(WrenchStamped, itf.WRENCH.name, self._on_force, deep)
             n.create_subscription(JointState, itf.COMMAND.name, self._on_command, deep)
             n.create_subscription(JointState, itf.JOINT_STATES.name, self._on_joint, deep)
-            n.create_subscription(JointState, itf.DESIRED.name, lambda m: None, deep)   # a reader like the launcher's
+            if desired:       # a reader like the launcher's (lockstep: trajectory_server's first sample waits for it)
+                n.create_subscription(JointState, itf.DESIRED.name, lambda m: None, deep)
         n.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, self.heard.status.append,
                               qos(itf.SAFETY_STATUS))
         n.create_subscription(Bool, itf.SAFETY_TRIPPED.name, lambda m: self.heard.tripped.append(m.data),
@@ -448,7 +451,7 @@ class AttackGraph:
         """Start the nodes and the attacker, then the profile (lockstep: membrane_sim/start); returns the attacker."""
         with _domain_env(self.env):
             self.graph.start()
-        a = self.attacker = Attacker(self.domain_id, self.name)
+        a = self.attacker = Attacker(self.domain_id, self.name, desired=self.mode == 'lockstep')
         topics = (itf.WRENCH.name, itf.JOINT_STATES.name, itf.DESIRED.name, itf.SAFETY_STATUS.name)
         a.wait_for(lambda: a.matched(topics) and bool(a.heard.trajectory) and bool(a.heard.status), timeout_s,
                    'the graph up and matched to the attacker', self.alive)

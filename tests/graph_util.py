@@ -26,9 +26,41 @@ the graph's discovery and a test process's executor lag by seconds (CI, 2026-12-
 see an intruder's departure within 5 s)."""
 
 
+def udp_ports_in_use() -> set[int]:
+    """The local UDP ports bound on this machine (/proc/net/udp and udp6)."""
+    ports: set[int] = set()
+    for table in ('/proc/net/udp', '/proc/net/udp6'):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            try:
+                ports.add(int(line.split()[1].rsplit(':', 1)[1], 16))
+            except (IndexError, ValueError):
+                pass
+    return ports
+
+
+def domain_in_use(domain: int, ports: set[int] | None = None) -> bool:
+    """Whether a DDS participant of ``domain`` lives on this machine: one binds UDP ports in the domain's range
+    (RTPS: 7400 + 250 * domain and the 250 above; a Fast DDS participant holds its two unicast ports there)."""
+    base = 7400 + 250 * domain
+    return any(base <= port < base + 250 for port in (udp_ports_in_use() if ports is None else ports))
+
+
 def ros_env() -> dict[str, str]:
-    """The environment of one graph run: its own DDS domain, discovery on localhost only."""
-    domain = 110 + (os.getpid() * 7 + next(_domains)) % 100      # 110..209, away from env.sh's 1..101
+    """The environment of one graph run: its own DDS domain, discovery on localhost only.
+
+    The domains cycle through 110..209 (away from env.sh's 1..101), skipping any with a live participant: a test
+    suite asks for far more than 100, and a node left over from an earlier test (a process still shutting down, a
+    context not shut down) on a reused domain is a foreign publisher to the next (a late joiner of the latched
+    safety/tripped heard a stray `false`, 2026-12-23)."""
+    ports = udp_ports_in_use()
+    for _ in range(100):
+        domain = 110 + (os.getpid() * 7 + next(_domains)) % 100
+        if not domain_in_use(domain, ports):
+            break
     return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                 RMW_IMPLEMENTATION='rmw_fastrtps_cpp', PYTHONUNBUFFERED='1')
 

@@ -500,7 +500,9 @@ def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch, t
         late.create_subscription(Bool, itf.SAFETY_TRIPPED.name, lambda m: late_seen.append(m.data),
                                  qos(itf.SAFETY_TRIPPED))
         publish_for(0.4, 5.0, until=lambda: bool(late_seen))
-        assert late_seen == [True]
+        writers = [f'{i.node_namespace}/{i.node_name}' for i in late.get_publishers_info_by_topic(
+            late.resolve_topic_name(itf.SAFETY_TRIPPED.name))]
+        assert late_seen == [True], f'the late joiner heard {late_seen}; safety/tripped writers: {writers}'
 
         plain = _call(executor, plain_reset, 'plain reset', pump)          # anyone could call it: refused
         assert not plain.success and 'needs the operator token' in plain.message, plain.message

@@ -223,16 +223,23 @@ PUBLISHER = textwrap.dedent('''
     from ear_force_common import interfaces as itf
     from ear_force_common.ros import qos
 
+    from rclpy.duration import Duration
+    from std_msgs.msg import String
+    from ear_force_recorder.node import STATUS
+
     rclpy.init()
     node = rclpy.create_node('split_publisher')
     pubs = [(t, node.create_publisher(cls, t.name, qos(t)), cls()) for t, cls in
             ((itf.WRENCH, WrenchStamped), (itf.COMMAND, JointState))]
+    status = []
+    node.create_subscription(String, STATUS.name, lambda m: status.append(m.data), qos(STATUS))
     deadline = time.monotonic() + 30
-    while any(p.get_subscription_count() < 1 for _, p, _ in pubs):
+    # The recorder says 'recording' once each of its readers has found its writer (both sides matched).
+    while not (status and status[-1].startswith('recording')
+               and all(p.get_subscription_count() >= 1 for _, p, _ in pubs)):
         rclpy.spin_once(node, timeout_sec=0.05)
         if time.monotonic() > deadline:
-            sys.exit('recorder never matched')
-    time.sleep(0.3)
+            sys.exit(f'recorder never matched (status {status})')
     start, k = time.monotonic(), 0
     while time.monotonic() - start < 2.0:           # 2 s at 1 kHz
         delay = start + k * 0.001 - time.monotonic()
@@ -242,7 +249,9 @@ PUBLISHER = textwrap.dedent('''
             m.header.stamp.sec, m.header.stamp.nanosec = divmod(k * 1_000_000, 1_000_000_000)
             p.publish(m)
         k += 1
-    time.sleep(0.5)
+    for t, p, _ in pubs:            # every message in the recorder's reader before this writer goes
+        if not p.wait_for_all_acked(Duration(seconds=30)):
+            sys.exit(f'{t.name}: not all acknowledged within 30 s')
     print(json.dumps({'/' + t.name: k for t, _, _ in pubs}), flush=True)
     node.destroy_node()
     rclpy.shutdown()

@@ -29,6 +29,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import rclpy
     from geometry_msgs.msg import WrenchStamped
+    from rclpy.duration import Duration
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
@@ -71,7 +72,9 @@ def main(argv: list[str] | None = None) -> int:
             sent[t.recorded] += 1
         k += 1
     elapsed = time.monotonic() - start
-    time.sleep(1.0)
+    for t, p, _ in pubs:            # every message in the recorder's reader before the writers go
+        if not p.wait_for_all_acked(Duration(seconds=30)):
+            print(f'loadgen: {t.name}: not all acknowledged within 30 s', file=sys.stderr)
     print(json.dumps({'sent': sent, 'elapsed_s': elapsed}), flush=True)
     node.destroy_node()
     rclpy.shutdown()
