@@ -32,8 +32,9 @@ from typing import Any
 
 import yaml
 
+from ear_force_common.interfaces import SUPERVISOR_NODE
 from ear_force_common.params import ParamError, find_config, load_ros_params
-from ear_force_safety.core import GUARD_NODES, SAFETY_NODE, guard_overrides
+from ear_force_safety.core import GUARD_NODES, GUARD_PREFIX, guard_overrides
 
 MODES = ('lockstep', 'realtime')
 
@@ -233,10 +234,10 @@ class Graph:
         guard is given that key itself (:func:`ear_force_safety.core.guard_overrides`); each such value is named
         by the option or profile entry it came from in a guard's error (:meth:`explain`)."""
         entries = {e.node: e for e in self.spec.nodes}
-        supervisor = entries.get(SAFETY_NODE)
+        supervisor = entries.get(SUPERVISOR_NODE)
         if supervisor is None:
             return
-        given = self._given(supervisor, doc[SAFETY_NODE]['ros__parameters'])
+        given = self._given(supervisor, doc[SUPERVISOR_NODE]['ros__parameters'])
         for node in GUARD_NODES:
             if node not in entries:
                 continue
@@ -244,7 +245,7 @@ class Graph:
             handed = guard_overrides(given, self._given(entries[node], launcher))
             launcher.update(handed)
             for key in handed:
-                origin = self.origins.get((SAFETY_NODE, key[len('safety.'):]))
+                origin = self.origins.get((SUPERVISOR_NODE, key[len(GUARD_PREFIX):]))
                 if origin is not None:
                     self.origins.setdefault((node, key), origin)
 

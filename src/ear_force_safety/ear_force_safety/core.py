@@ -30,6 +30,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from ear_force_common.interfaces import SUPERVISOR_NODE
 from ear_force_common.params import ParamError, ParamSpec, Schema, find_config, load_ros_params
 
 _S = 'safety: '
@@ -142,12 +143,14 @@ def _finite(*values: float | None) -> bool:
     return True
 
 
-SAFETY_FILE, SAFETY_NODE = 'safety.yaml', 'safety_supervisor'
-"""The lab's safety limits: config/safety.yaml, the safety_supervisor node's section."""
+SAFETY_FILE = 'safety.yaml'
+"""The lab's safety limits: config/safety.yaml, the supervisor's (SUPERVISOR_NODE's) section."""
 
 GUARD_NODES = ('membrane_sim', 'usm_driver')
-"""The nodes whose :class:`CommandGuard` declares SAFETY_SCHEMA under ``safety.``; the launcher gives them the
-supervisor's values (:func:`guard_overrides`)."""
+"""The nodes whose :class:`CommandGuard` declares SAFETY_SCHEMA under :data:`GUARD_PREFIX`; the launcher gives them
+the supervisor's values (:func:`guard_overrides`)."""
+GUARD_PREFIX = 'safety.'
+"""The prefix of a guard's SAFETY_SCHEMA parameters: ``safety.force_limit_n``."""
 
 
 def lab_safety_schema(who: str) -> Schema:
@@ -162,7 +165,7 @@ def lab_safety_schema(who: str) -> Schema:
         path = find_config(SAFETY_FILE)
     except ParamError as exc:
         raise ParamError(f'{who}: its safety limits: {exc}') from None
-    values = SAFETY_SCHEMA.resolve(load_ros_params(path, SAFETY_NODE), strict=False)   # a bad value raises
+    values = SAFETY_SCHEMA.resolve(load_ros_params(path, SUPERVISOR_NODE), strict=False)   # a bad value raises
     return Schema(SAFETY_SCHEMA.name, tuple(dataclasses.replace(s, default=values[s.name])
                                             for s in SAFETY_SCHEMA.specs))
 
@@ -175,8 +178,8 @@ def guard_overrides(supervisor: Mapping[str, Any], guard: Mapping[str, Any]) -> 
     the first sample over it too, not only by the supervisor a topic hop (and, in lockstep, an unbounded stretch
     of sim time) later. A guard's own ``safety.<key>`` wins (a stricter guard, or a hold only the guard has).
     """
-    names = {s.name for s in SAFETY_SCHEMA.specs}
-    return {f'safety.{k}': v for k, v in supervisor.items() if k in names and f'safety.{k}' not in guard}
+    names = set(SAFETY_SCHEMA.names())
+    return {GUARD_PREFIX + k: v for k, v in supervisor.items() if k in names and GUARD_PREFIX + k not in guard}
 
 
 def resolve(params: Mapping[str, Any] | None) -> dict[str, Any]:

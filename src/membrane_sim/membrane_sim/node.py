@@ -87,7 +87,7 @@ from ear_force_safety.command_gate import (
     late_limit_ns,
     sequence_numbers_available,
 )
-from ear_force_safety.core import CommandGuard, lab_safety_schema
+from ear_force_safety.core import GUARD_PREFIX, CommandGuard, lab_safety_schema
 from ear_force_safety.node import retract_reason
 
 from .plant import CONFIG_FILE, Plant, PlantParams
@@ -163,8 +163,8 @@ class MembraneSimNode(Node):
         # The guard's parameters: SAFETY_SCHEMA under 'safety.', config/safety.yaml's values the defaults (the lab's
         # limits, as usm_driver reads them), read once. The launcher adds the supervisor's own (guard_overrides).
         safety_schema = lab_safety_schema('membrane_sim')
-        declare_schema(self, safety_schema, prefix='safety.')
-        guard_params = read_schema(self, safety_schema, 'safety.')
+        declare_schema(self, safety_schema, prefix=GUARD_PREFIX)
+        guard_params = read_schema(self, safety_schema, GUARD_PREFIX)
         self.guard = CommandGuard(guard_params)
         # One commander, and re-arming only from the supervisor (ear_force_safety.command_gate).
         declare_schema(self, GATE_SCHEMA)

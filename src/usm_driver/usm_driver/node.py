@@ -84,14 +84,14 @@ from ear_force_safety.command_gate import (
     late_limit_ns,
     sequence_numbers_available,
 )
-from ear_force_safety.core import lab_safety_schema
+from ear_force_safety.core import GUARD_PREFIX, lab_safety_schema
 from ear_force_safety.node import retract_reason
 from ear_force_safety.operator import TokenParameter
 
 from .driver import DRIVER_SCHEMA, Driver, DriverError, Sample
 from .gcs import GcsBackend, GcsController
 
-SAFETY_PREFIX = 'safety.'
+SAFETY_PREFIX = GUARD_PREFIX
 
 
 def safety_schema() -> Schema:
