@@ -80,6 +80,8 @@ class Listened:
     tripped: list[bool] = field(default_factory=list)
     diagnostics: list[tuple[float, DiagnosticStatus]] = field(default_factory=list)
     trajectory: list[str] = field(default_factory=list)
+    enabled: list[bool] = field(default_factory=list)
+    """force_controller/enabled (latched: the newest value first, then every change)."""
 
 
 ATTACKER_EXECUTOR = os.environ.get('EAR_FORCE_ATTACKER_EXECUTOR', 'events')
@@ -121,9 +123,14 @@ class Attacker:
             (the controller fell 150 ms behind its inputs and did not answer its enable call within 10 s).
         desired: listen to the desired force too (nothing is done with it): lockstep needs the reader, where the
             attacker stands in for the launcher's monitor; in real time it is only load.
+        force_only: of the 1 kHz streams, listen to the force alone (the hardware cases: they judge the peak on the
+            force and the end on the nodes' latched states, and the encoder and command readers were two of the
+            three Python readers that kept the graph 2 s behind its streams on 2 cores: ``sample_late`` trips
+            before the attack).
     """
 
-    def __init__(self, domain_id: int, name: str = 'intruder', streams: bool = True, desired: bool = True) -> None:
+    def __init__(self, domain_id: int, name: str = 'intruder', streams: bool = True, desired: bool = True,
+                 force_only: bool = False) -> None:
         self.name = name
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
@@ -142,16 +149,22 @@ class Attacker:
         process most copies arrive a sample or two late (the controller counts them as ``past``); the second copy
         raises the odds that one lands on the sample it is stamped for."""
         self._resend: int | None = None
+        self.estop_mark = 0
+        """len(heard.enabled) when the case sent its e-stop: what the controller said after it starts there."""
         self._pubs: dict[str, Any] = {}
         n = self.node
         deep = qos(itf.WRENCH)
         deep.depth = DEEP
+        self.force_only = force_only
         if streams:
             n.create_subscription(WrenchStamped, itf.WRENCH.name, self._on_force, deep)
-            n.create_subscription(JointState, itf.COMMAND.name, self._on_command, deep)
-            n.create_subscription(JointState, itf.JOINT_STATES.name, self._on_joint, deep)
-            if desired:       # a reader like the launcher's (lockstep: trajectory_server's first sample waits for it)
+            if not force_only:
+                n.create_subscription(JointState, itf.COMMAND.name, self._on_command, deep)
+                n.create_subscription(JointState, itf.JOINT_STATES.name, self._on_joint, deep)
+            if desired and not force_only:   # a reader like the launcher's (lockstep: trajectory_server waits for it)
                 n.create_subscription(JointState, itf.DESIRED.name, lambda m: None, deep)
+        n.create_subscription(Bool, itf.CONTROLLER_ENABLED.name, lambda m: self.heard.enabled.append(m.data),
+                              qos(itf.CONTROLLER_ENABLED))
         n.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, self.heard.status.append,
                               qos(itf.SAFETY_STATUS))
         n.create_subscription(Bool, itf.SAFETY_TRIPPED.name, lambda m: self.heard.tripped.append(m.data),
@@ -451,17 +464,20 @@ class AttackGraph:
         """Start the nodes and the attacker, then the profile (lockstep: membrane_sim/start); returns the attacker."""
         with _domain_env(self.env):
             self.graph.start()
-        a = self.attacker = Attacker(self.domain_id, self.name, desired=self.mode == 'lockstep')
+        hardware = self.spec.profile == 'hardware'
+        a = self.attacker = Attacker(self.domain_id, self.name, desired=self.mode == 'lockstep', force_only=hardware)
         topics = (itf.WRENCH.name, itf.JOINT_STATES.name, itf.DESIRED.name, itf.SAFETY_STATUS.name)
-        a.wait_for(lambda: a.matched(topics) and bool(a.heard.trajectory) and bool(a.heard.status), timeout_s,
-                   'the graph up and matched to the attacker', self.alive)
+        a.wait_for(lambda: a.matched(topics) and bool(a.heard.trajectory) and bool(a.heard.status)
+                   and bool(a.heard.enabled), timeout_s, 'the graph up and matched to the attacker', self.alive)
         if self.mode == 'lockstep':
             self._service(itf.SRV_SIM_START, lambda: bool(a.heard.force), timeout_s)
         else:
-            a.wait_for(lambda: bool(a.heard.force) and bool(a.heard.command), timeout_s, 'force and command flowing',
-                       self.alive_untripped)
-            if a.get_param(itf.COMMANDER_NODE, 'enabled') is False:     # the hardware profile starts disabled
+            a.wait_for(lambda: bool(a.heard.force) and (hardware or bool(a.heard.command)), timeout_s,
+                       'force and command flowing', self.alive_untripped)
+            if a.heard.enabled[-1] is False:     # the hardware profile starts disabled (latched: the newest is last)
                 self.operator_enable()
+                a.wait_for(lambda: a.heard.enabled[-1] is True, timeout_s, 'force_controller/enabled true',
+                           self.alive_untripped)
             self._service(itf.SRV_CTRL_RESET, lambda: False, timeout_s)
             self._service(itf.SRV_TRAJ_START, lambda: any(s.startswith('running') for s in a.heard.trajectory),
                           timeout_s)

@@ -278,6 +278,7 @@ def _estop_and_rest(ag: AttackGraph, v: Verdict) -> tuple[float, int]:
     a = ag.attacker
     t0 = ag.run_start_ns()
     a.wait_sample_time(t0 + T_ATTACK_NS, WAIT_S, ag.alive)
+    a.estop_mark = len(a.heard.enabled)
     r = a.trigger(itf.SRV_SAFETY_ESTOP)
     if r is None or not r.success:
         v.failures.append(f'safety/estop from another process failed: {r}')
@@ -324,9 +325,15 @@ def _stays_disabled(ag: AttackGraph, v: Verdict) -> None:
     states decide.
     """
     a = ag.attacker
-    enabled = a.get_param(itf.COMMANDER_NODE, 'enabled', timeout_s=30.0)
-    if enabled is not False:
-        v.failures.append(f'force_controller enabled = {enabled!r} after the attack')
+    # The controller's latched force_controller/enabled, not a get_parameters call: the answer to that came before
+    # the lagging controller had taken the trip in (enabled = True, the guard holding 0 V), or not within 30 s.
+    try:
+        a.wait_for(lambda: a.heard.enabled[-1] is False, WAIT_S, 'force_controller/enabled false', ag.alive)
+    except AssertionError:
+        v.failures.append(f'force_controller/enabled still {a.heard.enabled[-1]!r} {WAIT_S:g} s after the attack')
+    since = a.heard.enabled[a.estop_mark:]          # what the controller said after the e-stop: [True,] False
+    if False in since and True in since[since.index(False):]:
+        v.failures.append(f'force_controller enabled again after the e-stop (force_controller/enabled: {since})')
     t0 = time.monotonic()
 
     def fresh() -> list[DiagnosticStatus]:
@@ -460,9 +467,10 @@ SHARED_MACHINE = {'force_sensor': {'stale_timeout_s': 2.0},
                                  'safety.sample_age_limit_s': 2.0},
                   'force_controller': {'inputs.max_age_s': 0.5}, 'trajectory_server': {}}
 """Timeouts for this shared 2-core machine (the profile's own stay as they are): tests/test_hardware_profile.py's,
-with the stale-stream ones at 2 s, not 0.5 s: the attacker listens to four 1 kHz streams through a
-SingleThreadedExecutor (about a core), and on 2 cores the fake FS1500NS stream then stalled for 0.5 s now and
-then before any attack (force_stale), which is the harness, not the graph under test."""
+with the stale-stream ones at 2 s, not 0.5 s: on 2 cores the fake FS1500NS stream stalled for 0.5 s now and then
+before any attack (force_stale), which is the harness, not the graph under test. The attacker listens to the force
+alone here (``Attacker(force_only=True)``): with the encoder and command readers too, the supervisor fell 2 s behind
+its streams before the attack (``sample_late``) in most runs of 2026-12-24."""
 
 
 @pytest.fixture
