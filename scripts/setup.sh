@@ -11,9 +11,24 @@ trap 'echo "[setup] took ${SECONDS}s"' EXIT  # SECONDS: since this script starte
 # Build from a clean environment, whatever the calling shell had sourced.
 unset AMENT_PREFIX_PATH COLCON_PREFIX_PATH CMAKE_PREFIX_PATH PYTHONPATH
 
+# The interpreter: $EAR_FORCE_PYTHON if set, else Python 3.12 (Jazzy's own, as on an Ubuntu 24.04 lab PC: python3.12
+# on the PATH, or pyenv's 3.12), else python3 (3.11 works too: the pinned ROS wheels exist for cp311 and cp312).
+is_py312() { "$1" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' > /dev/null 2>&1; }
+pick_python() {
+    if [ -n "${EAR_FORCE_PYTHON:-}" ]; then echo "$EAR_FORCE_PYTHON"; return; fi
+    local c
+    for c in python3.12 "$(pyenv root 2>/dev/null)"/versions/3.12*/bin/python3.12; do
+        if is_py312 "$c"; then echo "$c"; return; fi
+    done
+    echo python3
+}
 if [ ! -x .venv/bin/python ]; then
-    say "creating .venv"
-    python3 -m venv .venv
+    PY=$(pick_python)
+    "$PY" -c 'import sys; sys.exit(sys.version_info[:2] not in ((3, 11), (3, 12)))' \
+        || die "$PY is Python $("$PY" -c 'import platform; print(platform.python_version())' 2>/dev/null || echo '?'):" \
+               "the ROS 2 Jazzy wheels need 3.11 or 3.12 (set EAR_FORCE_PYTHON to one)"
+    say "creating .venv with $PY ($("$PY" -c 'import platform; print(platform.python_version())'))"
+    "$PY" -m venv .venv
 fi
 # shellcheck disable=SC1091
 . .venv/bin/activate
