@@ -759,3 +759,65 @@ def test_the_supervisor_node_trips_on_a_foreign_force_writer_and_ignores_its_sam
         assert sup_node.sup.counters['foreign_sensor_samples'] > 0
         ok, why = sup_node.sup.reset(sup_node.now_s())
         assert not ok and '/intruder' in why, why
+
+
+def test_the_estop_is_answered_while_the_stream_executor_is_stuck(monkeypatch) -> None:
+    """safety/estop has an executor of its own (EstopServer): with the supervisor's stream executor stuck in a
+    callback (a backlog of 1 kHz samples, say), the e-stop is still answered, trips, and publishes safety/tripped."""
+    import threading
+
+    import rclpy
+    from graph_util import private_rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Bool
+    from std_srvs.srv import Trigger
+
+    from ear_force_common import interfaces as itf
+    from ear_force_common.ros import qos
+    from ear_force_safety.node import ESTOP_NODE_SUFFIX, SafetySupervisorNode
+
+    with private_rclpy(monkeypatch) as (ctx, streams):
+        sup_node = SafetySupervisorNode(context=ctx)
+        streams.add_node(sup_node)
+        entered, release, stop = threading.Event(), threading.Event(), threading.Event()
+
+        def stuck() -> None:                      # holds the stream executor (not the supervisor's lock)
+            timer.cancel()
+            entered.set()
+            release.wait(30.0)
+
+        timer = sup_node.create_timer(0.01, stuck)
+
+        def spin_streams() -> None:
+            while not stop.is_set():
+                streams.spin_once(timeout_sec=0.05)
+
+        spinner = threading.Thread(target=spin_streams)
+        spinner.start()
+        console = rclpy.create_node('estop_console', context=ctx)
+        heard: list[bool] = []
+        console.create_subscription(Bool, itf.SAFETY_TRIPPED.name, lambda m: heard.append(m.data),
+                                    qos(itf.SAFETY_TRIPPED))
+        client = console.create_client(Trigger, itf.SRV_SAFETY_ESTOP)
+        mine = SingleThreadedExecutor(context=ctx)
+        mine.add_node(console)
+        try:
+            assert entered.wait(20.0), 'the stream executor never ran the stuck callback'
+            assert client.wait_for_service(timeout_sec=20.0)
+            _wait(mine, lambda: heard == [False], 20.0, 'the latched safety/tripped false')
+            future = client.call_async(Trigger.Request())
+            _wait(mine, future.done, 20.0, 'the e-stop answered')
+            assert future.result().success, future.result().message
+            _wait(mine, lambda: heard[-1:] == [True], 20.0, 'safety/tripped true')
+            assert not release.is_set() and spinner.is_alive()     # all the while the stream executor was stuck
+            assert sup_node.sup.tripped is not None and sup_node.sup.tripped.reason == 'estop'
+            servers = {n for n, _ in console.get_node_names_and_namespaces()}
+            assert 'safety_supervisor' + ESTOP_NODE_SUFFIX in servers
+        finally:
+            release.set()
+            stop.set()
+            spinner.join(5.0)
+            mine.remove_node(console)
+            console.destroy_node()
+            sup_node.destroy_node()
+        assert not sup_node.estop_server                          # destroyed with the node, its thread ended

@@ -10,7 +10,10 @@ advances; the wall clock in real time, where the supervisor's own times come
 from the monotonic clock). A trip is logged as an error and published latched
 on ``safety/tripped`` (Bool, false at start) and ``safety/status``
 (DiagnosticStatus: reason and values). ``safety/estop`` (std_srvs/Trigger)
-trips at once, for anyone. A reset needs the operator token
+trips at once, for anyone; it is served by a node of its own
+(``safety_supervisor_estop``) on an executor in its own thread, so that a
+supervisor whose stream executor is seconds behind its 1 kHz queues still
+answers it at once (:class:`EstopServer`). A reset needs the operator token
 (:mod:`ear_force_safety.operator`): the parameter ``reset_token`` set to it
 clears the trip unless its cause persists; the ``safety/reset`` Trigger is
 refused with a line saying so.
@@ -23,12 +26,16 @@ docs/safety.md.
 from __future__ import annotations
 
 import math
+import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
+import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -75,6 +82,46 @@ def status_message(trip: Trip | None, message: str, hardware_id: str = 'safety_s
                             values=values)
 
 
+ESTOP_NODE_SUFFIX = '_estop'
+"""The e-stop server's node name: the supervisor's name with this suffix (same namespace)."""
+
+
+class EstopServer:
+    """``safety/estop`` on a node and a SingleThreadedExecutor of its own, spun in a thread.
+
+    The supervisor's stream callbacks (three 1 kHz topics) and its services share one executor, which serves events
+    in arrival order: an e-stop that arrives behind a backlog of samples waits for all of them (seen on this 2-core
+    machine: the supervisor 2 s behind its streams, ``sample_late`` trips, and an e-stop unanswered for seconds).
+    Here it waits only for the callback that holds ``lock`` (one sample's work). The thread is started at once, so
+    the node's real-time settings (applied to every thread of the process after the nodes are built) reach it.
+    """
+
+    def __init__(self, owner: Node, handler: Callable[[Trigger.Request, Trigger.Response], Trigger.Response]) -> None:
+        self.node = rclpy.create_node(owner.get_name() + ESTOP_NODE_SUFFIX, namespace=owner.get_namespace(),
+                                      context=owner.context, start_parameter_services=False)
+        self.node.create_service(Trigger, itf.SRV_SAFETY_ESTOP, handler)
+        self.executor = SingleThreadedExecutor(context=owner.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._spin, name='estop', daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set() and self.node.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.1)
+            except (ExternalShutdownException, RuntimeError):    # the context went down under it (shutdown)
+                return
+
+    def destroy(self) -> None:
+        """Stop the thread (within one 0.1 s wait), then the executor and the node."""
+        self._stop.set()
+        self.thread.join(timeout=2.0)
+        self.executor.remove_node(self.node)
+        self.executor.shutdown(timeout_sec=0.5)
+        self.node.destroy_node()
+
+
 class SafetySupervisorNode(Node):
     """Watches force, encoder and command; latches and publishes trips; reset and e-stop services."""
 
@@ -87,8 +134,10 @@ class SafetySupervisorNode(Node):
         self.check_period_s = read_schema(self, NODE_SCHEMA)['check_period_s']
         self.sim_time = bool(self.get_parameter('use_sim_time').value)
         self.sup = Supervisor(self.params)
+        self.lock = threading.RLock()
+        """Held by every callback that reads or changes ``sup``: the e-stop runs in its own thread (EstopServer)."""
         self.token = TokenParameter(self, {'reset_token': 'clear a latched trip (refused while its cause persists)'})
-        self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.add_on_set_parameters_callback(self.locked(self.on_set_parameters))
 
         self.pub_tripped = self.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
         self.pub_status = self.create_publisher(DiagnosticStatus, itf.SAFETY_STATUS.name, qos(itf.SAFETY_STATUS))
@@ -99,26 +148,44 @@ class SafetySupervisorNode(Node):
         self._topic = {name: self.resolve_topic_name(name) for name in self.sources}
         self._lookup = {name: (lambda resolved=self._topic[name]: self.get_publishers_info_by_topic(resolved))
                         for name in self.sources}
-        self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.on_force), qos(itf.WRENCH))
-        self.create_subscription(JointState, itf.JOINT_STATES.name, guarded(self, self.on_joint),
+        self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.locked(self.on_force)),
+                                 qos(itf.WRENCH))
+        self.create_subscription(JointState, itf.JOINT_STATES.name, guarded(self, self.locked(self.on_joint)),
                                  qos(itf.JOINT_STATES))
-        self.create_subscription(JointState, itf.COMMAND.name, guarded(self, self.on_command), qos(itf.COMMAND))
+        self.create_subscription(JointState, itf.COMMAND.name, guarded(self, self.locked(self.on_command)),
+                                 qos(itf.COMMAND))
         self.controller_enabled: bool | None = None
         """The controller's latched force_controller/enabled (None: not heard yet); a reset needs it false."""
         self.create_subscription(Bool, itf.CONTROLLER_ENABLED.name, guarded(self, self.on_controller_enabled),
                                  qos(itf.CONTROLLER_ENABLED))
-        self.create_service(Trigger, itf.SRV_SAFETY_RESET, guarded(self, self.on_reset))
-        self.create_service(Trigger, itf.SRV_SAFETY_ESTOP, guarded(self, self.on_estop))
-        self.create_timer(self.check_period_s, guarded(self, self.on_check))
+        self.create_service(Trigger, itf.SRV_SAFETY_RESET, guarded(self, self.locked(self.on_reset)))
+        self.create_timer(self.check_period_s, guarded(self, self.locked(self.on_check)))
         self.diag = Diagnostics(self, hardware_id='safety_supervisor')
-        self.create_timer(1.0, guarded(self, self.report))
+        self.create_timer(1.0, guarded(self, self.locked(self.report)))
         self.publish_state('ok: not tripped')
+        self.estop_server: EstopServer | None = EstopServer(self, guarded(self, self.locked(self.on_estop)))
         p = self.params
         self.get_logger().info(
             f'force limit {p["force_limit_n"]:g} N, voltage limit {p["voltage_limit_v"]:g} V, position '
             f'[{p["position_min_m"]:g}, {p["position_max_m"]:g}] m, velocity {p["velocity_limit_m_per_s"]:g} m/s, '
             f'timeouts force {p["force_timeout_s"]:g} s / command {p["command_trip_timeout_s"]:g} s, checks every '
             f'{self.check_period_s:g} s on {"sim" if self.sim_time else "monotonic"} time')
+
+    def locked(self, fn: Callable[..., Any]) -> Callable[..., Any]:
+        """``fn`` run under :attr:`lock` (the supervisor's state is shared with the e-stop thread)."""
+        def run(*args: Any) -> Any:
+            with self.lock:
+                return fn(*args)
+        run.__qualname__ = getattr(fn, '__qualname__', repr(fn))
+        return run
+
+    def destroy_node(self) -> None:
+        """The e-stop server first (its thread calls into this node), then the node."""
+        estop = getattr(self, 'estop_server', None)
+        if estop is not None:
+            estop.destroy()
+            self.estop_server = None
+        super().destroy_node()
 
     def now_s(self) -> float:
         """The supervisor's clock: sim time with use_sim_time, else the monotonic clock [s]."""
