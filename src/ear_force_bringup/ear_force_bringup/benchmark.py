@@ -114,14 +114,20 @@ def main(argv: list[str] | None = None) -> int:
                     help='passed to the launcher for every graph row (e.g. force_controller.realtime.priority=0)')
     ap.add_argument('--live', action='store_true',
                     help='each graph row also with the live view serving a subscribed Foxglove client')
+    ap.add_argument('--monitor-priority', type=int, default=None, choices=range(0, 99), metavar='0-98',
+                    help="the launcher's --monitor-priority for every real-time row (default: the launcher's)")
     args = ap.parse_args(argv)
     only = None if args.only is None else {tuple(o.split(':')) for o in args.only}
     rows = [f'{time.strftime("%Y-%m-%d")}, {os.cpu_count()} cores, AITSMFC on a {args.seconds:g} s S-curve, '
             f'membrane_sim realtime_clock = {args.realtime_clock}'
-            + (f', {" ".join(args.set)}' if args.set else '') + '.', '',
+            + (f', {" ".join(args.set)}' if args.set else '')
+            + (f', monitor at priority {args.monitor_priority}' if args.monitor_priority is not None else '') + '.',
+            '',
             '| mode | layout | executor | steps on time (gap <= 1.5 ms) | gaps > 1.5 ms | latency p50 / p99 / max [ms] '
             '| graph CPU [% of a core] | steps per wall s | exit |', '|---|---|---|---|---|---|---|---|---|']
     extra = ['--set', f'membrane_sim.realtime_clock={args.realtime_clock}']
+    if args.monitor_priority is not None:
+        extra += ['--monitor-priority', str(args.monitor_priority)]
     for rt in (False, True):                  # the floor first: every graph row reads against it
         f = floor(args.seconds, rt)
         label = 'SCHED_FIFO 50, gc frozen' if rt else 'default scheduler'

@@ -43,7 +43,7 @@ from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError, load_ros_params
-from ear_force_common.realtime import LOOP_PRIORITY, OBSERVER_PRIORITY, RealtimeSettings
+from ear_force_common.realtime import LOOP_PRIORITY, OPERATOR_PRIORITY, RealtimeSettings
 from ear_force_common.realtime import apply as realtime_apply
 from ear_force_common.ros import STOP, BackgroundExecutor, handle_sigterm, qos, stamp_ns
 from ear_force_safety import operator
@@ -84,8 +84,10 @@ def monitor_realtime(mode: str, priority: int, executor_kind: str, tag: str = 'l
     in real time with the events executor; one warning where the OS refuses. Call it before starting the
     observer's spin thread (it inherits the setting).
 
-    The observer keeps up with the 1 kHz streams above every time-shared process, below the loop (the graph's
-    nodes start on the default scheduler, SCHED_RESET_ON_FORK, and set their own). The experiment session runs
+    The observer keeps up with the 1 kHz streams above every time-shared process, at the loop's priority by default
+    (realtime.OPERATOR_PRIORITY: below it, it starved on a machine the FIFO graph overloads, and Ctrl-C took up to
+    25 s; the graph's nodes start on the default scheduler, SCHED_RESET_ON_FORK, and set their own). The
+    experiment session runs
     so too since 2026-12-15, as the launcher's monitor did; it did not cure the real-time soak's stalls
     (docs/safety.md, "Real-time soak"). Not with the single executor: its nodes stay time-shared
     (ear_force_common.ros.apply_realtime), and an observer above them starved them (the stage guard did not
@@ -869,10 +871,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--mode', choices=MODES, default='lockstep')
     ap.add_argument('--law', help='force_controller law (pi, mb_itsmfc, mf_itsmfc, aitsmfc, cs_itsmfc)')
     ap.add_argument('--seed', type=int, help='membrane_sim noise seed')
-    ap.add_argument('--monitor-priority', type=int, default=OBSERVER_PRIORITY, choices=range(0, 99), metavar='0-98',
-                    help=f'SCHED_FIFO priority of the launcher\'s monitor in real time (default {OBSERVER_PRIORITY}, '
-                    f'under the 1 kHz nodes\' {LOOP_PRIORITY}; 0: the default scheduler, for a graph run with '
-                    'realtime.priority 0)')
+    ap.add_argument('--monitor-priority', type=int, default=OPERATOR_PRIORITY, choices=range(0, 99), metavar='0-98',
+                    help=f'SCHED_FIFO priority of the launcher\'s monitor in real time (default {OPERATOR_PRIORITY}, '
+                    f'the 1 kHz nodes\' {LOOP_PRIORITY}: Ctrl-C and a trip end the run on a loaded machine too; 0: '
+                    'the default scheduler, for a graph run with realtime.priority 0)')
     ap.add_argument('--set', action='append', metavar='NODE.PARAM=VALUE', help='a parameter override')
     ap.add_argument('--at', action='append', metavar='T:NODE.PARAM=VALUE',
                     help='change a parameter T seconds into the run (e.g. 2.0:force_controller.law=pi)')

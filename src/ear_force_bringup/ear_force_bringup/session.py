@@ -41,7 +41,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import load_ros_params
-from ear_force_common.realtime import OBSERVER_PRIORITY
+from ear_force_common.realtime import OPERATOR_PRIORITY
 from ear_force_common.ros import STOP, BackgroundExecutor, handle_sigterm
 from ear_force_safety import operator
 
@@ -106,7 +106,7 @@ class Session:
         # wound the idle stage back into position_min.
         self.executor = BackgroundExecutor(EventsExecutor())
         self.executor.add_node(self.monitor)
-        monitor_realtime(self.mode, OBSERVER_PRIORITY, self.args.executor, tag='session')
+        monitor_realtime(self.mode, OPERATOR_PRIORITY, self.args.executor, tag='session')
         self.executor.start()
         self.sim = any(e.node == 'membrane_sim' for e in self.spec.nodes)
         if self.mode == 'lockstep' and not self.sim:

@@ -12,8 +12,9 @@ What ros2_control's controller_manager does for its update loop (``thread_priori
   on the default scheduler: it sends the retransmissions to a reader that fell behind, and at FIFO
   it spun on them at a full core per writer process, which starved that reader further, then the
   launcher and the supervisor (docs/safety.md, "Real-time soak").
-  The recorder and the launcher's monitor run at the lower :data:`OBSERVER_PRIORITY`: on two
-  cores a FIFO graph leaves a time-shared observer too little CPU to keep up at 1 kHz.
+  The recorder runs at the lower :data:`OBSERVER_PRIORITY`: on two cores a FIFO graph leaves a
+  time-shared observer too little CPU to keep up at 1 kHz. The launcher's and the session's monitor
+  run at :data:`OPERATOR_PRIORITY`, the loop's own.
 * ``realtime.lock_memory``: ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault in the loop
   (off by default, see its description).
 * ``realtime.cpu_affinity``: pin the process to one CPU (-1: any CPU).
@@ -52,8 +53,15 @@ LIMITS_LINES = {'rtprio': '@realtime - rtprio 98', 'memlock': '@realtime - memlo
 LOOP_PRIORITY = 50
 """SCHED_FIFO priority of the 1 kHz nodes (ros2_control's controller_manager uses 50 too)."""
 OBSERVER_PRIORITY = 20
-"""SCHED_FIFO priority of the processes that must keep up with the loop without delaying it: the recorder and
-the launcher's monitor. Above every time-shared process, below the loop."""
+"""SCHED_FIFO priority of the processes that must keep up with the loop without delaying it: the recorder. Above every
+time-shared process, below the loop."""
+OPERATOR_PRIORITY = LOOP_PRIORITY
+"""SCHED_FIFO priority of the launcher's (and the session's) monitor: the operator's process, which starts the
+profile, ends the run on a trip and stops the graph on Ctrl-C. At the loop's priority, not below it: on a machine
+that the FIFO graph overloads, a monitor at OBSERVER_PRIORITY starved (2026-12-24, 2 cores: "every topic flows"
+36 s after the start while the idle law wound the stage into position_min; SIGINT to the launcher took 5.4-24.6 s
+to stop the graph, and twice not within 30 s; at 50 it took 3.5-5.9 s, 3 runs of each). At equal priority a
+monitor callback never preempts a node's; it can delay one by its own length."""
 
 
 def realtime_schema(priority: int = LOOP_PRIORITY) -> Schema:
