@@ -821,3 +821,30 @@ def test_the_estop_is_answered_while_the_stream_executor_is_stuck(monkeypatch) -
             console.destroy_node()
             sup_node.destroy_node()
         assert not sup_node.estop_server                          # destroyed with the node, its thread ended
+
+
+def test_a_dead_estop_thread_ends_the_supervisor(monkeypatch) -> None:
+    """Fail closed: an error in the e-stop server's executor marks the supervisor failed (its spin ends, exit 1),
+    never a supervisor that runs on without an e-stop."""
+    from graph_util import private_rclpy
+
+    from ear_force_common.ros import FAILURE
+    from ear_force_safety.node import SafetySupervisorNode
+
+    with private_rclpy(monkeypatch) as (ctx, _):
+        sup_node = SafetySupervisorNode(context=ctx)
+        server = sup_node.estop_server
+        monkeypatch.setattr(FAILURE, 'failed', False)
+        monkeypatch.setattr(FAILURE, 'future', None)
+
+        def broken(timeout_sec: float | None = None) -> None:
+            raise RuntimeError('wait set broke')
+
+        try:
+            assert server is not None and server.thread.is_alive()
+            monkeypatch.setattr(server.executor, 'spin_once', broken)
+            server.thread.join(10.0)                   # the next round of its loop raises; it fails, then ends
+            assert not server.thread.is_alive()
+            assert FAILURE.failed
+        finally:
+            sup_node.destroy_node()

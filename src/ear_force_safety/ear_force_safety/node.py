@@ -44,6 +44,7 @@ from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.ros import (
+    FAILURE,
     Diagnostics,
     declare_realtime,
     declare_schema,
@@ -97,6 +98,7 @@ class EstopServer:
     """
 
     def __init__(self, owner: Node, handler: Callable[[Trigger.Request, Trigger.Response], Trigger.Response]) -> None:
+        self.owner = owner
         self.node = rclpy.create_node(owner.get_name() + ESTOP_NODE_SUFFIX, namespace=owner.get_namespace(),
                                       context=owner.context, start_parameter_services=False)
         self.node.create_service(Trigger, itf.SRV_SAFETY_ESTOP, handler)
@@ -110,7 +112,10 @@ class EstopServer:
         while not self._stop.is_set() and self.node.context.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.1)
-            except (ExternalShutdownException, RuntimeError):    # the context went down under it (shutdown)
+            except Exception as exc:  # noqa: BLE001 - a dead e-stop thread must end the supervisor (fail closed)
+                stopping = self._stop.is_set() or not self.node.context.ok()
+                if not stopping and not isinstance(exc, ExternalShutdownException):
+                    FAILURE.fail(self.owner, 'safety/estop server', exc)   # logged; the supervisor's spin ends
                 return
 
     def destroy(self) -> None:
