@@ -606,3 +606,68 @@ def test_node_in_lockstep_answers_every_sample_stamp_and_never_wedges(monkeypatc
         for k in range(22, 30):
             good(k, 0.03)
         assert ctrl.held == 2 and ctrl.enabled and not ros.FAILURE.failed
+
+
+def test_a_trip_masked_by_a_false_behind_it_still_disables_the_controller(monkeypatch) -> None:
+    """A controller whose executor is behind takes a trip and a Bool(false) that another process sent right after it
+    in one go: it must still disable (its safety/tripped reader keeps every change, TRIPPED_READER_DEPTH; with the
+    topic's latched depth 1 it took only the false and stayed enabled)."""
+    import threading
+
+    import rclpy
+    from graph_util import private_rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Bool
+
+    from ear_force_common.ros import qos
+    from force_controller.node import ForceControllerNode
+
+    with private_rclpy(monkeypatch) as (ctx, ctrl_executor):
+        ctrl = ForceControllerNode(context=ctx)                 # enabled by default
+        ctrl_executor.add_node(ctrl)
+        test = rclpy.create_node('trip_masker', context=ctx)
+        other = rclpy.create_node('foreign_writer', context=ctx)
+        mine = SingleThreadedExecutor(context=ctx)
+        for n in (test, other):
+            mine.add_node(n)
+        enabled: list[bool] = []
+        seen: list[bool] = []
+        test.create_subscription(Bool, itf.CONTROLLER_ENABLED.name, lambda m: enabled.append(m.data),
+                                 qos(itf.CONTROLLER_ENABLED))
+        deep = qos(itf.SAFETY_TRIPPED)
+        deep.depth = 10
+        test.create_subscription(Bool, itf.SAFETY_TRIPPED.name, lambda m: seen.append(m.data), deep)
+        sup_pub = test.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
+        foreign = other.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
+        entered, release, stop = threading.Event(), threading.Event(), threading.Event()
+
+        def stuck() -> None:
+            timer.cancel()
+            entered.set()
+            release.wait(30.0)
+
+        def spin_ctrl() -> None:
+            while not stop.is_set():
+                ctrl_executor.spin_once(timeout_sec=0.05)
+
+        spinner = threading.Thread(target=spin_ctrl)
+        spinner.start()
+        try:
+            _wait(mine, lambda: enabled == [True] and sup_pub.get_subscription_count() >= 2
+                  and foreign.get_subscription_count() >= 2, 'the controller enabled, both writers matched')
+            timer = ctrl.create_timer(0.01, stuck)                # the controller's executor falls behind
+            assert entered.wait(20.0)
+            sup_pub.publish(Bool(data=True))                      # the trip,
+            foreign.publish(Bool(data=False))                     # masked by a false behind it
+            _wait(mine, lambda: seen == [True, False], 'both in the readers of this participant')
+            release.set()
+            _wait(mine, lambda: enabled[-1:] == [False], 'force_controller/enabled false')
+            assert enabled == [True, False] and not ctrl.enabled
+        finally:
+            release.set()
+            stop.set()
+            spinner.join(5.0)
+            ctrl.destroy_node()
+            for n in (test, other):
+                mine.remove_node(n)
+                n.destroy_node()
