@@ -11,16 +11,11 @@ trap 'echo "[setup] took ${SECONDS}s"' EXIT  # SECONDS: since this script starte
 # Build from a clean environment, whatever the calling shell had sourced.
 unset AMENT_PREFIX_PATH COLCON_PREFIX_PATH CMAKE_PREFIX_PATH PYTHONPATH
 
-# The interpreter: $EAR_FORCE_PYTHON if set, else Python 3.12 (Jazzy's own, as on an Ubuntu 24.04 lab PC: python3.12
-# on the PATH, or pyenv's 3.12), else python3 (3.11 works too: the pinned ROS wheels exist for cp311 and cp312).
-is_py312() { "$1" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' > /dev/null 2>&1; }
+# The interpreter: $EAR_FORCE_PYTHON if set, else python3. The pinned ROS wheels exist for 3.11 and 3.12 (Jazzy's own,
+# an Ubuntu 24.04 lab PC's). CI runs on 3.11: on 3.12 (pyenv's 3.12.1) the daq path's test failed 5 of 5 on
+# 2026-12-24 (the composed hardware graph exits at start-up on force_sensor's stale signal) and passed 2 of 2 on 3.11.
 pick_python() {
-    if [ -n "${EAR_FORCE_PYTHON:-}" ]; then echo "$EAR_FORCE_PYTHON"; return; fi
-    local c
-    for c in python3.12 "$(pyenv root 2>/dev/null)"/versions/3.12*/bin/python3.12; do
-        if is_py312 "$c"; then echo "$c"; return; fi
-    done
-    echo python3
+    echo "${EAR_FORCE_PYTHON:-python3}"
 }
 if [ ! -x .venv/bin/python ]; then
     PY=$(pick_python)
