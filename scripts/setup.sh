@@ -14,11 +14,8 @@ unset AMENT_PREFIX_PATH COLCON_PREFIX_PATH CMAKE_PREFIX_PATH PYTHONPATH
 # The interpreter: $EAR_FORCE_PYTHON if set, else python3. The pinned ROS wheels exist for 3.11 and 3.12 (Jazzy's own,
 # an Ubuntu 24.04 lab PC's). CI runs on 3.11: on 3.12 (pyenv's 3.12.1) the daq path's test failed 5 of 5 on
 # 2026-12-24 (the composed hardware graph exits at start-up on force_sensor's stale signal) and passed 2 of 2 on 3.11.
-pick_python() {
-    echo "${EAR_FORCE_PYTHON:-python3}"
-}
 if [ ! -x .venv/bin/python ]; then
-    PY=$(pick_python)
+    PY=${EAR_FORCE_PYTHON:-python3}
     "$PY" -c 'import sys; sys.exit(sys.version_info[:2] not in ((3, 11), (3, 12)))' \
         || die "$PY is Python $("$PY" -c 'import platform; print(platform.python_version())' 2>/dev/null || echo '?'):" \
                "the ROS 2 Jazzy wheels need 3.11 or 3.12 (set EAR_FORCE_PYTHON to one)"

@@ -155,7 +155,6 @@ class Attacker:
         n = self.node
         deep = qos(itf.WRENCH)
         deep.depth = DEEP
-        self.force_only = force_only
         if streams:
             n.create_subscription(WrenchStamped, itf.WRENCH.name, self._on_force, deep)
             if not force_only:

@@ -25,6 +25,7 @@ docs/safety.md.
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import time
@@ -178,10 +179,10 @@ class SafetySupervisorNode(Node):
 
     def locked(self, fn: Callable[..., Any]) -> Callable[..., Any]:
         """``fn`` run under :attr:`lock` (the supervisor's state is shared with the e-stop thread)."""
+        @functools.wraps(fn)
         def run(*args: Any) -> Any:
             with self.lock:
                 return fn(*args)
-        run.__qualname__ = getattr(fn, '__qualname__', repr(fn))
         return run
 
     def destroy_node(self) -> None:
