@@ -152,6 +152,7 @@ CRASHING_WRITER = textwrap.dedent('''
     w.add_topic('/force_controller/law', itf.CONTROLLER_LAW.type, itf.CONTROLLER_LAW.qos)
     for k in range(3450):                          # 3.45 s of stamps: parts 0..2 complete, part 3 open
         if k == 3400:
+            w.wait_for_parts()                     # parts 0..2 finished by the writer's finisher thread
             w.flush()                              # on disk up to here; the last 50 samples only in memory
         for topic, t_ns, data in _messages(k):
             w.write(topic, t_ns, data)

@@ -25,7 +25,13 @@ needs on top:
   closed it. A part in the bag folder is therefore always a complete MCAP file
   (summary, footer, its own copy of every schema and channel) and only the part
   in the sub-folder is open: after a SIGKILL, ``recover`` keeps the complete
-  parts and rebuilds the open one.
+  parts and rebuilds the open one. A finished part is closed, put on disk and
+  moved up by a worker thread while the messages go on into the next part: the
+  close costs 0.1-0.2 s of Python (the rosbags writer's YAML) plus an fsync, and
+  done inline it stalled the recorder's executor at every split (with 0.01 s parts
+  the recorder of a lockstep run kept 36 of 5000 samples, and a 0.5 s split once
+  cost a CI run two samples). Two part sub-folders may therefore exist for a
+  moment; ``recover`` handles any number.
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ import numbers
 import os
 import shutil
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -126,6 +133,10 @@ def write_metadata(bag: Path, metadata: dict[str, Any]) -> None:
     tmp.replace(bag / 'metadata.yaml')
 
 
+_YAML_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+"""libyaml's safe loader where PyYAML has it (a part's metadata in 5 ms instead of 40 ms), else the pure one."""
+
+
 def _fsync(path: Path) -> None:
     """Put a finished file (or a folder's entries) on disk: a completed part survives a power loss too."""
     fd = os.open(path, os.O_RDONLY)
@@ -146,6 +157,18 @@ def _check_split(path: Path, split_size_bytes: Any, split_duration_s: Any) -> No
                                          or not math.isfinite(split_duration_s) or split_duration_s <= 0):
         raise BagError(f'{path}: split_duration_s = {split_duration_s!r} must be a positive finite number of seconds '
                        '(None: no duration limit)')
+
+
+def _flush_writer(writer: Any) -> None:
+    """Close a writer's open MCAP chunk and flush its file (the rosbags 0.11 storage's close_chunk)."""
+    storage = getattr(writer, 'storage', None)
+    close_chunk = getattr(storage, 'close_chunk', None)
+    chunk = getattr(storage, 'chunk', None)
+    if close_chunk is not None and chunk is not None and chunk.bio.tell():
+        close_chunk()
+    bio = getattr(storage, 'bio', None)
+    if bio is not None:
+        bio.flush()
 
 
 class BagWriter:
@@ -191,7 +214,10 @@ class BagWriter:
         self.parts: list[dict[str, Any]] = []
         """Metadata of the finished parts of a split bag (each as the rosbags writer wrote it for that file)."""
         self.part_files: list[Path] = []
-        """The finished parts of a split bag, in order."""
+        """The finished parts of a split bag, in order (filled by the finisher thread as each part is done)."""
+        self._next_part = 0
+        self._finisher: ThreadPoolExecutor | None = None
+        self._finishing: list[Future[None]] = []
         if self.split:
             try:
                 self.path.mkdir()
@@ -219,7 +245,8 @@ class BagWriter:
 
     def _open_part(self) -> Writer:
         """The next part's writer, in its sub-folder, with every topic declared so far (each file self-contained)."""
-        writer = self._new_writer(self.path / Path(part_file_name(self.path, len(self.parts))).stem)
+        writer = self._new_writer(self.path / Path(part_file_name(self.path, self._next_part)).stem)
+        self._next_part += 1
         self.connections = {topic: writer.add_connection(topic, msgtype, typestore=self.typestore,
                                                          offered_qos_profiles=[offered])
                             for topic, (msgtype, offered) in self.topics.items()}
@@ -227,13 +254,16 @@ class BagWriter:
         self._part_start_ns = 0
         return writer
 
-    def _close_part(self) -> None:
-        """Close the current part (a complete MCAP file), move it into the bag folder and keep its metadata."""
-        folder = self.writer.path
-        self.writer.close()
+    def _finish_part(self, writer: Writer) -> None:
+        """Close a part (a complete MCAP file), put it on disk, move it into the bag folder, keep its metadata.
+
+        Runs on the finisher thread (one, so the parts finish in order), or inline at :meth:`close`.
+        """
+        folder = writer.path
+        writer.close()
         done = folder / f'{folder.name}.mcap'
         _fsync(done)
-        info = yaml.safe_load((folder / 'metadata.yaml').read_text())[METADATA_KEY]
+        info = yaml.load((folder / 'metadata.yaml').read_text(), Loader=_YAML_LOADER)[METADATA_KEY]
         target = self.path / done.name
         done.replace(target)
         _fsync(self.path)
@@ -241,10 +271,31 @@ class BagWriter:
         self.parts.append(info)
         self.part_files.append(target)
 
+    def _check_finished(self) -> None:
+        """Raise a finished part's failure (a full disk, say) here, in the writing thread; forget the done ones."""
+        while self._finishing and self._finishing[0].done():
+            self._finishing.pop(0).result()
+
     def _rollover(self) -> None:
-        self._close_part()
+        self._check_finished()
+        old = self.writer
+        _flush_writer(old)          # on disk before the hand-over: a crash while it finishes loses none of it
         self.writer = self._open_part()
+        if self._finisher is None:
+            self._finisher = ThreadPoolExecutor(max_workers=1, thread_name_prefix='bag_part_finisher')
+        self._finishing.append(self._finisher.submit(self._finish_part, old))
         self._last_flush = time.monotonic()
+
+    def _drain(self) -> None:
+        """Wait for every part handed to the finisher; the first failure is raised."""
+        try:
+            for future in self._finishing:
+                future.result()
+        finally:
+            self._finishing = []
+            if self._finisher is not None:
+                self._finisher.shutdown(wait=True)
+                self._finisher = None
 
     def add_topic(self, topic: str, msgtype: str, qos: QosSpec) -> None:
         """Declare a topic (name as recorded, e.g. '/force/wrench'; type 'pkg/msg/Type')."""
@@ -282,14 +333,13 @@ class BagWriter:
 
     def flush(self) -> None:
         """Put everything written so far into the file (closes the open MCAP chunk)."""
-        storage = getattr(self.writer, 'storage', None)
-        close_chunk = getattr(storage, 'close_chunk', None)
-        chunk = getattr(storage, 'chunk', None)
-        if close_chunk is not None and chunk is not None and chunk.bio.tell():
-            close_chunk()
-        bio = getattr(storage, 'bio', None)
-        if bio is not None:
-            bio.flush()
+        _flush_writer(self.writer)
+
+    def wait_for_parts(self) -> None:
+        """Wait until every finished part is complete in the bag folder (the finisher thread has done them)."""
+        for future in list(self._finishing):
+            future.result()
+        self._check_finished()
 
     def set_custom_data(self, key: str, value: str) -> None:
         """Store ``key: value`` in the bag's custom_data (written at close)."""
@@ -309,7 +359,10 @@ class BagWriter:
         if not self.split:
             self.writer.close()
             return
-        self._close_part()
+        try:
+            self._drain()
+        finally:
+            self._finish_part(self.writer)
         write_metadata(self.path, merge_metadata(self.parts, self.custom_data))
 
     def __enter__(self) -> BagWriter:
