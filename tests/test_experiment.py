@@ -118,7 +118,25 @@ def test_a_session_records_split_bags_that_analyse_like_whole_ones(tmp_path: Pat
     assert row['missing_samples'] == 0 and row['lost_messages'] == 0
     run = run_one('mb_itsmfc', make_profile(profile), PlantParams.from_file(), seed=3)
     st = error_stats(run.t_s, run.error_n, (-0.0005, 1.5))
-    assert abs(row['e_rms'] - st.e_rms) < 1e-9 and abs(row['e_max'] - st.e_max) < 1e-9
+    assert abs(row['e_rms'] - st.e_rms) < 1e-9 and abs(row['e_max'] - st.e_max) < 1e-9, _first_difference(bag, run, row)
+
+
+def _first_difference(bag: Path, run: object, row: dict) -> str:
+    """Where a lockstep bag parts from the offline run (for a failure message): the sample, both errors, the row."""
+    import numpy as np
+
+    from force_analysis.analyze import analyse_run
+    from force_analysis.bags import read_run
+
+    _, trace = analyse_run(read_run(bag))
+    e_bag = dict(zip(np.round(trace['t_s'] * 1e3).astype(int), trace['desired_force_n'] - trace['measured_force_n'],
+                     strict=True))
+    e_off = dict(zip(np.round(run.t_s * 1e3).astype(int), run.error_n, strict=True))
+    absent = sorted(k for k in e_off if k not in e_bag and k <= 1500)
+    differ = [k for k in sorted(e_off) if k in e_bag and e_bag[k] != e_off[k]]
+    return (f'samples {row["samples"]}, missing {row.get("missing_by_stream")}, notes {row["notes"]}; offline samples '
+            f'absent from the bag (ms): {absent[:10]}; first differing samples (ms): '
+            + ', '.join(f'{k} (bag {e_bag[k]:.6g} N, offline {e_off[k]:.6g} N)' for k in differ[:5]))
 
 
 def test_a_session_with_the_live_view_runs_it_beside_the_graph_and_waits_for_its_readers(tmp_path: Path) -> None:

@@ -73,6 +73,23 @@ def _profile(run: RunData, options: RunOptions, t_last: float | None) -> tuple[d
     return params, notes
 
 
+def missing_by_stream(run: RunData) -> dict[str, int]:
+    """Lockstep: per sample stream, the sample stamps it lacks over the span every recorded stream covers.
+
+    In lockstep every sample has its force, encoder, desired-force and command message, so a gap in any
+    of them is a message the recorder never received (a stall longer than the stream history). A missing
+    force or encoder sample or command drops the sample from the trace (the statistics then differ
+    from the offline run's without any NaN to show it): it must be reported per stream, not only for force.
+    """
+    streams = {role: getattr(run, role) for role in ('force', 'position', 'desired', 'command')}
+    ks = {role: np.unique(itf.sample_index(np.asarray(s.stamps))) for role, s in streams.items() if len(s)}
+    lo = max(int(k[0]) for k in ks.values())
+    hi = min(int(k[-1]) for k in ks.values())
+    if hi < lo:
+        return {role: 0 for role in ks}
+    return {role: int(hi - lo + 1 - np.count_nonzero((k >= lo) & (k <= hi))) for role, k in ks.items()}
+
+
 def analyse_run(run: RunData, options: RunOptions | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Statistics of one run and its aligned trace.
 
@@ -120,9 +137,12 @@ def analyse_run(run: RunData, options: RunOptions | None = None) -> tuple[dict[s
     lost = {t: run.received[t] - run.counts.get(t, 0) for t in run.received if t in run.counts}
     row['lost_messages'] = sum(max(v, 0) for v in lost.values())
     if lockstep and len(run.force) > 1:
-        # In lockstep every sample exists: a gap in the force stamps is a sample the bag never got.
-        k = itf.sample_index(run.force.stamps)
-        row['missing_samples'] = int(k[-1] - k[0] + 1 - np.unique(k).size)
+        row['missing_by_stream'] = missing_by_stream(run)
+        row['missing_samples'] = max(row['missing_by_stream'].values())
+        gaps = {r: n for r, n in row['missing_by_stream'].items() if n}
+        if gaps:
+            notes.append('samples missing from the bag (the recorder never received them; the trace leaves those '
+                         'samples out): ' + ', '.join(f'{r} {n}' for r, n in gaps.items()))
     try:
         lo, hi, text = stats_window(profile) if profile else (-1.0, np.inf, 'whole run (no profile metadata)')
     except ValueError as exc:
