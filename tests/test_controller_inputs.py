@@ -610,8 +610,8 @@ def test_node_in_lockstep_answers_every_sample_stamp_and_never_wedges(monkeypatc
 
 def test_a_trip_masked_by_a_false_behind_it_still_disables_the_controller(monkeypatch) -> None:
     """A controller whose executor is behind takes a trip and a Bool(false) that another process sent right after it
-    in one go: it must still disable (its safety/tripped reader keeps every change, TRIPPED_READER_DEPTH; with the
-    topic's latched depth 1 it took only the false and stayed enabled)."""
+    in one go: it must still disable (its safety/tripped reader keeps every change, interfaces.SAFETY_READER_DEPTH;
+    with the topic's latched depth 1 it took only the false and stayed enabled)."""
     import threading
 
     import rclpy

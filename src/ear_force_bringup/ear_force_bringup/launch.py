@@ -143,7 +143,8 @@ class Monitor(Node):
         self.create_subscription(String, 'recorder/status', self.on_recorder, qos(itf.LATCHED))
         self.safety = ''
         """The latest safety trip ('' while none): reason and values from safety/status."""
-        self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, self.on_safety, qos(itf.SAFETY_STATUS))
+        self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, self.on_safety,
+                                 qos(itf.SAFETY_STATUS, reader=True))
         self.period: list[float] = []
         self.lateness: list[float] = []
         self.start_client = self.create_client(Trigger, itf.SRV_TRAJ_START)
@@ -154,7 +155,8 @@ class Monitor(Node):
         self.create_subscription(Bool, itf.GUARD_ARMED.name, self.on_armed, qos(itf.GUARD_ARMED))
         self.controller_enabled: bool | None = None
         """The controller's latched force_controller/enabled (None: not heard yet)."""
-        self.create_subscription(Bool, itf.CONTROLLER_ENABLED.name, self.on_enabled, qos(itf.CONTROLLER_ENABLED))
+        self.create_subscription(Bool, itf.CONTROLLER_ENABLED.name, self.on_enabled,
+                                 qos(itf.CONTROLLER_ENABLED, reader=True))
         self.first_wall: float | None = None
         self.status_wall: dict[str, float] = {}
         """The wall time each trajectory_server status was first heard: the profile's window is running -> end."""

@@ -47,6 +47,11 @@ CLOCK = QosSpec('reliable', 'volatile', 100)
 """/clock as published by membrane_sim in lockstep (rclpy's own /clock reader is best effort: compatible)."""
 
 
+SAFETY_READER_DEPTH = 10
+"""The reader history of the safety state (safety/tripped, safety/status, force_controller/enabled): every change
+kept, see :attr:`Topic.reader_depth`."""
+
+
 @dataclass(frozen=True)
 class Topic:
     """One topic of the graph."""
@@ -57,6 +62,11 @@ class Topic:
     rate_hz: float | None
     publisher: str
     description: str
+    reader_depth: int | None = None
+    """The history a reader keeps, where it must exceed the writer's (``ros.qos(topic, reader=True)``); None: the
+    QoS depth. The safety state's readers keep every change: with the latched depth 1 a reader whose executor was
+    behind took a trip and a Bool(false) another process sent right after it in one go, and saw only the false
+    (the controller stayed enabled, 2026-12-24; the stage guards had the same reader)."""
 
     @property
     def publishers(self) -> tuple[str, ...]:
@@ -109,15 +119,18 @@ CLOCK_TOPIC = Topic(
 SAFETY_TRIPPED = Topic(
     'safety/tripped', 'std_msgs/msg/Bool', LATCHED, None, 'safety_supervisor',
     'true while a safety trip is latched (force limit, watchdog, NaN, limit, e-stop): drivers hold '
-    '0 V / retract, the controller disables itself; false after safety/reset; latched')
+    '0 V / retract, the controller disables itself; false after safety/reset; latched',
+    reader_depth=SAFETY_READER_DEPTH)
 SAFETY_STATUS = Topic(
     'safety/status', 'diagnostic_msgs/msg/DiagnosticStatus', LATCHED, None, 'safety_supervisor',
-    'the trip state with its reason and the values that caused it (level ERROR while tripped); latched')
+    'the trip state with its reason and the values that caused it (level ERROR while tripped); latched',
+    reader_depth=SAFETY_READER_DEPTH)
 
 CONTROLLER_ENABLED = Topic(
     'force_controller/enabled', 'std_msgs/msg/Bool', LATCHED, None, 'force_controller',
     'whether the controller drives the stage (false: it commands 0 V); published at start and on every change; '
-    'the drivers re-arm a tripped guard only while this is false; latched')
+    'the drivers re-arm a tripped guard only while this is false; latched',
+    reader_depth=SAFETY_READER_DEPTH)
 
 GUARD_ARMED = Topic(
     'stage/armed', 'std_msgs/msg/Bool', LATCHED, None, 'membrane_sim | usm_driver',

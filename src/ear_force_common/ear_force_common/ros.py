@@ -62,13 +62,16 @@ from .realtime import apply as realtime_apply
 EXECUTORS = ('events', 'single')
 
 
-def qos(spec: QosSpec | Topic) -> QoSProfile:
-    """The rclpy QoS profile of a topic (or of a :class:`QosSpec`)."""
+def qos(spec: QosSpec | Topic, reader: bool = False) -> QoSProfile:
+    """The rclpy QoS profile of a topic (or of a :class:`QosSpec`); ``reader``: a subscription's, with the topic's
+    :attr:`~ear_force_common.interfaces.Topic.reader_depth` where it has one."""
+    depth = None
     if isinstance(spec, Topic):
+        depth = spec.reader_depth if reader else None
         spec = spec.qos
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=spec.depth,
+        depth=depth or spec.depth,
         reliability=ReliabilityPolicy.RELIABLE if spec.reliability == 'reliable' else ReliabilityPolicy.BEST_EFFORT,
         durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.durability == 'transient_local'
                     else DurabilityPolicy.VOLATILE),

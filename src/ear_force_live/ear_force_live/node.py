@@ -70,7 +70,7 @@ class LiveNode(Node):
         self.subs = [self.create_subscription(JointState, itf.CONTROLLER_VIEW.name, guarded(self, self.on_view),
                                               qos(itf.VIEW))]
         self.subs.append(self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name,
-                                                  guarded(self, self.on_safety), qos(itf.SAFETY_STATUS)))
+                                                  guarded(self, self.on_safety), qos(itf.SAFETY_STATUS, reader=True)))
         self.safety: tuple[int, str, dict[str, str]] | None = None
         """The latest safety/status (level, message, values), repeated every second (report)."""
         self.diag = Diagnostics(self)

@@ -163,7 +163,7 @@ class SafetySupervisorNode(Node):
         self.controller_enabled: bool | None = None
         """The controller's latched force_controller/enabled (None: not heard yet); a reset needs it false."""
         self.create_subscription(Bool, itf.CONTROLLER_ENABLED.name, guarded(self, self.on_controller_enabled),
-                                 qos(itf.CONTROLLER_ENABLED))
+                                 qos(itf.CONTROLLER_ENABLED, reader=True))
         self.create_service(Trigger, itf.SRV_SAFETY_RESET, guarded(self, self.locked(self.on_reset)))
         self.create_timer(self.check_period_s, guarded(self, self.locked(self.on_check)))
         self.diag = Diagnostics(self, hardware_id='safety_supervisor')

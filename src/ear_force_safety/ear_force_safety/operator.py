@@ -194,7 +194,8 @@ def _act(args: argparse.Namespace, node: Node, executor: Any) -> tuple[bool, str
         return rearm(executor, node, args.driver)
     if args.action == 'status':
         got: list[Any] = []
-        node.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, got.append, qos(itf.SAFETY_STATUS))
+        node.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, got.append,
+                                 qos(itf.SAFETY_STATUS, reader=True))
         deadline = time.monotonic() + args.timeout
         while not got and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)

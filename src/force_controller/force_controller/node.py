@@ -79,12 +79,6 @@ from .excitation import ExcitationPlayer, load_excitation
 from .inputs import ANSWERED, INPUTS_SCHEMA, SampleGate
 from .laws import LAW_NAMES, LAWS, make_law
 
-TRIPPED_READER_DEPTH = 10
-"""The controller's safety/tripped reader keeps every change, not the latest only (the topic's latched depth 1): a
-controller whose executor was behind took only the newest of a trip and a Bool(false) that followed it (from
-another process), and stayed enabled after the e-stop (the attack suite's hardware foreign_tripped_false case,
-2026-12-24; the drivers' guards held 0 V). It disables on every true it takes; a false never enables it."""
-
 SYNC_MODES = ('latest', 'stamp')
 NAN = math.nan
 N_STEP = len(itf.STEP_CHANNELS)
@@ -186,9 +180,8 @@ class ForceControllerNode(Node):
         self.create_subscription(JointState, itf.DESIRED.name, guarded(self, self.on_desired), qos(itf.DESIRED))
         self.create_service(SetBool, itf.SRV_ENABLE, guarded(self, self.on_enable))
         self.create_service(Trigger, itf.SRV_CTRL_RESET, guarded(self, self.on_reset))
-        tripped_qos = qos(itf.SAFETY_TRIPPED)
-        tripped_qos.depth = TRIPPED_READER_DEPTH
-        self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped), tripped_qos)
+        self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
+                                 qos(itf.SAFETY_TRIPPED, reader=True))
         self.throttled = Throttled(self)
         self.diag = Diagnostics(self)
         self.create_timer(1.0, guarded(self, self.report))

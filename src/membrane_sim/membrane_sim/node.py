@@ -185,11 +185,11 @@ class MembraneSimNode(Node):
         on_command = self.on_command_with_info if sequence_numbers_available() else self.on_command
         self.create_subscription(JointState, itf.COMMAND.name, guarded(self, on_command), qos(itf.COMMAND))
         self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
-                                 qos(itf.SAFETY_TRIPPED))
+                                 qos(itf.SAFETY_TRIPPED, reader=True))
         self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, guarded(self, self.on_safety_status),
-                                 qos(itf.SAFETY_STATUS))
+                                 qos(itf.SAFETY_STATUS, reader=True))
         self.create_subscription(Bool, itf.CONTROLLER_ENABLED.name, guarded(self, self.on_enabled),
-                                 qos(itf.CONTROLLER_ENABLED))
+                                 qos(itf.CONTROLLER_ENABLED, reader=True))
         self.create_timer(0.02, guarded(self, self.watch_graph))
         self.create_service(Trigger, SRV_SIM_START, guarded(self, self.on_start))
         self.create_service(Trigger, itf.SRV_SIM_RESET, guarded(self, self.on_reset))

@@ -180,11 +180,11 @@ class UsmDriverNode(LifecycleNode):
         self.create_subscription(JointState, itf.COMMAND.name, guarded(self, on_command), qos(itf.COMMAND))
         self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.on_wrench), qos(itf.WRENCH))
         self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
-                                 qos(itf.SAFETY_TRIPPED))
+                                 qos(itf.SAFETY_TRIPPED, reader=True))
         self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, guarded(self, self.on_safety_status),
-                                 qos(itf.SAFETY_STATUS))
+                                 qos(itf.SAFETY_STATUS, reader=True))
         self.create_subscription(Bool, itf.CONTROLLER_ENABLED.name, guarded(self, self.on_enabled),
-                                 qos(itf.CONTROLLER_ENABLED))
+                                 qos(itf.CONTROLLER_ENABLED, reader=True))
         self.create_service(Trigger, itf.SRV_DRIVER_ESTOP, guarded(self, self.on_estop))
         self.diag = Diagnostics(self, hardware_id=f'PI C-867 ({self.p["backend"]})')
         self.create_timer(1.0, guarded(self, self.report))
