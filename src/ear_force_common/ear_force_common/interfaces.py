@@ -47,6 +47,12 @@ CLOCK = QosSpec('reliable', 'volatile', 100)
 """/clock as published by membrane_sim in lockstep (rclpy's own /clock reader is best effort: compatible)."""
 
 
+RECORDER_READER_DEPTH = 30_000
+"""The history of every recorder subscription (30 s at 1 kHz; the writers keep their QoS depth). A reader's
+history is where a stalled recorder loses samples: a 1 s stall of a SingleThreadedExecutor reader of 3000
+messages kept 2553-2601 at depth 1000 and all 3000 at 10 000 or 30 000, the writer at 1000 and no more memory
+(maxrss 67.1 vs 67.3 MB; Fast DDS allocates on demand). The lockstep graph runs faster than real time and does
+not wait for the recorder."""
 SAFETY_READER_DEPTH = 10
 """The reader history of the safety state (safety/tripped, safety/status, force_controller/enabled): every change
 kept, see :attr:`Topic.reader_depth`."""

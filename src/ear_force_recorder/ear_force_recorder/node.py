@@ -7,7 +7,9 @@ stored in the bag's custom_data), ``split_size_mb`` and ``split_duration_s``
 (start a new file of the bag at this size [MB, 10^6 bytes] or message time
 span [s]; 0: no limit, the default; see :class:`ear_force_recorder.bag.BagWriter`).
 Each subscription uses the QoS of its publisher as ``interfaces`` records it
-(a reliable reader receives nothing from a best-effort writer). The latched
+(a reliable reader receives nothing from a best-effort writer), with a history of
+:data:`ear_force_common.interfaces.RECORDER_READER_DEPTH` samples (30 s at 1 kHz): a
+recorder that stalls that long behind a lockstep graph loses nothing. The latched
 ``recorder/status`` says ``recording`` once every subscription has found its
 publisher (the launcher starts a lockstep run only then), and ``closed`` at
 the end. On SIGINT or SIGTERM the bag is closed with its metadata; after a
@@ -86,9 +88,10 @@ class RecorderNode(Node):
             topic = _BY_NAME[name.lstrip('/')]
             recorded = topic.recorded
             self.bag.add_topic(recorded, topic.type, topic.qos)
+            reader = qos(topic, reader=True)
+            reader.depth = max(reader.depth, itf.RECORDER_READER_DEPTH)      # a stall loses nothing (interfaces)
             self.subs.append(self.create_subscription(
-                message_class(topic.type), topic.name, guarded(self, self._writer_for(recorded)),
-                qos(topic), raw=True))
+                message_class(topic.type), topic.name, guarded(self, self._writer_for(recorded)), reader, raw=True))
         self.pub_status = self.create_publisher(String, STATUS.name, qos(STATUS))
         self.recording = False
         # A wall-clock timer: in lockstep sim time does not move until recording has been announced.
