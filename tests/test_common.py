@@ -105,3 +105,32 @@ def test_diagnostics_arrays_carry_their_status() -> None:
     msg = diagnostic_array(st)
     assert len(msg.status) == 1 and msg.status[0].message == 'deadline misses'
     assert [(kv.key, kv.value) for kv in msg.status[0].values] == [('rate_hz', '999.512'), ('misses', '3')]
+
+
+@pytest.mark.ros
+def test_publisher_count_agrees_with_count_publishers_in_a_namespace_and_remapped(monkeypatch) -> None:
+    """ros.publisher_count (the safety layer's per-sample count, the name resolved once) counts what rclpy's
+    count_publishers counts for the resolved name: none, one, two, and after one leaves."""
+    import rclpy
+    from graph_util import private_rclpy
+    from std_msgs.msg import Bool
+
+    from ear_force_common import interfaces as itf
+    from ear_force_common.ros import publisher_count, qos
+
+    with private_rclpy(monkeypatch) as (ctx, executor):
+        node = rclpy.create_node('counter', namespace='rig1', context=ctx,
+                                 cli_args=['--ros-args', '-r', 'safety/tripped:=/elsewhere/tripped'])
+        resolved = node.resolve_topic_name(itf.SAFETY_TRIPPED.name)
+        assert resolved == '/elsewhere/tripped'
+        writers = []
+        for n in range(3):
+            assert publisher_count(node, resolved) == node.count_publishers(resolved) == n
+            w = rclpy.create_node(f'writer{n}', context=ctx)
+            writers.append((w, w.create_publisher(Bool, resolved, qos(itf.SAFETY_TRIPPED))))
+        writers.pop()[0].destroy_node()
+        assert publisher_count(node, resolved) == node.count_publishers(resolved) == 2
+        assert publisher_count(node, '/rig1/safety/tripped') == 0
+        for w, _ in writers:
+            w.destroy_node()
+        node.destroy_node()

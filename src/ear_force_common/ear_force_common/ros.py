@@ -78,6 +78,15 @@ def qos(spec: QosSpec | Topic, reader: bool = False) -> QoSProfile:
     )
 
 
+def publisher_count(node: Node, resolved_name: str) -> int:
+    """``node.count_publishers(resolved_name)`` for a name already resolved (``node.resolve_topic_name``) at a
+    quarter of the cost: rclpy expands and validates the name on every call (17-21 us against 4.7-4.9 us on
+    2026-12-24), and the safety layer counts the publishers of its topic on every sample (py-spy: 15 % of the
+    supervisor's samples were in count_publishers, a third of that in the name's expansion)."""
+    with node.handle:
+        return node.handle.get_count_publishers(resolved_name)
+
+
 def stamp_ns(stamp: Time) -> int:
     """A message stamp as integer nanoseconds."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec

@@ -50,6 +50,7 @@ from ear_force_common.ros import (
     declare_realtime,
     declare_schema,
     guarded,
+    publisher_count,
     qos,
     read_schema,
     run_nodes,
@@ -204,7 +205,7 @@ class SafetySupervisorNode(Node):
         """Who publishes ``topic`` now (:class:`PublisherWatch` state); a foreign writer trips foreign_sensor."""
         stream, watch = self.sources[topic]
         name = self._topic[topic]
-        state, _ = watch.refresh(self.count_publishers(name), self._lookup[topic], time.monotonic())
+        state, _ = watch.refresh(publisher_count(self, name), self._lookup[topic], time.monotonic())
         if state == 'foreign':
             others = ', '.join(sorted(watch.foreign)) or 'unknown'
             self.on_trip(self.sup.on_sources(stream, f'{others} ({watch.count} publishers on {name})', watch.count,

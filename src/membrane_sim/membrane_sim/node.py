@@ -74,6 +74,7 @@ from ear_force_common.ros import (
     declare_realtime,
     declare_schema,
     guarded,
+    publisher_count,
     qos,
     read_schema,
     run_nodes,
@@ -302,7 +303,7 @@ class MembraneSimNode(Node):
     def on_tripped(self, msg: Bool) -> None:
         """safety/tripped: true holds 0 V (or retracts, see on_safety_status); false may re-arm (ArmState)."""
         name = itf.SAFETY_TRIPPED.name
-        self._decide(self.arm.on_tripped(bool(msg.data), self.count_publishers(self._topic[name]),
+        self._decide(self.arm.on_tripped(bool(msg.data), publisher_count(self, self._topic[name]),
                                          self._lookup[name], time.monotonic(), self.gate.clear))
 
     def on_safety_status(self, msg: DiagnosticStatus) -> None:
@@ -311,23 +312,23 @@ class MembraneSimNode(Node):
         if reason is not None:
             self._decide(self.arm.note_trip(reason))
         name = itf.SAFETY_STATUS.name
-        self._decide(self.arm.on_status(msg.level == DiagnosticStatus.OK, self.count_publishers(self._topic[name]),
+        self._decide(self.arm.on_status(msg.level == DiagnosticStatus.OK, publisher_count(self, self._topic[name]),
                                         self._lookup[name], time.monotonic(), self.gate.clear))
 
     def on_enabled(self, msg: Bool) -> None:
         """force_controller/enabled: the guard re-arms after a trip only while the controller is disabled."""
         name = itf.CONTROLLER_ENABLED.name
-        self._decide(self.arm.on_enabled(bool(msg.data), self.count_publishers(self._topic[name]),
+        self._decide(self.arm.on_enabled(bool(msg.data), publisher_count(self, self._topic[name]),
                                          self._lookup[name], time.monotonic(), self.gate.clear))
 
     def watch_graph(self) -> None:
         """Who publishes the command and the safety topics: foreign publishers and a vanished supervisor trip."""
         now = time.monotonic()
         name = itf.COMMAND.name
-        trip = self.gate.poll(self.count_publishers(self._topic[name]), self._lookup[name], now)
+        trip = self.gate.poll(publisher_count(self, self._topic[name]), self._lookup[name], now)
         if trip is not None:
             self._decide(self.arm.note_trip(trip))
-        counts = {t: self.count_publishers(self._topic[t])
+        counts = {t: publisher_count(self, self._topic[t])
                   for t in (itf.SAFETY_TRIPPED.name, itf.SAFETY_STATUS.name, itf.CONTROLLER_ENABLED.name)}
         self._decide(self.arm.poll(counts, self._lookup, now, self.gate.clear))
 
@@ -351,7 +352,7 @@ class MembraneSimNode(Node):
         else:
             newest = self.last_sample_ns if self.last_sample_ns >= 0 else None
         name = itf.COMMAND.name
-        v = self.gate.admit(self.count_publishers(self._topic[name]), self._lookup[name], time.monotonic(),
+        v = self.gate.admit(publisher_count(self, self._topic[name]), self._lookup[name], time.monotonic(),
                             msg.name, msg.position, ns, newest, seq, time.time_ns())
         if v.trip is not None:
             self.get_logger().error(f'stage/command: {v.trip} (publishers: '

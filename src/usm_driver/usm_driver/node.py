@@ -70,6 +70,7 @@ from ear_force_common.ros import (
     declare_realtime,
     declare_schema,
     guarded,
+    publisher_count,
     qos,
     read_schema,
     run_nodes,
@@ -329,7 +330,7 @@ class UsmDriverNode(LifecycleNode):
     def on_command(self, msg: JointState, seq: int | None = None) -> None:
         """stage/command: to the driver only if the gate admits it (the one commander, channel, shape, stamp)."""
         name = itf.COMMAND.name
-        v = self.gate.admit(self.count_publishers(self._topic[name]), self._lookup[name], time.monotonic(),
+        v = self.gate.admit(publisher_count(self, self._topic[name]), self._lookup[name], time.monotonic(),
                             msg.name, msg.position, stamp_ns(msg.header.stamp), self.newest_force_ns, seq,
                             time.time_ns())
         if v.trip is not None:
@@ -384,14 +385,14 @@ class UsmDriverNode(LifecycleNode):
         """safety/tripped: true holds 0 V (or retracts); false may re-arm (ArmState)."""
         self._sync_guard()
         name = itf.SAFETY_TRIPPED.name
-        self._decide(self.arm.on_tripped(bool(msg.data), self.count_publishers(self._topic[name]),
+        self._decide(self.arm.on_tripped(bool(msg.data), publisher_count(self, self._topic[name]),
                                          self._lookup[name], time.monotonic(), self.gate.clear))
 
     def on_enabled(self, msg: Bool) -> None:
         """force_controller/enabled: the guard re-arms after a trip only while the controller is disabled."""
         self._sync_guard()
         name = itf.CONTROLLER_ENABLED.name
-        self._decide(self.arm.on_enabled(bool(msg.data), self.count_publishers(self._topic[name]),
+        self._decide(self.arm.on_enabled(bool(msg.data), publisher_count(self, self._topic[name]),
                                          self._lookup[name], time.monotonic(), self.gate.clear))
 
     def _sync_guard(self) -> None:
@@ -405,10 +406,10 @@ class UsmDriverNode(LifecycleNode):
         self._sync_guard()
         now = time.monotonic()
         name = itf.COMMAND.name
-        trip = self.gate.poll(self.count_publishers(self._topic[name]), self._lookup[name], now)
+        trip = self.gate.poll(publisher_count(self, self._topic[name]), self._lookup[name], now)
         if trip is not None:
             self._decide(self.arm.note_trip(trip))
-        counts = {t: self.count_publishers(self._topic[t])
+        counts = {t: publisher_count(self, self._topic[t])
                   for t in (itf.SAFETY_TRIPPED.name, itf.SAFETY_STATUS.name, itf.CONTROLLER_ENABLED.name)}
         lost = self.arm.counters['supervisor_lost']
         self._decide(self.arm.poll(counts, self._lookup, now, self.gate.clear))
@@ -438,7 +439,7 @@ class UsmDriverNode(LifecycleNode):
         if reason == 'estop' and self.driver is not None and not self.driver.estopped:
             self._estop('safety/status')           # the supervisor's e-stop: #24 at the controller too
         name = itf.SAFETY_STATUS.name
-        self._decide(self.arm.on_status(msg.level == DiagnosticStatus.OK, self.count_publishers(self._topic[name]),
+        self._decide(self.arm.on_status(msg.level == DiagnosticStatus.OK, publisher_count(self, self._topic[name]),
                                         self._lookup[name], time.monotonic(), self.gate.clear))
 
     def on_estop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
