@@ -185,6 +185,54 @@ def private_rclpy(monkeypatch: Any) -> Iterator[tuple[Any, Any]]:
         rclpy.try_shutdown(context=ctx)
 
 
+def spin_until(executor: Any, cond: Callable[[], bool], what: str, timeout_s: float = 20.0) -> None:
+    """Spin ``executor`` until ``cond()`` holds; AssertionError naming ``what`` after ``timeout_s``."""
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
+        executor.spin_once(timeout_sec=0.01)
+
+
+class StallableSpinner:
+    """A node's executor spun in a thread of its own, which the test can hold in a callback: the node's executor
+    falls behind while its readers' DDS histories fill (``with StallableSpinner(executor, node) as s: s.stall()
+    ... s.release()``)."""
+
+    def __init__(self, executor: Any, node: Any) -> None:
+        self.executor, self.node = executor, node
+        self.entered, self._release, self._stop = threading.Event(), threading.Event(), threading.Event()
+        self._thread = threading.Thread(target=self._spin, name='stallable_spinner')
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def __enter__(self) -> StallableSpinner:
+        self._thread.start()
+        return self
+
+    def stall(self, timeout_s: float = 20.0) -> None:
+        """Hold the executor in a timer callback of the node until :meth:`release`; returns once it is held."""
+        def stuck() -> None:
+            timer.cancel()
+            self.entered.set()
+            self._release.wait(60.0)
+
+        timer = self.node.create_timer(0.01, stuck)
+        assert self.entered.wait(timeout_s), f'{self.node.get_name()}: the executor did not take the stalling timer'
+
+    def release(self) -> None:
+        self._release.set()
+
+    def __exit__(self, *exc: object) -> None:
+        self._release.set()
+        self._stop.set()
+        self._thread.join(5.0)
+
+
 class OutputLines:
     """A process's stdout lines (text mode), read by a thread as they come: wait for a line without a sleep."""
 

@@ -8,11 +8,10 @@ private rclpy Context beside a test node that plays the faulty sensor and the fo
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Callable
 
 import numpy as np
 import pytest
+from graph_util import spin_until
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError
@@ -275,12 +274,7 @@ def test_pi_kp_1e12_is_refused_with_the_schemas_reason() -> None:
 
 # -- the node over DDS -----------------------------------------------------------------------------
 
-def _wait(executor, cond: Callable[[], bool], what: str, timeout_s: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
-        executor.spin_once(timeout_sec=0.01)
+_wait = spin_until
 
 
 @pytest.mark.ros
@@ -612,10 +606,8 @@ def test_a_trip_masked_by_a_false_behind_it_still_disables_the_controller(monkey
     """A controller whose executor is behind takes a trip and a Bool(false) that another process sent right after it
     in one go: it must still disable (its safety/tripped reader keeps every change, interfaces.SAFETY_READER_DEPTH;
     with the topic's latched depth 1 it took only the false and stayed enabled)."""
-    import threading
-
     import rclpy
-    from graph_util import private_rclpy
+    from graph_util import StallableSpinner, private_rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Bool
 
@@ -639,34 +631,18 @@ def test_a_trip_masked_by_a_false_behind_it_still_disables_the_controller(monkey
         test.create_subscription(Bool, itf.SAFETY_TRIPPED.name, lambda m: seen.append(m.data), deep)
         sup_pub = test.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
         foreign = other.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
-        entered, release, stop = threading.Event(), threading.Event(), threading.Event()
-
-        def stuck() -> None:
-            timer.cancel()
-            entered.set()
-            release.wait(30.0)
-
-        def spin_ctrl() -> None:
-            while not stop.is_set():
-                ctrl_executor.spin_once(timeout_sec=0.05)
-
-        spinner = threading.Thread(target=spin_ctrl)
-        spinner.start()
         try:
-            _wait(mine, lambda: enabled == [True] and sup_pub.get_subscription_count() >= 2
-                  and foreign.get_subscription_count() >= 2, 'the controller enabled, both writers matched')
-            timer = ctrl.create_timer(0.01, stuck)                # the controller's executor falls behind
-            assert entered.wait(20.0)
-            sup_pub.publish(Bool(data=True))                      # the trip,
-            foreign.publish(Bool(data=False))                     # masked by a false behind it
-            _wait(mine, lambda: seen == [True, False], 'both in the readers of this participant')
-            release.set()
-            _wait(mine, lambda: enabled[-1:] == [False], 'force_controller/enabled false')
-            assert enabled == [True, False] and not ctrl.enabled
+            with StallableSpinner(ctrl_executor, ctrl) as spinner:
+                _wait(mine, lambda: enabled == [True] and sup_pub.get_subscription_count() >= 2
+                      and foreign.get_subscription_count() >= 2, 'the controller enabled, both writers matched')
+                spinner.stall()                                       # the controller's executor falls behind
+                sup_pub.publish(Bool(data=True))                      # the trip,
+                foreign.publish(Bool(data=False))                     # masked by a false behind it
+                _wait(mine, lambda: seen == [True, False], 'both in the readers of this participant')
+                spinner.release()
+                _wait(mine, lambda: enabled[-1:] == [False], 'force_controller/enabled false')
+                assert enabled == [True, False] and not ctrl.enabled
         finally:
-            release.set()
-            stop.set()
-            spinner.join(5.0)
             ctrl.destroy_node()
             for n in (test, other):
                 mine.remove_node(n)

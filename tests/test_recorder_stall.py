@@ -7,26 +7,18 @@ the oldest ones, with nothing in the bag's receive counts to show it (the record
 
 from __future__ import annotations
 
-import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from graph_util import StallableSpinner
+from graph_util import spin_until as _wait
 
 from ear_force_common import interfaces as itf
 
 pytestmark = pytest.mark.ros
 
 SENT = 3 * itf.STREAM.depth          # three times what the writer's own history holds
-
-
-def _wait(executor, cond: Callable[[], bool], what: str, timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
-        executor.spin_once(timeout_sec=0.01)
 
 
 def test_a_recorder_stalled_behind_three_histories_of_samples_records_them_all(monkeypatch, tmp_path: Path) -> None:
@@ -50,40 +42,24 @@ def test_a_recorder_stalled_behind_three_histories_of_samples_records_them_all(m
         mine = SingleThreadedExecutor(context=ctx)
         mine.add_node(src)
         pub = src.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
-        entered, release, stop = threading.Event(), threading.Event(), threading.Event()
-
-        def stuck() -> None:
-            timer.cancel()
-            entered.set()
-            release.wait(60.0)
-
-        def spin_rec() -> None:
-            while not stop.is_set():
-                rec_executor.spin_once(timeout_sec=0.05)
-
-        spinner = threading.Thread(target=spin_rec)
-        spinner.start()
         try:
-            _wait(mine, lambda: pub.get_subscription_count() >= 1, "the recorder's reader matched")
-            timer = rec.create_timer(0.01, stuck)                 # the recorder's executor stalls
-            assert entered.wait(20.0)
-            msg = WrenchStamped()
-            msg.header.frame_id = 'tool'
-            for k in range(SENT):
-                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * itf.SAMPLE_TIME_NS, 1_000_000_000)
-                msg.wrench.force.z = k * 1e-4
-                pub.publish(msg)
-            _wait(mine, lambda: pub.wait_for_all_acked(rclpy.duration.Duration(seconds=0.1)),
-                  'every sample acknowledged by the stalled reader')
-            assert rec.bag.received['/force/wrench'] == 0                 # nothing taken while stalled
-            release.set()
-            deadline = time.monotonic() + 30.0
-            while rec.bag.received['/force/wrench'] < SENT and time.monotonic() < deadline:
-                time.sleep(0.01)
+            with StallableSpinner(rec_executor, rec) as spinner:
+                _wait(mine, lambda: pub.get_subscription_count() >= 1, "the recorder's reader matched")
+                spinner.stall()                                       # the recorder's executor stalls
+                msg = WrenchStamped()
+                msg.header.frame_id = 'tool'
+                for k in range(SENT):
+                    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * itf.SAMPLE_TIME_NS, 1_000_000_000)
+                    msg.wrench.force.z = k * 1e-4
+                    pub.publish(msg)
+                _wait(mine, lambda: pub.wait_for_all_acked(rclpy.duration.Duration(seconds=0.1)),
+                      'every sample acknowledged by the stalled reader')
+                assert rec.bag.received['/force/wrench'] == 0                 # nothing taken while stalled
+                spinner.release()
+                deadline = time.monotonic() + 30.0
+                while rec.bag.received['/force/wrench'] < SENT and time.monotonic() < deadline:
+                    time.sleep(0.01)
         finally:
-            release.set()
-            stop.set()
-            spinner.join(5.0)
             rec.close()
             rec.destroy_node()
             src.destroy_node()

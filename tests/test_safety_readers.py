@@ -9,23 +9,15 @@ the graph went unseen.
 
 from __future__ import annotations
 
-import threading
 import time
-from collections.abc import Callable
 
 import pytest
+from graph_util import StallableSpinner
+from graph_util import spin_until as _wait
 
 from ear_force_common import interfaces as itf
 
 SAFETY_TOPICS = {'/' + t.name for t in (itf.SAFETY_TRIPPED, itf.SAFETY_STATUS, itf.CONTROLLER_ENABLED)}
-
-
-def _wait(executor, cond: Callable[[], bool], what: str, timeout_s: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
-        executor.spin_once(timeout_sec=0.01)
 
 
 def test_the_safety_topics_readers_keep_every_change() -> None:
@@ -95,49 +87,33 @@ def test_a_trip_masked_by_a_hit_and_run_false_still_trips_the_stage_guard(monkey
                                  qos(itf.SAFETY_TRIPPED, reader=True))
         pub_tripped = sup.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
         pub_status = sup.create_publisher(DiagnosticStatus, itf.SAFETY_STATUS.name, qos(itf.SAFETY_STATUS))
-        entered, release, stop = threading.Event(), threading.Event(), threading.Event()
-
-        def spin_sim() -> None:
-            while not stop.is_set():
-                sim_executor.spin_once(timeout_sec=0.05)
-
-        def stuck() -> None:
-            timer.cancel()
-            entered.set()
-            release.wait(30.0)
-
-        spinner = threading.Thread(target=spin_sim)
-        spinner.start()
         other = None
         try:
-            _wait(mine, lambda: pub_tripped.get_subscription_count() >= 2 and pub_status.get_subscription_count() >= 1,
-                  "the guard's readers matched")
-            pub_tripped.publish(Bool(data=False))                         # the supervisor's cleared state
-            pub_status.publish(DiagnosticStatus(level=DiagnosticStatus.OK, name='safety', message='stand-in'))
-            _wait(mine, lambda: sim.arm.armed, 'the guard armed by the supervisor')
-            timer = sim.create_timer(0.01, stuck)                         # the guard's executor falls behind
-            assert entered.wait(20.0)
-            other = rclpy.create_node('foreign_writer', context=ctx)
-            foreign = other.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
-            _wait(mine, lambda: foreign.get_subscription_count() >= 2, 'the foreign writer matched')
-            seen.clear()
-            pub_tripped.publish(Bool(data=True))                          # the trip,
-            foreign.publish(Bool(data=False))                             # masked by a false behind it
-            _wait(mine, lambda: seen[-2:] == [True, False], 'both in the readers of this participant')
-            other.destroy_node()                                          # ... and the writer gone
-            other = None
-            _wait(mine, lambda: test.count_publishers(itf.SAFETY_TRIPPED.name) == 1, 'the foreign writer gone')
-            assert sim.arm.armed                                          # nothing taken yet
-            release.set()
-            deadline = time.monotonic() + 20.0
-            while sim.arm.armed and time.monotonic() < deadline:
-                mine.spin_once(timeout_sec=0.01)
-            assert not sim.arm.armed, sim.arm.describe()
-            assert sim.arm.reason == 'external', sim.arm.describe()
+            with StallableSpinner(sim_executor, sim) as spinner:
+                _wait(mine, lambda: pub_tripped.get_subscription_count() >= 2
+                      and pub_status.get_subscription_count() >= 1, "the guard's readers matched")
+                pub_tripped.publish(Bool(data=False))                         # the supervisor's cleared state
+                pub_status.publish(DiagnosticStatus(level=DiagnosticStatus.OK, name='safety', message='stand-in'))
+                _wait(mine, lambda: sim.arm.armed, 'the guard armed by the supervisor')
+                spinner.stall()                                               # the guard's executor falls behind
+                other = rclpy.create_node('foreign_writer', context=ctx)
+                foreign = other.create_publisher(Bool, itf.SAFETY_TRIPPED.name, qos(itf.SAFETY_TRIPPED))
+                _wait(mine, lambda: foreign.get_subscription_count() >= 2, 'the foreign writer matched')
+                seen.clear()
+                pub_tripped.publish(Bool(data=True))                          # the trip,
+                foreign.publish(Bool(data=False))                             # masked by a false behind it
+                _wait(mine, lambda: seen[-2:] == [True, False], 'both in the readers of this participant')
+                other.destroy_node()                                          # ... and the writer gone
+                other = None
+                _wait(mine, lambda: test.count_publishers(itf.SAFETY_TRIPPED.name) == 1, 'the foreign writer gone')
+                assert sim.arm.armed                                          # nothing taken yet
+                spinner.release()
+                deadline = time.monotonic() + 20.0
+                while sim.arm.armed and time.monotonic() < deadline:
+                    mine.spin_once(timeout_sec=0.01)
+                assert not sim.arm.armed, sim.arm.describe()
+                assert sim.arm.reason == 'external', sim.arm.describe()
         finally:
-            release.set()
-            stop.set()
-            spinner.join(5.0)
             if other is not None:
                 other.destroy_node()
             sim.close()
