@@ -62,16 +62,17 @@ from .realtime import apply as realtime_apply
 EXECUTORS = ('events', 'single')
 
 
-def qos(spec: QosSpec | Topic, reader: bool = False) -> QoSProfile:
+def qos(spec: QosSpec | Topic, reader: bool = False, min_depth: int = 0) -> QoSProfile:
     """The rclpy QoS profile of a topic (or of a :class:`QosSpec`); ``reader``: a subscription's, with the topic's
-    :attr:`~ear_force_common.interfaces.Topic.reader_depth` where it has one."""
+    :attr:`~ear_force_common.interfaces.Topic.reader_depth` where it has one; ``min_depth``: a history at least
+    that deep (the recorder's readers, :data:`~ear_force_common.interfaces.RECORDER_READER_DEPTH`)."""
     depth = None
     if isinstance(spec, Topic):
         depth = spec.reader_depth if reader else None
         spec = spec.qos
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=depth or spec.depth,
+        depth=max(depth or spec.depth, min_depth),
         reliability=ReliabilityPolicy.RELIABLE if spec.reliability == 'reliable' else ReliabilityPolicy.BEST_EFFORT,
         durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.durability == 'transient_local'
                     else DurabilityPolicy.VOLATILE),
@@ -85,6 +86,25 @@ def publisher_count(node: Node, resolved_name: str) -> int:
     supervisor's samples were in count_publishers, a third of that in the name's expansion)."""
     with node.handle:
         return node.handle.get_count_publishers(resolved_name)
+
+
+class TopicPublishers:
+    """The publishers of one topic as ``node`` sees them, its name resolved once (namespace, remaps).
+
+    The safety layer asks on every sample (:meth:`count`, :func:`publisher_count`) and reads the names on a
+    change (:meth:`info`, the :class:`~ear_force_common.safety_core.PublisherWatch` lookup)."""
+
+    def __init__(self, node: Node, name: str) -> None:
+        self.node = node
+        self.name = node.resolve_topic_name(name)
+
+    def count(self) -> int:
+        """How many publishers the topic has now."""
+        return publisher_count(self.node, self.name)
+
+    def info(self) -> list:
+        """rclpy's ``TopicEndpointInfo`` of each publisher (node name and namespace, QoS)."""
+        return self.node.get_publishers_info_by_topic(self.name)
 
 
 def stamp_ns(stamp: Time) -> int:

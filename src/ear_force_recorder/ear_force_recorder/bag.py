@@ -287,10 +287,9 @@ class BagWriter:
         self._last_flush = time.monotonic()
 
     def _drain(self) -> None:
-        """Wait for every part handed to the finisher; the first failure is raised."""
+        """Wait for every part handed to the finisher (:meth:`wait_for_parts`), then stop the finisher."""
         try:
-            for future in self._finishing:
-                future.result()
+            self.wait_for_parts()
         finally:
             self._finishing = []
             if self._finisher is not None:

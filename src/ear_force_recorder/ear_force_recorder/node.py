@@ -88,8 +88,7 @@ class RecorderNode(Node):
             topic = _BY_NAME[name.lstrip('/')]
             recorded = topic.recorded
             self.bag.add_topic(recorded, topic.type, topic.qos)
-            reader = qos(topic, reader=True)
-            reader.depth = max(reader.depth, itf.RECORDER_READER_DEPTH)      # a stall loses nothing (interfaces)
+            reader = qos(topic, reader=True, min_depth=itf.RECORDER_READER_DEPTH)   # a stall loses nothing
             self.subs.append(self.create_subscription(
                 message_class(topic.type), topic.name, guarded(self, self._writer_for(recorded)), reader, raw=True))
         self.pub_status = self.create_publisher(String, STATUS.name, qos(STATUS))

@@ -47,10 +47,10 @@ from ear_force_common import interfaces as itf
 from ear_force_common.ros import (
     FAILURE,
     Diagnostics,
+    TopicPublishers,
     declare_realtime,
     declare_schema,
     guarded,
-    publisher_count,
     qos,
     read_schema,
     run_nodes,
@@ -152,9 +152,7 @@ class SafetySupervisorNode(Node):
         # check period; a sample that arrives while another writer is listed is not used.
         self.sources = {topic.name: (stream, PublisherWatch(topic.publishers, self.get_namespace(), NAMES_PERIOD_S))
                         for topic, stream in ((itf.WRENCH, 'force'), (itf.JOINT_STATES, 'position'))}
-        self._topic = {name: self.resolve_topic_name(name) for name in self.sources}
-        self._lookup = {name: (lambda resolved=self._topic[name]: self.get_publishers_info_by_topic(resolved))
-                        for name in self.sources}
+        self._pubs = {name: TopicPublishers(self, name) for name in self.sources}
         self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.locked(self.on_force)),
                                  qos(itf.WRENCH))
         self.create_subscription(JointState, itf.JOINT_STATES.name, guarded(self, self.locked(self.on_joint)),
@@ -204,8 +202,9 @@ class SafetySupervisorNode(Node):
     def source(self, topic: str) -> str:
         """Who publishes ``topic`` now (:class:`PublisherWatch` state); a foreign writer trips foreign_sensor."""
         stream, watch = self.sources[topic]
-        name = self._topic[topic]
-        state, _ = watch.refresh(publisher_count(self, name), self._lookup[topic], time.monotonic())
+        pubs = self._pubs[topic]
+        name = pubs.name
+        state, _ = watch.refresh(pubs.count(), pubs.info, time.monotonic())
         if state == 'foreign':
             others = ', '.join(sorted(watch.foreign)) or 'unknown'
             self.on_trip(self.sup.on_sources(stream, f'{others} ({watch.count} publishers on {name})', watch.count,

@@ -54,7 +54,6 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -71,10 +70,10 @@ from ear_force_common.params import find_config
 from ear_force_common.ros import (
     Diagnostics,
     RateMeter,
+    TopicPublishers,
     declare_realtime,
     declare_schema,
     guarded,
-    publisher_count,
     qos,
     read_schema,
     run_nodes,
@@ -180,9 +179,7 @@ class MembraneSimNode(Node):
         self.arm = ArmState(g['supervisor'], g['commander'], ns, g['require_supervisor'], g['require_operator'],
                             period)
         topics = (itf.COMMAND, itf.SAFETY_TRIPPED, itf.SAFETY_STATUS, itf.CONTROLLER_ENABLED)
-        self._topic = {t.name: self.resolve_topic_name(t.name) for t in topics}
-        self._lookup: dict[str, Callable[[], list]] = {
-            t.name: (lambda name=self._topic[t.name]: self.get_publishers_info_by_topic(name)) for t in topics}
+        self._pubs = {t.name: TopicPublishers(self, t.name) for t in topics}
         on_command = self.on_command_with_info if sequence_numbers_available() else self.on_command
         self.create_subscription(JointState, itf.COMMAND.name, guarded(self, on_command), qos(itf.COMMAND))
         self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
@@ -303,8 +300,8 @@ class MembraneSimNode(Node):
     def on_tripped(self, msg: Bool) -> None:
         """safety/tripped: true holds 0 V (or retracts, see on_safety_status); false may re-arm (ArmState)."""
         name = itf.SAFETY_TRIPPED.name
-        self._decide(self.arm.on_tripped(bool(msg.data), publisher_count(self, self._topic[name]),
-                                         self._lookup[name], time.monotonic(), self.gate.clear))
+        self._decide(self.arm.on_tripped(bool(msg.data), self._pubs[name].count(),
+                                         self._pubs[name].info, time.monotonic(), self.gate.clear))
 
     def on_safety_status(self, msg: DiagnosticStatus) -> None:
         """A retracting trip reason on safety/status starts the guard's retract; level OK may re-arm."""
@@ -312,25 +309,25 @@ class MembraneSimNode(Node):
         if reason is not None:
             self._decide(self.arm.note_trip(reason))
         name = itf.SAFETY_STATUS.name
-        self._decide(self.arm.on_status(msg.level == DiagnosticStatus.OK, publisher_count(self, self._topic[name]),
-                                        self._lookup[name], time.monotonic(), self.gate.clear))
+        self._decide(self.arm.on_status(msg.level == DiagnosticStatus.OK, self._pubs[name].count(),
+                                        self._pubs[name].info, time.monotonic(), self.gate.clear))
 
     def on_enabled(self, msg: Bool) -> None:
         """force_controller/enabled: the guard re-arms after a trip only while the controller is disabled."""
         name = itf.CONTROLLER_ENABLED.name
-        self._decide(self.arm.on_enabled(bool(msg.data), publisher_count(self, self._topic[name]),
-                                         self._lookup[name], time.monotonic(), self.gate.clear))
+        self._decide(self.arm.on_enabled(bool(msg.data), self._pubs[name].count(),
+                                         self._pubs[name].info, time.monotonic(), self.gate.clear))
 
     def watch_graph(self) -> None:
         """Who publishes the command and the safety topics: foreign publishers and a vanished supervisor trip."""
         now = time.monotonic()
         name = itf.COMMAND.name
-        trip = self.gate.poll(publisher_count(self, self._topic[name]), self._lookup[name], now)
+        trip = self.gate.poll(self._pubs[name].count(), self._pubs[name].info, now)
         if trip is not None:
             self._decide(self.arm.note_trip(trip))
-        counts = {t: publisher_count(self, self._topic[t])
-                  for t in (itf.SAFETY_TRIPPED.name, itf.SAFETY_STATUS.name, itf.CONTROLLER_ENABLED.name)}
-        self._decide(self.arm.poll(counts, self._lookup, now, self.gate.clear))
+        safety_topics = (itf.SAFETY_TRIPPED.name, itf.SAFETY_STATUS.name, itf.CONTROLLER_ENABLED.name)
+        counts = {t: self._pubs[t].count() for t in safety_topics}
+        self._decide(self.arm.poll(counts, {t: self._pubs[t].info for t in safety_topics}, now, self.gate.clear))
 
     def _advance(self, u: float) -> None:
         self.plant.step(u)
@@ -352,7 +349,7 @@ class MembraneSimNode(Node):
         else:
             newest = self.last_sample_ns if self.last_sample_ns >= 0 else None
         name = itf.COMMAND.name
-        v = self.gate.admit(publisher_count(self, self._topic[name]), self._lookup[name], time.monotonic(),
+        v = self.gate.admit(self._pubs[name].count(), self._pubs[name].info, time.monotonic(),
                             msg.name, msg.position, ns, newest, seq, time.time_ns())
         if v.trip is not None:
             self.get_logger().error(f'stage/command: {v.trip} (publishers: '

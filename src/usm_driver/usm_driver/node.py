@@ -49,7 +49,6 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
-from collections.abc import Callable
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -66,11 +65,11 @@ from ear_force_common.params import ParamError, Schema
 from ear_force_common.realtime import io_thread_priority
 from ear_force_common.ros import (
     Diagnostics,
+    TopicPublishers,
     check_parameters,
     declare_realtime,
     declare_schema,
     guarded,
-    publisher_count,
     qos,
     read_schema,
     run_nodes,
@@ -164,9 +163,7 @@ class UsmDriverNode(LifecycleNode):
         self.arm = ArmState(g['supervisor'], g['commander'], ns, g['require_supervisor'], g['require_operator'],
                             period)
         topics = (itf.COMMAND, itf.SAFETY_TRIPPED, itf.SAFETY_STATUS, itf.CONTROLLER_ENABLED)
-        self._topic = {t.name: self.resolve_topic_name(t.name) for t in topics}
-        self._lookup: dict[str, Callable[[], list]] = {
-            t.name: (lambda name=self._topic[t.name]: self.get_publishers_info_by_topic(name)) for t in topics}
+        self._pubs = {t.name: TopicPublishers(self, t.name) for t in topics}
         self.newest_force_ns: int | None = None
         self.driver: Driver | None = None
         self.fault: str | None = None
@@ -330,7 +327,7 @@ class UsmDriverNode(LifecycleNode):
     def on_command(self, msg: JointState, seq: int | None = None) -> None:
         """stage/command: to the driver only if the gate admits it (the one commander, channel, shape, stamp)."""
         name = itf.COMMAND.name
-        v = self.gate.admit(publisher_count(self, self._topic[name]), self._lookup[name], time.monotonic(),
+        v = self.gate.admit(self._pubs[name].count(), self._pubs[name].info, time.monotonic(),
                             msg.name, msg.position, stamp_ns(msg.header.stamp), self.newest_force_ns, seq,
                             time.time_ns())
         if v.trip is not None:
@@ -385,15 +382,15 @@ class UsmDriverNode(LifecycleNode):
         """safety/tripped: true holds 0 V (or retracts); false may re-arm (ArmState)."""
         self._sync_guard()
         name = itf.SAFETY_TRIPPED.name
-        self._decide(self.arm.on_tripped(bool(msg.data), publisher_count(self, self._topic[name]),
-                                         self._lookup[name], time.monotonic(), self.gate.clear))
+        self._decide(self.arm.on_tripped(bool(msg.data), self._pubs[name].count(),
+                                         self._pubs[name].info, time.monotonic(), self.gate.clear))
 
     def on_enabled(self, msg: Bool) -> None:
         """force_controller/enabled: the guard re-arms after a trip only while the controller is disabled."""
         self._sync_guard()
         name = itf.CONTROLLER_ENABLED.name
-        self._decide(self.arm.on_enabled(bool(msg.data), publisher_count(self, self._topic[name]),
-                                         self._lookup[name], time.monotonic(), self.gate.clear))
+        self._decide(self.arm.on_enabled(bool(msg.data), self._pubs[name].count(),
+                                         self._pubs[name].info, time.monotonic(), self.gate.clear))
 
     def _sync_guard(self) -> None:
         """A trip the guard found itself (force limit, non-finite inputs) needs a re-arm too."""
@@ -406,13 +403,13 @@ class UsmDriverNode(LifecycleNode):
         self._sync_guard()
         now = time.monotonic()
         name = itf.COMMAND.name
-        trip = self.gate.poll(publisher_count(self, self._topic[name]), self._lookup[name], now)
+        trip = self.gate.poll(self._pubs[name].count(), self._pubs[name].info, now)
         if trip is not None:
             self._decide(self.arm.note_trip(trip))
-        counts = {t: publisher_count(self, self._topic[t])
-                  for t in (itf.SAFETY_TRIPPED.name, itf.SAFETY_STATUS.name, itf.CONTROLLER_ENABLED.name)}
+        safety_topics = (itf.SAFETY_TRIPPED.name, itf.SAFETY_STATUS.name, itf.CONTROLLER_ENABLED.name)
+        counts = {t: self._pubs[t].count() for t in safety_topics}
         lost = self.arm.counters['supervisor_lost']
-        self._decide(self.arm.poll(counts, self._lookup, now, self.gate.clear))
+        self._decide(self.arm.poll(counts, {t: self._pubs[t].info for t in safety_topics}, now, self.gate.clear))
         if self.arm.counters['supervisor_lost'] > lost:
             self.get_logger().error('safety/tripped has no publisher any more, or another one (the supervisor is '
                                     'gone): tripped, holding 0 V')
@@ -439,8 +436,8 @@ class UsmDriverNode(LifecycleNode):
         if reason == 'estop' and self.driver is not None and not self.driver.estopped:
             self._estop('safety/status')           # the supervisor's e-stop: #24 at the controller too
         name = itf.SAFETY_STATUS.name
-        self._decide(self.arm.on_status(msg.level == DiagnosticStatus.OK, publisher_count(self, self._topic[name]),
-                                        self._lookup[name], time.monotonic(), self.gate.clear))
+        self._decide(self.arm.on_status(msg.level == DiagnosticStatus.OK, self._pubs[name].count(),
+                                        self._pubs[name].info, time.monotonic(), self.gate.clear))
 
     def on_estop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         """usm_driver/estop: ``#24`` now (anyone may stop the stage)."""
