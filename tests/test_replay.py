@@ -207,7 +207,7 @@ SUBSCRIBER = textwrap.dedent('''
     from rclpy.qos import HistoryPolicy
     from ear_force_common import interfaces as itf
     from ear_force_common.ros import qos
-    from ear_force_recorder.node import message_class
+    from ear_force_common.ros import message_class
 
     expected = json.loads(sys.argv[1])
     rclpy.init()

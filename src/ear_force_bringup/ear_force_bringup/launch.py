@@ -45,7 +45,7 @@ from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError, load_ros_params
 from ear_force_common.realtime import LOOP_PRIORITY, OPERATOR_PRIORITY, RealtimeSettings
 from ear_force_common.realtime import apply as realtime_apply
-from ear_force_common.ros import STOP, BackgroundExecutor, handle_sigterm, qos, stamp_ns
+from ear_force_common.ros import STOP, BackgroundExecutor, handle_sigterm, qos, stamp_ns, subscribe
 from ear_force_safety import operator
 from ear_force_safety.command_gate import UNKNOWN_NAMES, PublisherWatch
 from ear_force_safety.token import TOKEN_ENV, token_path
@@ -183,7 +183,7 @@ class Monitor(Node):
 
     def _stream(self, msg_type: Any, topic: itf.Topic, callback: Any, profile: QoSProfile) -> Any:
         self.stream_topics.add(topic.recorded)
-        return self.create_subscription(msg_type, topic.name, callback, profile)
+        return subscribe(self, topic, callback, profile)           # msg_type: the topic's (itf.Topic.type)
 
     def foreign_state_writers(self) -> str:
         """Real time: '' while only force_controller publishes force_controller/state, else who else does (every

@@ -88,6 +88,68 @@ def publisher_count(node: Node, resolved_name: str) -> int:
         return node.handle.get_count_publishers(resolved_name)
 
 
+def message_class(type_name: str) -> Any:
+    """'sensor_msgs/msg/JointState' -> the Python message class."""
+    import importlib
+
+    pkg, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+def subscribe(node: Node, topic: Topic, callback: Callable[..., Any], profile: QoSProfile) -> Any:
+    """``node.create_subscription`` for ``topic``; a 1 kHz stream type (:data:`ear_force_common.cdr.DECODERS`) is
+    taken raw and decoded by :mod:`ear_force_common.cdr`: 82 against 116 us of CPU per received JointState in an
+    EventsExecutor subscriber (2026-12-24, two pairs alternated; docs/benchmarks.md).
+
+    Bytes that module does not read (another CDR encapsulation) go to rclpy's own deserializer; bytes neither
+    reads are dropped, counted in ``node.undecodable`` and logged (at most once a second), never raised: a
+    malformed message must not end the node. ``callback(msg)``, or ``callback(msg, info)`` if it cannot be called
+    with the message alone (rclpy's rule; the info as rclpy passes it).
+    """
+    import inspect
+
+    from rclpy.serialization import deserialize_message
+
+    from .cdr import DECODERS, CdrError
+
+    msg_class = message_class(topic.type)
+    decode = DECODERS.get(topic.type)
+    if decode is None:
+        return node.create_subscription(msg_class, topic.name, callback, profile)
+    if not hasattr(node, 'undecodable'):
+        node.undecodable = {}
+
+    def take(buf: bytes) -> Any:
+        try:
+            return decode(buf)
+        except CdrError as first:
+            try:
+                return deserialize_message(buf, msg_class)
+            except Exception as exc:  # noqa: BLE001 - whatever rclpy raises on bytes it cannot read
+                node.undecodable[topic.name] = node.undecodable.get(topic.name, 0) + 1
+                node.get_logger().warning(f'{topic.name}: a message that does not decode was dropped ({first}; '
+                                          f'rclpy: {exc})', throttle_duration_sec=1.0)
+                return None
+
+    try:                                          # rclpy's own rule (Subscription.callback): one argument if it can
+        inspect.signature(callback).bind(object())
+        with_info = False
+    except TypeError:
+        with_info = True
+    if with_info:
+        def on_raw_with_info(buf: bytes, info: Any) -> None:
+            msg = take(buf)
+            if msg is not None:
+                callback(msg, info)
+        return node.create_subscription(msg_class, topic.name, on_raw_with_info, profile, raw=True)
+
+    def on_raw(buf: bytes) -> None:
+        msg = take(buf)
+        if msg is not None:
+            callback(msg)
+    return node.create_subscription(msg_class, topic.name, on_raw, profile, raw=True)
+
+
 class TopicPublishers:
     """The publishers of one topic as ``node`` sees them, its name resolved once (namespace, remaps).
 

@@ -18,7 +18,6 @@ SIGKILL see ``python -m ear_force_recorder.recover``.
 
 from __future__ import annotations
 
-import importlib
 import json
 from typing import Any
 
@@ -30,7 +29,7 @@ from std_msgs.msg import String
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError
 from ear_force_common.realtime import OBSERVER_PRIORITY
-from ear_force_common.ros import declare_realtime, guarded, qos, run_nodes
+from ear_force_common.ros import declare_realtime, guarded, message_class, qos, run_nodes
 
 from .bag import DEFAULT_FLUSH_PERIOD_S, BagError, BagWriter
 
@@ -41,12 +40,6 @@ OPTIONAL = (itf.CLOCK_TOPIC.recorded, itf.DIAGNOSTICS_TOPIC.recorded, itf.SAFETY
             itf.SAFETY_STATUS.recorded)
 """Topics that need not have a publisher before 'recording' is announced (no /clock in real time; the
 safety topics are latched, so they are recorded even when their publisher joins later)."""
-
-
-def message_class(type_name: str) -> Any:
-    """'sensor_msgs/msg/JointState' -> the Python message class."""
-    pkg, kind, name = type_name.split('/')
-    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
 
 
 class RecorderNode(Node):

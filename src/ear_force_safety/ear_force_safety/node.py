@@ -55,6 +55,7 @@ from ear_force_common.ros import (
     read_schema,
     run_nodes,
     stamp_ns,
+    subscribe,
 )
 
 from .command_gate import PublisherWatch
@@ -153,11 +154,11 @@ class SafetySupervisorNode(Node):
         self.sources = {topic.name: (stream, PublisherWatch(topic.publishers, self.get_namespace(), NAMES_PERIOD_S))
                         for topic, stream in ((itf.WRENCH, 'force'), (itf.JOINT_STATES, 'position'))}
         self._pubs = {name: TopicPublishers(self, name) for name in self.sources}
-        self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.locked(self.on_force)),
+        subscribe(self, itf.WRENCH, guarded(self, self.locked(self.on_force)),
                                  qos(itf.WRENCH))
-        self.create_subscription(JointState, itf.JOINT_STATES.name, guarded(self, self.locked(self.on_joint)),
+        subscribe(self, itf.JOINT_STATES, guarded(self, self.locked(self.on_joint)),
                                  qos(itf.JOINT_STATES))
-        self.create_subscription(JointState, itf.COMMAND.name, guarded(self, self.locked(self.on_command)),
+        subscribe(self, itf.COMMAND, guarded(self, self.locked(self.on_command)),
                                  qos(itf.COMMAND))
         self.controller_enabled: bool | None = None
         """The controller's latched force_controller/enabled (None: not heard yet); a reset needs it false."""

@@ -71,6 +71,7 @@ from ear_force_common.ros import (
     read_schema,
     run_nodes,
     stamp_ns,
+    subscribe,
 )
 from ear_force_safety.operator import CONSOLE, TokenParameter
 
@@ -174,10 +175,10 @@ class ForceControllerNode(Node):
                          if self.view is not None else None)
         self.pub_law = self.create_publisher(String, itf.CONTROLLER_LAW.name, qos(itf.CONTROLLER_LAW))
         self.pub_enabled = self.create_publisher(Bool, itf.CONTROLLER_ENABLED.name, qos(itf.CONTROLLER_ENABLED))
-        self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.on_force), qos(itf.WRENCH))
-        self.create_subscription(JointState, itf.JOINT_STATES.name, guarded(self, self.on_joint),
+        subscribe(self, itf.WRENCH, guarded(self, self.on_force), qos(itf.WRENCH))
+        subscribe(self, itf.JOINT_STATES, guarded(self, self.on_joint),
                                  qos(itf.JOINT_STATES))
-        self.create_subscription(JointState, itf.DESIRED.name, guarded(self, self.on_desired), qos(itf.DESIRED))
+        subscribe(self, itf.DESIRED, guarded(self, self.on_desired), qos(itf.DESIRED))
         self.create_service(SetBool, itf.SRV_ENABLE, guarded(self, self.on_enable))
         self.create_service(Trigger, itf.SRV_CTRL_RESET, guarded(self, self.on_reset))
         self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),

@@ -78,6 +78,7 @@ from ear_force_common.ros import (
     read_schema,
     run_nodes,
     stamp_ns,
+    subscribe,
 )
 from ear_force_safety.command_gate import (
     GATE_SCHEMA,
@@ -181,7 +182,7 @@ class MembraneSimNode(Node):
         topics = (itf.COMMAND, itf.SAFETY_TRIPPED, itf.SAFETY_STATUS, itf.CONTROLLER_ENABLED)
         self._pubs = {t.name: TopicPublishers(self, t.name) for t in topics}
         on_command = self.on_command_with_info if sequence_numbers_available() else self.on_command
-        self.create_subscription(JointState, itf.COMMAND.name, guarded(self, on_command), qos(itf.COMMAND))
+        subscribe(self, itf.COMMAND, guarded(self, on_command), qos(itf.COMMAND))
         self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
                                  qos(itf.SAFETY_TRIPPED, reader=True))
         self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, guarded(self, self.on_safety_status),

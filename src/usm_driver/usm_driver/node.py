@@ -74,6 +74,7 @@ from ear_force_common.ros import (
     read_schema,
     run_nodes,
     stamp_ns,
+    subscribe,
 )
 from ear_force_safety.command_gate import (
     GATE_SCHEMA,
@@ -175,8 +176,8 @@ class UsmDriverNode(LifecycleNode):
         self._armed_published = False
         self.pub_armed.publish(Bool(data=False))
         on_command = self.on_command_with_info if sequence_numbers_available() else self.on_command
-        self.create_subscription(JointState, itf.COMMAND.name, guarded(self, on_command), qos(itf.COMMAND))
-        self.create_subscription(WrenchStamped, itf.WRENCH.name, guarded(self, self.on_wrench), qos(itf.WRENCH))
+        subscribe(self, itf.COMMAND, guarded(self, on_command), qos(itf.COMMAND))
+        subscribe(self, itf.WRENCH, guarded(self, self.on_wrench), qos(itf.WRENCH))
         self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
                                  qos(itf.SAFETY_TRIPPED, reader=True))
         self.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, guarded(self, self.on_safety_status),
