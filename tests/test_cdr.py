@@ -183,5 +183,17 @@ def test_subscribe_decodes_falls_back_and_drops_what_nothing_reads(monkeypatch) 
         spin_until(executor, lambda: len(got) == 2, 'the message after the garbage')
         assert got[1].position == (0.5,) and got[1].header.stamp.nanosec == 7
         assert node.undecodable == {topic.name: 2}                  # dropped by both readers, counted per topic
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from ear_force_common.ros import Diagnostics
+
+        reports: list = []
+        writer.create_subscription(DiagnosticArray, '/diagnostics', reports.append, 10)
+        diag = Diagnostics(node)
+        spin_until(executor, lambda: diag.pub.get_subscription_count() > 0, 'a /diagnostics reader')
+        diag.publish(b'\x00', 'ok', {'applied': 1})
+        spin_until(executor, lambda: bool(reports), 'the diagnostics')
+        values = {kv.key: kv.value for kv in reports[0].status[0].values}
+        assert values['undecodable cdr_test/joint_states'] == '2' and values['applied'] == '1'
         node.destroy_node()
         writer.destroy_node()

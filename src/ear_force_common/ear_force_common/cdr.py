@@ -21,8 +21,8 @@ bytes; sequences a uint32 count, then the elements. Anything else (another encap
 that does not parse) raises :class:`CdrError`; the caller then hands the bytes to rclpy's own
 deserializer (:func:`ear_force_common.ros.subscribe`). Where this reader is more lenient than
 rclpy's: a string of length 0 or without its NUL, and text that is not UTF-8 (replaced), are read;
-none of them changes a number, a stamp or a count. Pure Python (struct); tested against rclpy's and rosbags' serializers in
-``tests/test_cdr.py``.
+none of them changes a number, a stamp or a count. Pure Python (struct); tested against rclpy's and
+rosbags' serializers in ``tests/test_cdr.py``.
 """
 
 from __future__ import annotations

@@ -599,7 +599,11 @@ class Diagnostics:
         self.pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC.name, qos(DIAGNOSTICS_TOPIC))
 
     def publish(self, level: bytes, message: str, values: dict[str, Any]) -> None:
-        """Publish one status (level: DiagnosticStatus.OK / WARN / ERROR)."""
+        """Publish one status (level: DiagnosticStatus.OK / WARN / ERROR); the messages :func:`subscribe` dropped
+        undecoded are added as ``undecodable <topic>`` (only once there are some)."""
+        dropped = getattr(self.node, 'undecodable', None)
+        if dropped:
+            values = {**values, **{f'undecodable {topic}': n for topic, n in dropped.items()}}
         msg = diagnostic_array(diagnostic_status(self.node.get_fully_qualified_name(), self.hardware_id, level,
                                                  message, values))
         msg.header.stamp = self.node.get_clock().now().to_msg()
