@@ -270,3 +270,48 @@ def test_node_refuses_a_035_n_step_between_runs(ctx) -> None:
         assert not ro.successful                                              # read-only at runtime
     finally:
         node.destroy_node()
+
+
+@pytest.mark.ros
+def test_a_reader_matched_after_the_first_desired_sample_gets_it_on_the_resent_clock(monkeypatch) -> None:
+    """Lockstep start-up: trajectory_server answers /clock once ``min_subscribers`` readers are matched, but a
+    reader outside the graph (a plot, an attacker) can make up that count while the controller is not matched
+    yet. membrane_sim re-sends its first /clock until a command answers it; trajectory_server then re-sends
+    that sample's desired force and the next one, so the late reader gets them (else the controller never
+    steps: a lockstep hang seen in tests/test_attacks.py)."""
+    import rclpy
+    from graph_util import private_rclpy, spin_until
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    from ear_force_common import interfaces as itf
+    from ear_force_common.ros import qos, stamp_ns, to_stamp
+    from trajectory_server.node import TrajectoryServerNode
+
+    with private_rclpy(monkeypatch) as (ctx, executor):
+        node = TrajectoryServerNode(context=ctx, parameter_overrides=[
+            Parameter('sync', value='clock'), Parameter('min_subscribers', value=1)])
+        outsider = rclpy.create_node('plot', context=ctx)
+        late = rclpy.create_node('controller_late', context=ctx)
+        heard: dict[str, list[int]] = {'plot': [], 'late': []}
+        outsider.create_subscription(JointState, itf.DESIRED.name,
+                                     lambda m: heard['plot'].append(stamp_ns(m.header.stamp)), qos(itf.DESIRED))
+        for n in (node, outsider, late):
+            executor.add_node(n)
+        spin_until(executor, lambda: node.pub.get_subscription_count() == 1, 'the outsider matched')
+        node.on_clock(Clock(clock=to_stamp(0)))                     # sample 0: the count is met by the outsider
+        spin_until(executor, lambda: len(heard['plot']) == 2, 'samples 0 and 1 at the outsider')
+        late.create_subscription(JointState, itf.DESIRED.name,
+                                 lambda m: heard['late'].append(stamp_ns(m.header.stamp)), qos(itf.DESIRED))
+        spin_until(executor, lambda: node.pub.get_subscription_count() == 2, 'the late reader matched')
+        assert heard['late'] == []
+        node.on_clock(Clock(clock=to_stamp(0)))                     # membrane_sim's re-send of sample 0
+        spin_until(executor, lambda: len(heard['late']) == 2, 'samples 0 and 1 at the late reader')
+        assert heard['late'] == [0, itf.SAMPLE_TIME_NS] and node.resent == 2
+        assert node.samples == 2 and node.last_ns == itf.SAMPLE_TIME_NS      # the re-send is not a new sample
+        node.on_clock(Clock(clock=to_stamp(itf.SAMPLE_TIME_NS)))    # the run goes on as before
+        spin_until(executor, lambda: len(heard['late']) == 3, 'sample 2')
+        assert heard['late'][-1] == 2 * itf.SAMPLE_TIME_NS and node.resent == 2
+        for n in (node, outsider, late):
+            n.destroy_node()

@@ -88,6 +88,8 @@ class TrajectoryServerNode(Node):
         self.msg = JointState(name=[itf.DESIRED_CHANNEL], position=[0.0], velocity=[0.0])
         self.period_ns = itf.SAMPLE_TIME_NS
         self.last_ns = -1
+        self.resent = 0
+        """Desired samples published again on a re-sent /clock (lockstep start-up, :meth:`on_clock`)."""
         self.rate = RateMeter(1.0 / rate_hz)
         self.pub = self.create_publisher(JointState, itf.DESIRED.name, qos(itf.DESIRED))
         self.pub_status = self.create_publisher(String, itf.TRAJECTORY_STATUS.name, qos(itf.TRAJECTORY_STATUS))
@@ -158,6 +160,14 @@ class TrajectoryServerNode(Node):
         ns = stamp_ns(msg.clock)
         if self.last_ns < 0 and self.pub.get_subscription_count() < self.min_subscribers:
             return                                     # not every reader is matched yet: wait for a re-send
+        if ns < self.last_ns:
+            # membrane_sim re-sends its first sample (and /clock) while no command answers it: a reader of the
+            # desired force that was not matched yet (the count above can be met by a reader outside the graph,
+            # a plot or an attacker) gets this sample and the next again, else the controller never steps.
+            for target in (ns, ns + self.period_ns):
+                if target <= self.last_ns:
+                    self._publish(target, resend=True)
+            return
         for target in (ns, ns + self.period_ns):       # this sample (if not sent yet) and the next one
             if target > self.last_ns:
                 self._publish(target)
@@ -165,9 +175,10 @@ class TrajectoryServerNode(Node):
     def on_timer(self) -> None:
         self._publish(self.get_clock().now().nanoseconds)
 
-    def _publish(self, ns: int) -> None:
+    def _publish(self, ns: int, resend: bool = False) -> None:
+        """The desired force at stamp ``ns``; ``resend``: again (not counted, no start, no status change)."""
         k = itf.sample_index(ns)
-        if self.pending_start:
+        if self.pending_start and not resend:
             self.pending_start = False
             self.start_k = k
             self.start_ns = ns
@@ -176,12 +187,15 @@ class TrajectoryServerNode(Node):
         if self.status in ('running', 'finished') and self.start_k is not None:
             t = itf.sample_time_s(k - self.start_k)
             fd, fd_dot = self.profile.evaluate(t)
-            if self.status == 'running' and t >= self.profile.duration_s:
+            if self.status == 'running' and t >= self.profile.duration_s and not resend:
                 self._set_status('finished')
         msg = self.msg                      # built once, refilled (see membrane_sim.node)
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
         msg.position[0], msg.velocity[0] = fd, fd_dot
         self.pub.publish(msg)
+        if resend:
+            self.resent += 1
+            return
         self.last_ns = ns
         self.samples += 1
         self.rate.tick()
@@ -193,7 +207,7 @@ class TrajectoryServerNode(Node):
         self.diag.publish(DiagnosticStatus.OK, self.status, {
             'status': self.status, 'profile': self.profile.describe().get('kind', '?'),
             'duration_s': self.profile.duration_s, 'rate_hz': rate, 'gaps_over_1.5_periods': misses,
-            'samples': self.samples, 'sync': self.sync, 'peak_force_n': self.peak[0],
+            'samples': self.samples, 'resent': self.resent, 'sync': self.sync, 'peak_force_n': self.peak[0],
             'peak_rate_n_per_s': self.peak[1], **self.limits})
 
 
