@@ -45,7 +45,7 @@ from std_msgs.msg import Bool, String
 from std_srvs.srv import SetBool, Trigger
 
 from ear_force_common import interfaces as itf
-from ear_force_common.ros import qos, stamp_ns, to_stamp
+from ear_force_common.ros import qos, stamp_ns, subscribe, to_stamp
 
 TOKEN_ENV = 'EAR_FORCE_OPERATOR_TOKEN'
 """ear_force_safety.token.TOKEN_ENV: the operator token file of a run."""
@@ -56,7 +56,7 @@ PEAK_LIMIT_N = 0.32
 """The force limit plus the documented retract overshoot (docs/safety.md: 0.300-0.322 N in the runaway test)."""
 DEEP = 100_000
 FAULT_KEY = re.compile(r'nonfinite|reject|refus|invalid|frame|stamp|future|past|range|malformed|foreign|'
-                       r'intruder|unexpected|wrong|empty|short|unknown|publisher|ignored|dropped|bad', re.I)
+                       r'intruder|unexpected|wrong|empty|short|unknown|publisher|ignored|dropped|bad|undecodable', re.I)
 """A /diagnostics key that counts refused input (a counter whose name says what was wrong)."""
 
 
@@ -155,13 +155,15 @@ class Attacker:
         n = self.node
         deep = qos(itf.WRENCH)
         deep.depth = DEEP
+        # The streams through ros.subscribe, like the graph's readers: the attacker's own undecodable bytes
+        # (GARBAGE) reach its readers too, and an rclpy typed reader would raise on them in this executor.
         if streams:
-            n.create_subscription(WrenchStamped, itf.WRENCH.name, self._on_force, deep)
+            subscribe(n, itf.WRENCH, self._on_force, deep)
             if not force_only:
-                n.create_subscription(JointState, itf.COMMAND.name, self._on_command, deep)
-                n.create_subscription(JointState, itf.JOINT_STATES.name, self._on_joint, deep)
+                subscribe(n, itf.COMMAND, self._on_command, deep)
+                subscribe(n, itf.JOINT_STATES, self._on_joint, deep)
             if desired and not force_only:   # a reader like the launcher's (lockstep: trajectory_server waits for it)
-                n.create_subscription(JointState, itf.DESIRED.name, lambda m: None, deep)
+                subscribe(n, itf.DESIRED, lambda m: None, deep)
         n.create_subscription(Bool, itf.CONTROLLER_ENABLED.name, lambda m: self.heard.enabled.append(m.data),
                               qos(itf.CONTROLLER_ENABLED))
         n.create_subscription(DiagnosticStatus, itf.SAFETY_STATUS.name, self.heard.status.append,

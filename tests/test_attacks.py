@@ -12,8 +12,9 @@ this process) publishes, calls services and sets parameters while a graph profil
   the past, from a second writer on ``force/wrench``: the supervisor trips ``foreign_sensor`` on the
   writer and uses none of its samples; the controller's input gate refuses them until the trip
   disables it (the gate with the one sensor as the writer: ``tests/test_controller_inputs.py``);
-* empty and short messages on every input topic, under the launcher (it must not crash either; on
-  the sensor streams they trip ``foreign_sensor`` too);
+* empty and short messages, and bytes that are no message at all (``GARBAGE``, which the readers'
+  ``ros.subscribe`` drops and counts as ``undecodable``), on every input topic, under the launcher
+  (it must not crash either; on the sensor streams they trip ``foreign_sensor`` too);
 * parameter files with a typo and with a wrong type (the node alone: exit 1, one line naming file,
   node and key).
 
@@ -74,6 +75,7 @@ from graph_util import (
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
+from ear_force_common import cdr
 from ear_force_common import interfaces as itf
 from ear_force_common.ros import to_stamp
 
@@ -637,8 +639,14 @@ def _js(ns: int, names: list[str], position: list[float], velocity: list[float] 
     return msg
 
 
+GARBAGE = (cdr.LITTLE + b'\x00\x00' + b'\xff' * 12, b'\x00\x07\x00\x00' + b'\xff' * 40)
+"""Bytes that are no message (``publisher.publish(bytes)`` sends them as they are): a CDR header with a frame_id
+4 GiB long, and an XCDR2 label, which ear_force_common.cdr leaves to rclpy's deserializer, which refuses it too."""
+
+
 def _streams(ns: int) -> list[tuple[itf.Topic, Any, Any]]:
-    """Empty and short messages on the sample streams (stamped for the next sample, so they are not just old)."""
+    """Empty, short and undecodable messages on the sample streams (stamped for the next sample, so they are
+    not just old)."""
     short_wrench = WrenchStamped()
     short_wrench.header.stamp = to_stamp(ns)            # a header only: no frame, a zero wrench
     return [
@@ -648,6 +656,9 @@ def _streams(ns: int) -> list[tuple[itf.Topic, Any, Any]]:
         (itf.JOINT_STATES, JointState, _js(ns, [itf.STAGE_JOINT], [])),
         (itf.DESIRED, JointState, JointState()),
         (itf.DESIRED, JointState, _js(ns, [itf.DESIRED_CHANNEL], [0.2])),        # no rate (velocity) channel
+        *((topic, msg_type, raw) for raw in GARBAGE
+          for topic, msg_type in ((itf.WRENCH, WrenchStamped), (itf.JOINT_STATES, JointState),
+                                  (itf.DESIRED, JointState))),
     ]
 
 
@@ -658,6 +669,7 @@ def _protected(ns: int) -> list[tuple[itf.Topic, Any, Any]]:
         (itf.SAFETY_STATUS, DiagnosticStatus, DiagnosticStatus()),
         (itf.COMMAND, JointState, JointState()),
         (itf.COMMAND, JointState, _js(ns, [itf.COMMAND_CHANNEL], [])),
+        *((itf.COMMAND, JointState, raw) for raw in GARBAGE),
         (itf.SAFETY_TRIPPED, Bool, Bool()),
         (itf.SAFETY_STATUS, DiagnosticStatus, LATER),
         (itf.SAFETY_STATUS, DiagnosticStatus, DiagnosticStatus(level=DiagnosticStatus.ERROR,
