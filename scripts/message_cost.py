@@ -1,12 +1,13 @@
-"""CPU per received message in an EventsExecutor subscriber: rclpy's typed take against ros.subscribe.
+"""CPU per received message in a subscriber: rclpy's typed take against ros.subscribe.
 
-    python scripts/message_cost.py [--pairs 2] [--messages 20000] [--rate 4000]
+    python scripts/message_cost.py [--pairs 2] [--messages 20000] [--rate 4000] [--executor events|single]
 
 A publisher process sends one-joint ``sensor_msgs/JointState`` messages at ``--rate`` Hz; a subscriber
-process takes them with an empty callback, either as rclpy converts them (``typed``) or raw and decoded by
-``ear_force_common.cdr`` (``ros.subscribe``, what the 1 kHz nodes use), and prints its own CPU time per message
-(``time.process_time`` over the messages after the first ten). The two kinds alternate ``--pairs`` times in
-one run, so the machine's state is shared; the printed ratio is the comparison, not the absolute numbers.
+process (an EventsExecutor, or ``--executor single``) takes them with an empty callback, either as rclpy
+converts them (``typed``) or raw and decoded by ``ear_force_common.cdr`` (``ros.subscribe``, what the 1 kHz
+nodes use), and prints its own CPU time per message (``time.process_time``, every thread of the process, over
+the messages after the first ten). The two kinds alternate ``--pairs`` times in one run, so the machine's
+state is shared; the printed ratio is the comparison, not the absolute numbers.
 Run on a free ROS_DOMAIN_ID with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST.
 """
 
@@ -45,16 +46,15 @@ def _publish(count: int, rate_hz: float) -> None:
     time.sleep(1.0)
 
 
-def _take(kind: str, count: int) -> float:
+def _take(kind: str, count: int, executor_kind: str) -> float:
     import dataclasses
 
     import rclpy
-    from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
     from sensor_msgs.msg import JointState
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import qos, subscribe
+    from ear_force_common.ros import make_executor, qos, subscribe
 
     rclpy.init()
     node = rclpy.create_node('message_cost_reader')
@@ -74,7 +74,7 @@ def _take(kind: str, count: int) -> float:
         node.create_subscription(JointState, topic.name, on_msg, qos(topic))
     else:
         subscribe(node, topic, on_msg, qos(topic))
-    executor = EventsExecutor()
+    executor = make_executor(executor_kind)
     executor.add_node(node)
     executor.spin_until_future_complete(done, timeout_sec=120)
     if not done.done():
@@ -88,15 +88,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--pairs', type=int, default=2)
     ap.add_argument('--messages', type=int, default=20000)
     ap.add_argument('--rate', type=float, default=4000.0, help='messages per second from the writer')
+    ap.add_argument('--executor', choices=('events', 'single'), default='events', help="the reader's executor")
     ap.add_argument('--role', choices=('pub', 'typed', 'decoded'), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.role == 'pub':
         _publish(args.messages, args.rate)
         return 0
     if args.role:
-        print(f'{_take(args.role, args.messages):.1f}', flush=True)
+        print(f'{_take(args.role, args.messages, args.executor):.1f}', flush=True)
         os._exit(0)                      # the EventsExecutor's shutdown can hang; the number is out
-    me = [sys.executable, __file__, '--messages', str(args.messages), '--rate', str(args.rate)]
+    me = [sys.executable, __file__, '--messages', str(args.messages), '--rate', str(args.rate),
+          '--executor', args.executor]
     results: dict[str, list[float]] = {'typed': [], 'decoded': []}
     for _ in range(args.pairs):
         for kind in results:
@@ -110,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f'{kind:8s} {results[kind][-1]:7.1f} us CPU per message', flush=True)
     mean = {k: sum(v) / len(v) for k, v in results.items()}
     print(f'message_cost: typed {mean["typed"]:.1f} us, decoded {mean["decoded"]:.1f} us per message '
-          f'({args.messages} at {args.rate:g} Hz, {args.pairs} pairs): {mean["decoded"] / mean["typed"]:.2f} of typed')
+          f'({args.messages} at {args.rate:g} Hz, {args.executor} executor, {args.pairs} pairs): '
+          f'{mean["decoded"] / mean["typed"]:.2f} of typed')
     return 0
 
 
