@@ -154,7 +154,7 @@ def test_subscribe_decodes_falls_back_and_drops_what_nothing_reads(monkeypatch) 
     from sensor_msgs.msg import JointState
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import subscribe
+    from ear_force_common.ros import subscribe, undecodable
 
     topic = dataclasses.replace(itf.JOINT_STATES, name='cdr_test/joint_states')
     profile = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -182,7 +182,7 @@ def test_subscribe_decodes_falls_back_and_drops_what_nothing_reads(monkeypatch) 
         pub.publish(after)
         spin_until(executor, lambda: len(got) == 2, 'the message after the garbage')
         assert got[1].position == (0.5,) and got[1].header.stamp.nanosec == 7
-        assert node.undecodable == {topic.name: 2}                  # dropped by both readers, counted per topic
+        assert undecodable(node) == {topic.name: 2}                  # dropped by both readers, counted per topic
         from diagnostic_msgs.msg import DiagnosticArray
 
         from ear_force_common.ros import Diagnostics

@@ -18,7 +18,14 @@ import pytest
 from graph_util import WALL_CLOCK
 
 from ear_force_common import interfaces as itf
-from ear_force_safety.command_gate import GATE_SCHEMA, HOLD_REASON, ArmState, CommandGate, PublisherWatch
+from ear_force_safety.command_gate import (
+    GATE_SCHEMA,
+    HOLD_REASON,
+    ArmState,
+    CommandGate,
+    PublisherWatch,
+    poll_graph,
+)
 
 TRIPPED, STATUS, ENABLED = itf.SAFETY_TRIPPED.name, itf.SAFETY_STATUS.name, itf.CONTROLLER_ENABLED.name
 V = [itf.COMMAND_CHANNEL]
@@ -293,6 +300,30 @@ def test_a_vanished_or_replaced_supervisor_is_a_trip() -> None:
     assert rig.status(True).rearm and rig.arm.armed and rig.arm.counters['supervisor_lost'] == 1
     rig.graph.pubs[TRIPPED] = [Ep('safety_supervisor', endpoint_gid=b'\x08')]   # swapped between two checks
     assert rig.poll().trip == 'supervisor_lost' and not rig.arm.armed
+
+
+class TopicView:
+    """One topic of a :class:`Graph` as ``ear_force_common.ros.TopicPublishers`` shows it."""
+
+    def __init__(self, graph: Graph, topic: str) -> None:
+        self.count = lambda: graph.count(topic)
+        self.info = graph.lookup(topic)
+
+
+def test_the_periodic_graph_check_trips_on_a_silent_foreign_commander_and_a_vanished_supervisor() -> None:
+    """poll_graph, the 20 ms check both actuator nodes run: no message needed for either finding."""
+    rig = Rig()
+    rig.up()
+    rig.graph.pubs[itf.COMMAND.name] = [Ep('force_controller')]
+    gate = CommandGate()
+    views = {t: TopicView(rig.graph, t) for t in (itf.COMMAND.name, TRIPPED, STATUS, ENABLED)}
+    assert [d.trip for d in poll_graph(gate, rig.arm, views, 1.0)] == [None] and rig.arm.armed
+    rig.graph.pubs[itf.COMMAND.name].append(Ep('intruder'))      # publishes nothing, only matches
+    decisions = poll_graph(gate, rig.arm, views, 1.2)
+    assert decisions[0].trip == 'foreign_commander' and not rig.arm.armed and rig.arm.reason == 'foreign_commander'
+    rig.graph.pubs[itf.COMMAND.name].pop()
+    rig.graph.pubs[TRIPPED] = rig.graph.pubs[STATUS] = []
+    assert [d.trip for d in poll_graph(gate, rig.arm, views, 1.4)] == ['supervisor_lost']
 
 
 def test_on_the_hardware_an_operator_rearm_is_needed_after_the_conditions() -> None:

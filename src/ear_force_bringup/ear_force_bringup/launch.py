@@ -130,14 +130,14 @@ class Monitor(Node):
         """Who publishes force_controller/state (real time: the trace's one source)."""
         self.state_sub: Any = None
         if self.steps_only:
-            self.state_sub = self._stream(JointState, itf.CONTROLLER_STATE, self.on_step, _deep(itf.CONTROLLER_STATE))
+            self.state_sub = self._stream(itf.CONTROLLER_STATE, self.on_step, _deep(itf.CONTROLLER_STATE))
         elif streams:
-            self._stream(WrenchStamped, itf.WRENCH, self.on_force, _deep(itf.WRENCH))
-            self._stream(JointState, itf.DESIRED, self.on_desired, _deep(itf.DESIRED))
-            self._stream(JointState, itf.JOINT_STATES, self.on_joint, _deep(itf.JOINT_STATES))
-            self._stream(JointState, itf.COMMAND, self.on_command, _deep(itf.COMMAND))
+            self._stream(itf.WRENCH, self.on_force, _deep(itf.WRENCH))
+            self._stream(itf.DESIRED, self.on_desired, _deep(itf.DESIRED))
+            self._stream(itf.JOINT_STATES, self.on_joint, _deep(itf.JOINT_STATES))
+            self._stream(itf.COMMAND, self.on_command, _deep(itf.COMMAND))
         else:
-            self._stream(JointState, itf.COMMAND, self.on_command, qos(LIGHT_MONITOR))
+            self._stream(itf.COMMAND, self.on_command, qos(LIGHT_MONITOR))
         self.create_subscription(String, itf.TRAJECTORY_STATUS.name, self.on_status, qos(itf.TRAJECTORY_STATUS))
         self.recorder = ''
         self.create_subscription(String, 'recorder/status', self.on_recorder, qos(itf.LATCHED))
@@ -181,9 +181,9 @@ class Monitor(Node):
         """Messages the launcher skipped, per stream: empty, short, non-finite, a force in another frame
         (never recorded, never raised on)."""
 
-    def _stream(self, msg_type: Any, topic: itf.Topic, callback: Any, profile: QoSProfile) -> Any:
+    def _stream(self, topic: itf.Topic, callback: Any, profile: QoSProfile) -> Any:
         self.stream_topics.add(topic.recorded)
-        return subscribe(self, topic, callback, profile)           # msg_type: the topic's (itf.Topic.type)
+        return subscribe(self, topic, callback, profile)
 
     def foreign_state_writers(self) -> str:
         """Real time: '' while only force_controller publishes force_controller/state, else who else does (every

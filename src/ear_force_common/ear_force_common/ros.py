@@ -33,6 +33,7 @@ import sys
 import tempfile
 import time
 import traceback
+import weakref
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -96,13 +97,21 @@ def message_class(type_name: str) -> Any:
     return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
 
 
+_UNDECODABLE: weakref.WeakKeyDictionary[Node, dict[str, int]] = weakref.WeakKeyDictionary()
+
+
+def undecodable(node: Node) -> dict[str, int]:
+    """The messages :func:`subscribe` dropped for ``node`` because they do not decode, per topic name (live)."""
+    return _UNDECODABLE.setdefault(node, {})
+
+
 def subscribe(node: Node, topic: Topic, callback: Callable[..., Any], profile: QoSProfile) -> Any:
     """``node.create_subscription`` for ``topic``; a 1 kHz stream type (:data:`ear_force_common.cdr.DECODERS`) is
-    taken raw and decoded by :mod:`ear_force_common.cdr`: 82 against 116 us of CPU per received JointState in an
-    EventsExecutor subscriber (2026-12-24, two pairs alternated; docs/benchmarks.md).
+    taken raw and decoded by :mod:`ear_force_common.cdr`, a quarter less CPU per message than rclpy's typed take
+    (docs/benchmarks.md, "Decoding the 1 kHz streams").
 
     Bytes that module does not read (another CDR encapsulation) go to rclpy's own deserializer; bytes neither
-    reads are dropped, counted in ``node.undecodable`` and logged (at most once a second), never raised: a
+    reads are dropped, counted in :func:`undecodable` and logged (at most once a second), never raised: a
     malformed message must not end the node. ``callback(msg)``, or ``callback(msg, info)`` if it cannot be called
     with the message alone (rclpy's rule; the info as rclpy passes it).
     """
@@ -116,37 +125,27 @@ def subscribe(node: Node, topic: Topic, callback: Callable[..., Any], profile: Q
     decode = DECODERS.get(topic.type)
     if decode is None:
         return node.create_subscription(msg_class, topic.name, callback, profile)
-    if not hasattr(node, 'undecodable'):
-        node.undecodable = {}
+    dropped = undecodable(node)
 
-    def take(buf: bytes) -> Any:
+    def deliver(buf: bytes, *info: Any) -> None:
         try:
-            return decode(buf)
+            msg = decode(buf)
         except CdrError as first:
             try:
-                return deserialize_message(buf, msg_class)
+                msg = deserialize_message(buf, msg_class)
             except Exception as exc:  # noqa: BLE001 - whatever rclpy raises on bytes it cannot read
-                node.undecodable[topic.name] = node.undecodable.get(topic.name, 0) + 1
+                dropped[topic.name] = dropped.get(topic.name, 0) + 1
                 node.get_logger().warning(f'{topic.name}: a message that does not decode was dropped ({first}; '
                                           f'rclpy: {exc})', throttle_duration_sec=1.0)
-                return None
+                return
+        callback(msg, *info)
 
     try:                                          # rclpy's own rule (Subscription.callback): one argument if it can
         inspect.signature(callback).bind(object())
-        with_info = False
+        on_raw: Callable[..., None] = deliver      # rclpy binds one argument first, so the info stays empty
     except TypeError:
-        with_info = True
-    if with_info:
-        def on_raw_with_info(buf: bytes, info: Any) -> None:
-            msg = take(buf)
-            if msg is not None:
-                callback(msg, info)
-        return node.create_subscription(msg_class, topic.name, on_raw_with_info, profile, raw=True)
-
-    def on_raw(buf: bytes) -> None:
-        msg = take(buf)
-        if msg is not None:
-            callback(msg)
+        def on_raw(buf: bytes, info: Any) -> None:
+            deliver(buf, info)
     return node.create_subscription(msg_class, topic.name, on_raw, profile, raw=True)
 
 
@@ -154,7 +153,7 @@ class TopicPublishers:
     """The publishers of one topic as ``node`` sees them, its name resolved once (namespace, remaps).
 
     The safety layer asks on every sample (:meth:`count`, :func:`publisher_count`) and reads the names on a
-    change (:meth:`info`, the :class:`~ear_force_common.safety_core.PublisherWatch` lookup)."""
+    change (:meth:`info`, the lookup of :class:`ear_force_safety.command_gate.PublisherWatch`)."""
 
     def __init__(self, node: Node, name: str) -> None:
         self.node = node
@@ -601,7 +600,7 @@ class Diagnostics:
     def publish(self, level: bytes, message: str, values: dict[str, Any]) -> None:
         """Publish one status (level: DiagnosticStatus.OK / WARN / ERROR); the messages :func:`subscribe` dropped
         undecoded are added as ``undecodable <topic>`` (only once there are some)."""
-        dropped = getattr(self.node, 'undecodable', None)
+        dropped = _UNDECODABLE.get(self.node)
         if dropped:
             values = {**values, **{f'undecodable {topic}': n for topic, n in dropped.items()}}
         msg = diagnostic_array(diagnostic_status(self.node.get_fully_qualified_name(), self.hardware_id, level,

@@ -91,6 +91,14 @@ class Endpoint(Protocol):
     node_namespace: str
 
 
+class Publishers(Protocol):
+    """The publishers of one topic (``ear_force_common.ros.TopicPublishers``): a cheap count, the list on demand."""
+
+    def count(self) -> int: ...
+
+    def info(self) -> Sequence[Endpoint]: ...
+
+
 def fqn(namespace: str, name: str) -> str:
     """A node's fully qualified name: ('/', 'force_controller') -> '/force_controller'."""
     return namespace.rstrip('/') + '/' + name
@@ -532,3 +540,22 @@ class ArmState:
         self.reason = None
         self.counters['rearms'] += 1
         return Decision(rearm=True)
+
+
+ACTUATOR_TOPICS = (itf.COMMAND.name, itf.SAFETY_TRIPPED.name, itf.SAFETY_STATUS.name, itf.CONTROLLER_ENABLED.name)
+"""The topics whose publishers the actuator side watches (the command, and the three the re-arm rests on)."""
+
+
+def poll_graph(gate: CommandGate, arm: ArmState, publishers: dict[str, Publishers], now_s: float) -> list[Decision]:
+    """The actuator side's periodic graph check (membrane_sim and usm_driver, every 20 ms): a foreign commander
+    trips (the gate), a foreign or vanished supervisor or a foreign enable writer (the arm state).
+    ``publishers``: a :class:`Publishers` per topic of :data:`ACTUATOR_TOPICS`. Returns the decisions in order."""
+    command = publishers[itf.COMMAND.name]
+    decisions = []
+    trip = gate.poll(command.count(), command.info, now_s)
+    if trip is not None:
+        decisions.append(arm.note_trip(trip))
+    safety = ACTUATOR_TOPICS[1:]
+    decisions.append(arm.poll({t: publishers[t].count() for t in safety}, {t: publishers[t].info for t in safety},
+                              now_s, gate.clear))
+    return decisions

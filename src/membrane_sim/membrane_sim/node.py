@@ -81,11 +81,13 @@ from ear_force_common.ros import (
     subscribe,
 )
 from ear_force_safety.command_gate import (
+    ACTUATOR_TOPICS,
     GATE_SCHEMA,
     ArmState,
     CommandGate,
     Decision,
     late_limit_ns,
+    poll_graph,
     sequence_numbers_available,
 )
 from ear_force_safety.core import GUARD_PREFIX, CommandGuard, lab_safety_schema
@@ -179,8 +181,7 @@ class MembraneSimNode(Node):
                                 late_limit_ns(guard_params['sample_age_limit_s'], wall_clock))
         self.arm = ArmState(g['supervisor'], g['commander'], ns, g['require_supervisor'], g['require_operator'],
                             period)
-        topics = (itf.COMMAND, itf.SAFETY_TRIPPED, itf.SAFETY_STATUS, itf.CONTROLLER_ENABLED)
-        self._pubs = {t.name: TopicPublishers(self, t.name) for t in topics}
+        self._pubs = {name: TopicPublishers(self, name) for name in ACTUATOR_TOPICS}
         on_command = self.on_command_with_info if sequence_numbers_available() else self.on_command
         subscribe(self, itf.COMMAND, guarded(self, on_command), qos(itf.COMMAND))
         self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
@@ -321,14 +322,8 @@ class MembraneSimNode(Node):
 
     def watch_graph(self) -> None:
         """Who publishes the command and the safety topics: foreign publishers and a vanished supervisor trip."""
-        now = time.monotonic()
-        name = itf.COMMAND.name
-        trip = self.gate.poll(self._pubs[name].count(), self._pubs[name].info, now)
-        if trip is not None:
-            self._decide(self.arm.note_trip(trip))
-        safety_topics = (itf.SAFETY_TRIPPED.name, itf.SAFETY_STATUS.name, itf.CONTROLLER_ENABLED.name)
-        counts = {t: self._pubs[t].count() for t in safety_topics}
-        self._decide(self.arm.poll(counts, {t: self._pubs[t].info for t in safety_topics}, now, self.gate.clear))
+        for decision in poll_graph(self.gate, self.arm, self._pubs, time.monotonic()):
+            self._decide(decision)
 
     def _advance(self, u: float) -> None:
         self.plant.step(u)

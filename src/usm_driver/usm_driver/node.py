@@ -77,12 +77,14 @@ from ear_force_common.ros import (
     subscribe,
 )
 from ear_force_safety.command_gate import (
+    ACTUATOR_TOPICS,
     GATE_SCHEMA,
     HOLD_REASON,
     ArmState,
     CommandGate,
     Decision,
     late_limit_ns,
+    poll_graph,
     sequence_numbers_available,
 )
 from ear_force_safety.core import GUARD_PREFIX, lab_safety_schema
@@ -163,8 +165,7 @@ class UsmDriverNode(LifecycleNode):
         self.gate = CommandGate(g['commander'], ns, int(round(g['command_max_age_s'] * 1e9)), period, late)
         self.arm = ArmState(g['supervisor'], g['commander'], ns, g['require_supervisor'], g['require_operator'],
                             period)
-        topics = (itf.COMMAND, itf.SAFETY_TRIPPED, itf.SAFETY_STATUS, itf.CONTROLLER_ENABLED)
-        self._pubs = {t.name: TopicPublishers(self, t.name) for t in topics}
+        self._pubs = {name: TopicPublishers(self, name) for name in ACTUATOR_TOPICS}
         self.newest_force_ns: int | None = None
         self.driver: Driver | None = None
         self.fault: str | None = None
@@ -402,15 +403,9 @@ class UsmDriverNode(LifecycleNode):
     def watch_graph(self) -> None:
         """Who publishes the command and the safety topics: foreign publishers and a vanished supervisor trip."""
         self._sync_guard()
-        now = time.monotonic()
-        name = itf.COMMAND.name
-        trip = self.gate.poll(self._pubs[name].count(), self._pubs[name].info, now)
-        if trip is not None:
-            self._decide(self.arm.note_trip(trip))
-        safety_topics = (itf.SAFETY_TRIPPED.name, itf.SAFETY_STATUS.name, itf.CONTROLLER_ENABLED.name)
-        counts = {t: self._pubs[t].count() for t in safety_topics}
         lost = self.arm.counters['supervisor_lost']
-        self._decide(self.arm.poll(counts, {t: self._pubs[t].info for t in safety_topics}, now, self.gate.clear))
+        for decision in poll_graph(self.gate, self.arm, self._pubs, time.monotonic()):
+            self._decide(decision)
         if self.arm.counters['supervisor_lost'] > lost:
             self.get_logger().error('safety/tripped has no publisher any more, or another one (the supervisor is '
                                     'gone): tripped, holding 0 V')
