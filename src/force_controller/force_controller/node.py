@@ -287,6 +287,11 @@ class ForceControllerNode(Node):
 
     # -- samples ------------------------------------------------------------------------------------
     def _now_ns(self) -> int:
+        """The node clock [ns]. Without sim time (fixed at start) that is the system clock, read directly:
+        rclpy's ``Clock.now`` builds a Time object per call (9 % of the controller's py-spy samples in real time,
+        three calls per step)."""
+        if self.realtime_loop:
+            return time.time_ns()
         return self.get_clock().now().nanoseconds
 
     def on_joint(self, msg: JointState) -> None:
