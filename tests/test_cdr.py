@@ -197,3 +197,66 @@ def test_subscribe_decodes_falls_back_and_drops_what_nothing_reads(monkeypatch) 
         assert values['undecodable cdr_test/joint_states'] == '2' and values['applied'] == '1'
         node.destroy_node()
         writer.destroy_node()
+
+
+@pytest.mark.ros
+def test_pulled_streams_take_everything_in_order_only_when_drained(monkeypatch) -> None:
+    """ros.PulledStreams (the supervisor's readers): nothing reaches the callback while the executor spins;
+    a drain takes every message that arrived, in order, per stream; garbage is counted, not delivered; a type
+    without our decoder arrives typed; the helper node is one of its own, in the owner's namespace."""
+    import dataclasses
+
+    import rclpy
+    from graph_util import private_rclpy, spin_until
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from ear_force_common import interfaces as itf
+    from ear_force_common.ros import PulledStreams, undecodable
+
+    joints = dataclasses.replace(itf.JOINT_STATES, name='pull_test/joint_states')
+    labels = itf.Topic('pull_test/label', 'std_msgs/msg/String', itf.STREAM, None, 'test', 'a label')
+    profile = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    with private_rclpy(monkeypatch) as (ctx, executor):
+        node = rclpy.create_node('owner', namespace='/rig', context=ctx)
+        writer = rclpy.create_node('writer', namespace='/rig', context=ctx)
+        got: list = []
+        texts: list = []
+        streams = PulledStreams(node)
+        assert streams.helper.get_fully_qualified_name() == '/rig/owner_streams'
+        sub = streams.add(joints, got.append, profile)
+        streams.add(labels, texts.append, profile)
+        pub = writer.create_publisher(JointState, joints.name, profile)
+        text_pub = writer.create_publisher(String, labels.name, profile)
+        executor.add_node(node)
+        executor.add_node(writer)
+        spin_until(executor, lambda: pub.get_subscription_count() == 1 and text_pub.get_subscription_count() == 1,
+                   'the pulled readers matched')
+        assert sub.topic_name == '/rig/pull_test/joint_states'
+        for i in range(5):
+            pub.publish(JointState(name=['stage'], position=[float(i)]))
+            if i == 2:
+                pub.publish(b'\x00\x07\x00\x00' + b'\xff' * 40)
+        text_pub.publish(String(data='hello'))
+        marks: list = []
+        node.create_subscription(String, 'pull_test/mark', marks.append, profile)
+        mark_pub = writer.create_publisher(String, 'pull_test/mark', profile)
+        spin_until(executor, lambda: mark_pub.get_subscription_count() == 1, 'the marker reader')
+        mark_pub.publish(String(data='after'))
+        spin_until(executor, lambda: bool(marks), 'the marker, spun after the pulled messages')
+        assert got == [] and texts == []                          # the executor never delivers them
+        taken = [0]
+
+        def drained() -> bool:
+            taken[0] += streams.drain()
+            return len(got) == 5 and len(texts) == 1
+        spin_until(executor, drained, 'every pulled message')
+        taken = taken[0]
+        assert [m.position for m in got] == [(0.0,), (1.0,), (2.0,), (3.0,), (4.0,)]
+        assert [t.data for t in texts] == ['hello'] and taken == 7
+        assert undecodable(node) == {joints.name: 1}
+        assert streams.drain() == 0
+        streams.destroy()
+        node.destroy_node()
+        writer.destroy_node()
