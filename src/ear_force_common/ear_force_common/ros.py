@@ -105,18 +105,26 @@ def undecodable(node: Node) -> dict[str, int]:
     return _UNDECODABLE.setdefault(node, {})
 
 
-def _decoding(node: Node, topic: Topic, callback: Callable[..., Any]) -> Callable[..., None] | None:
-    """``deliver(buf, *info)``: ``buf`` decoded (:mod:`ear_force_common.cdr`, else rclpy's deserializer) and
-    passed to ``callback(msg, *info)``, or dropped and counted in :func:`undecodable`; None if ``topic``'s type
-    has no decoder of ours (then rclpy's typed take is the reader)."""
+def subscribe(node: Node, topic: Topic, callback: Callable[..., Any], profile: QoSProfile) -> Any:
+    """``node.create_subscription`` for ``topic``; a 1 kHz stream type (:data:`ear_force_common.cdr.DECODERS`) is
+    taken raw and decoded by :mod:`ear_force_common.cdr`, a quarter less CPU per message than rclpy's typed take
+    (docs/benchmarks.md, "Decoding the 1 kHz streams").
+
+    Bytes that module does not read (another CDR encapsulation) go to rclpy's own deserializer; bytes neither
+    reads are dropped, counted in :func:`undecodable` and logged (at most once a second), never raised: a
+    malformed message must not end the node. ``callback(msg)``, or ``callback(msg, info)`` if it cannot be called
+    with the message alone (rclpy's rule; the info as rclpy passes it).
+    """
+    import inspect
+
     from rclpy.serialization import deserialize_message
 
     from .cdr import DECODERS, CdrError
 
+    msg_class = message_class(topic.type)
     decode = DECODERS.get(topic.type)
     if decode is None:
-        return None
-    msg_class = message_class(topic.type)
+        return node.create_subscription(msg_class, topic.name, callback, profile)
     dropped = undecodable(node)
 
     def deliver(buf: bytes, *info: Any) -> None:
@@ -131,25 +139,7 @@ def _decoding(node: Node, topic: Topic, callback: Callable[..., Any]) -> Callabl
                                           f'rclpy: {exc})', throttle_duration_sec=1.0)
                 return
         callback(msg, *info)
-    return deliver
 
-
-def subscribe(node: Node, topic: Topic, callback: Callable[..., Any], profile: QoSProfile) -> Any:
-    """``node.create_subscription`` for ``topic``; a 1 kHz stream type (:data:`ear_force_common.cdr.DECODERS`) is
-    taken raw and decoded by :mod:`ear_force_common.cdr`, a quarter less CPU per message than rclpy's typed take
-    (docs/benchmarks.md, "Decoding the 1 kHz streams").
-
-    Bytes that module does not read (another CDR encapsulation) go to rclpy's own deserializer; bytes neither
-    reads are dropped, counted in :func:`undecodable` and logged (at most once a second), never raised: a
-    malformed message must not end the node. ``callback(msg)``, or ``callback(msg, info)`` if it cannot be called
-    with the message alone (rclpy's rule; the info as rclpy passes it).
-    """
-    import inspect
-
-    msg_class = message_class(topic.type)
-    deliver = _decoding(node, topic, callback)
-    if deliver is None:
-        return node.create_subscription(msg_class, topic.name, callback, profile)
     try:                                          # rclpy's own rule (Subscription.callback): one argument if it can
         inspect.signature(callback).bind(object())
         on_raw: Callable[..., None] = deliver      # rclpy binds one argument first, so the info stays empty
@@ -157,60 +147,6 @@ def subscribe(node: Node, topic: Topic, callback: Callable[..., Any], profile: Q
         def on_raw(buf: bytes, info: Any) -> None:
             deliver(buf, info)
     return node.create_subscription(msg_class, topic.name, on_raw, profile, raw=True)
-
-
-class PulledStreams:
-    """Streams read when their owner asks (:meth:`drain`), not by the executor: each message costs no wake-up.
-
-    At 1 kHz a wake-up per message is most of what a reader costs: an idle EventsExecutor reader takes 6-9x the
-    machine's floor for a cross-process wake-up, ~150 us of CPU per message in rclpy's executor and Fast DDS's
-    listener (docs/benchmarks.md, "A 1 kHz reader against the machine's floor"). A node that has a periodic
-    callback anyway (the supervisor's 1 kHz watchdog timer) takes everything that arrived in one wake-up instead
-    of one per message and stream: the same pattern as realtime_tools' buffers, the loop pulls.
-
-    The subscriptions live on a helper node ``<node>_streams`` in the node's context and namespace (the same
-    remaps), without parameter services or rosout, that no executor spins; they match, count and queue like any
-    reader (``profile``'s history: a drain finds at most that many per stream). The messages go through the same
-    decoding as :func:`subscribe` (undecodable ones are counted for ``node``).
-    """
-
-    def __init__(self, node: Node) -> None:
-        self.node = node
-        self.helper = rclpy.create_node(f'{node.get_name()}_streams', namespace=node.get_namespace(),
-                                        context=node.context, start_parameter_services=False, enable_rosout=False)
-        self._streams: list[tuple[Any, Callable[..., None]]] = []
-
-    def add(self, topic: Topic, callback: Callable[[Any], Any], profile: QoSProfile) -> Any:
-        """Read ``topic`` into ``callback(msg)`` at each :meth:`drain`; returns the rclpy subscription."""
-        msg_class = message_class(topic.type)
-        deliver = _decoding(self.node, topic, callback)
-        sub = self.helper.create_subscription(msg_class, topic.name, _never_called, profile,
-                                              raw=deliver is not None)
-        self._streams.append((sub, deliver or callback))
-        return sub
-
-    def drain(self, limit: int = 10_000) -> int:
-        """Take every message that has arrived, stream by stream in the order added, each in arrival order, into
-        its callback (at most ``limit`` per stream); returns how many were taken."""
-        taken = 0
-        for sub, deliver in self._streams:
-            for _ in range(limit):
-                with sub.handle:
-                    got = sub.handle.take_message(sub.msg_type, sub.raw)
-                if got is None:
-                    break
-                taken += 1
-                deliver(got[0])
-        return taken
-
-    def destroy(self) -> None:
-        """The helper node and its subscriptions."""
-        self._streams.clear()
-        self.helper.destroy_node()
-
-
-def _never_called(msg: Any) -> None:
-    raise AssertionError('a PulledStreams subscription is never spun')
 
 
 class TopicPublishers:

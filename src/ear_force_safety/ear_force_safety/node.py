@@ -1,9 +1,6 @@
 """safety_supervisor: the graph's safety supervisor, a thin node around :class:`ear_force_safety.core.Supervisor`.
 
-Reads ``force/wrench``, ``stage/joint_states`` and ``stage/command``, taking what
-arrived at each watchdog check (:class:`ear_force_common.ros.PulledStreams`, on a
-helper node ``safety_supervisor_streams``: one wake-up per check instead of one per
-message and stream); the two
+Subscribes ``force/wrench``, ``stage/joint_states`` and ``stage/command``; the two
 sensor streams must have one publisher each, a node their :mod:`interfaces` entry names
 (membrane_sim, force_sensor, usm_driver): any other writer trips ``foreign_sensor``
 and its samples are not used;
@@ -39,7 +36,6 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -51,7 +47,6 @@ from ear_force_common import interfaces as itf
 from ear_force_common.ros import (
     FAILURE,
     Diagnostics,
-    PulledStreams,
     TopicPublishers,
     declare_realtime,
     declare_schema,
@@ -60,6 +55,7 @@ from ear_force_common.ros import (
     read_schema,
     run_nodes,
     stamp_ns,
+    subscribe,
 )
 
 from .command_gate import PublisherWatch
@@ -158,24 +154,18 @@ class SafetySupervisorNode(Node):
         self.sources = {topic.name: (stream, PublisherWatch(topic.publishers, self.get_namespace(), NAMES_PERIOD_S))
                         for topic, stream in ((itf.WRENCH, 'force'), (itf.JOINT_STATES, 'position'))}
         self._pubs = {name: TopicPublishers(self, name) for name in self.sources}
-        # The three 1 kHz streams are taken at each check (every check_period_s, 1 ms), all that arrived since the
-        # last one, in one wake-up instead of one per message and stream (ros.PulledStreams): a sample is checked
-        # at most a check period plus the timer's lateness after it arrived.
-        self.streams = PulledStreams(self)
-        self.streams.add(itf.WRENCH, self.on_force, qos(itf.WRENCH))
-        self.streams.add(itf.JOINT_STATES, self.on_joint, qos(itf.JOINT_STATES))
-        self.streams.add(itf.COMMAND, self.on_command, qos(itf.COMMAND))
+        subscribe(self, itf.WRENCH, guarded(self, self.locked(self.on_force)),
+                                 qos(itf.WRENCH))
+        subscribe(self, itf.JOINT_STATES, guarded(self, self.locked(self.on_joint)),
+                                 qos(itf.JOINT_STATES))
+        subscribe(self, itf.COMMAND, guarded(self, self.locked(self.on_command)),
+                                 qos(itf.COMMAND))
         self.controller_enabled: bool | None = None
         """The controller's latched force_controller/enabled (None: not heard yet); a reset needs it false."""
         self.create_subscription(Bool, itf.CONTROLLER_ENABLED.name, guarded(self, self.on_controller_enabled),
                                  qos(itf.CONTROLLER_ENABLED, reader=True))
         self.create_service(Trigger, itf.SRV_SAFETY_RESET, guarded(self, self.locked(self.on_reset)))
         self.create_timer(self.check_period_s, guarded(self, self.locked(self.on_check)))
-        if self.sim_time:
-            # On sim time the check timer stops with /clock; the samples are still taken, every check period of
-            # the steady clock: a sample that comes while the clock stands is checked all the same.
-            self.create_timer(self.check_period_s, guarded(self, self.locked(self.streams.drain)),
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.diag = Diagnostics(self, hardware_id='safety_supervisor')
         self.create_timer(1.0, guarded(self, self.locked(self.report)))
         self.publish_state('ok: not tripped')
@@ -201,10 +191,6 @@ class SafetySupervisorNode(Node):
         if estop is not None:
             estop.destroy()
             self.estop_server = None
-        streams = getattr(self, 'streams', None)
-        if streams is not None:
-            streams.destroy()
-            self.streams = None
         super().destroy_node()
 
     def now_s(self) -> float:
@@ -264,7 +250,6 @@ class SafetySupervisorNode(Node):
         self.controller_enabled = bool(msg.data)
 
     def on_check(self) -> None:
-        self.streams.drain()
         for topic in self.sources:              # a foreign writer that has not published yet trips too
             self.source(topic)
         self.on_trip(self.sup.check(self.now_s()))

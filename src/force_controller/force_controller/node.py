@@ -49,7 +49,6 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -62,7 +61,6 @@ from ear_force_common.params import ParamError, ParamSpec, Schema
 from ear_force_common.realtime import LoopStats
 from ear_force_common.ros import (
     Diagnostics,
-    PulledStreams,
     RateMeter,
     Throttled,
     check_parameters,
@@ -178,19 +176,9 @@ class ForceControllerNode(Node):
         self.pub_law = self.create_publisher(String, itf.CONTROLLER_LAW.name, qos(itf.CONTROLLER_LAW))
         self.pub_enabled = self.create_publisher(Bool, itf.CONTROLLER_ENABLED.name, qos(itf.CONTROLLER_ENABLED))
         subscribe(self, itf.WRENCH, guarded(self, self.on_force), qos(itf.WRENCH))
-        self.streams: PulledStreams | None = None
-        """sync: latest (real time): the encoder and the desired force are taken when a force sample comes (all
-        that arrived, in order, before it is stepped), not by a wake-up each (ros.PulledStreams); and every
-        0.05 s of the steady clock, so that they queue no deeper while no force comes. sync: stamp (lockstep)
-        needs a wake-up on each of the three, whichever comes last."""
-        if self.sync == 'stamp':
-            subscribe(self, itf.JOINT_STATES, guarded(self, self.on_joint), qos(itf.JOINT_STATES))
-            subscribe(self, itf.DESIRED, guarded(self, self.on_desired), qos(itf.DESIRED))
-        else:
-            self.streams = PulledStreams(self)
-            self.streams.add(itf.JOINT_STATES, self.on_joint, qos(itf.JOINT_STATES))
-            self.streams.add(itf.DESIRED, self.on_desired, qos(itf.DESIRED))
-            self.create_timer(0.05, guarded(self, self.streams.drain), clock=Clock(clock_type=ClockType.STEADY_TIME))
+        subscribe(self, itf.JOINT_STATES, guarded(self, self.on_joint),
+                                 qos(itf.JOINT_STATES))
+        subscribe(self, itf.DESIRED, guarded(self, self.on_desired), qos(itf.DESIRED))
         self.create_service(SetBool, itf.SRV_ENABLE, guarded(self, self.on_enable))
         self.create_service(Trigger, itf.SRV_CTRL_RESET, guarded(self, self.on_reset))
         self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
@@ -201,13 +189,6 @@ class ForceControllerNode(Node):
         self.pub_law.publish(String(data=self.law.name))
         self.pub_enabled.publish(Bool(data=self.enabled))
         self.get_logger().info(f'law {self.law.name}, sync {self.sync}, {"enabled" if self.enabled else "disabled"}')
-
-    def destroy_node(self) -> None:
-        """The pulled streams' helper node too."""
-        if self.streams is not None:
-            self.streams.destroy()
-            self.streams = None
-        super().destroy_node()
 
     # -- parameters ---------------------------------------------------------------------------------
     def validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -342,8 +323,6 @@ class ForceControllerNode(Node):
             self.desired = d
 
     def on_force(self, msg: WrenchStamped) -> None:
-        if self.streams is not None:
-            self.streams.drain()
         ns = stamp_ns(msg.header.stamp)
         f_n = msg.wrench.force.z
         reason = self.gate.force(msg.header.frame_id, ns, f_n, self._now_ns(), self.last_step_ns)
