@@ -11,11 +11,29 @@ trap 'echo "[setup] took ${SECONDS}s"' EXIT  # SECONDS: since this script starte
 # Build from a clean environment, whatever the calling shell had sourced.
 unset AMENT_PREFIX_PATH COLCON_PREFIX_PATH CMAKE_PREFIX_PATH PYTHONPATH
 
-# The interpreter: $EAR_FORCE_PYTHON if set, else python3. The pinned ROS wheels exist for 3.11 and 3.12 (Jazzy's own,
-# an Ubuntu 24.04 lab PC's). CI runs on 3.11: on 3.12 (pyenv's 3.12.1) the daq path's test failed 5 of 5 on
-# 2026-12-24 (the composed hardware graph exits at start-up on force_sensor's stale signal) and passed 2 of 2 on 3.11.
+# The interpreter: $EAR_FORCE_PYTHON if set, else the first of python3.12, pyenv's newest 3.12 (its python3.12 shim
+# fails while another version is selected), python3.11 and python3 that runs as 3.12 or 3.11: the pinned ROS wheels
+# exist for both, and 3.12 comes first because it is Jazzy's own and the lab PC's (Ubuntu 24.04). An existing .venv
+# is kept, whichever it is. (On 2026-12-24 the daq path's test failed 5 of 5 on 3.12 in one session; the next two
+# sessions' fresh-clone suites on 3.12.1 passed whole, the daq tests 7 of 7 alone: not reproduced.)
+pick_python() {
+    local c pyenv_312
+    pyenv_312=$(ls -d "${PYENV_ROOT:-$HOME/.pyenv}"/versions/3.12*/bin/python3.12 2>/dev/null | sort -V | tail -n 1 || true)
+    for c in python3.12 $pyenv_312 python3.11 python3; do
+        if "$c" -c 'import sys; sys.exit(sys.version_info[:2] not in ((3, 11), (3, 12)))' >/dev/null 2>&1; then
+            echo "$c"
+            return 0
+        fi
+    done
+    return 1
+}
 if [ ! -x .venv/bin/python ]; then
-    PY=${EAR_FORCE_PYTHON:-python3}
+    if [ -n "${EAR_FORCE_PYTHON:-}" ]; then
+        PY=$EAR_FORCE_PYTHON
+    else
+        PY=$(pick_python) || die "no Python 3.12 or 3.11 found (python3.12, python3.11, python3):" \
+                                 "the ROS 2 Jazzy wheels need one; set EAR_FORCE_PYTHON to its path"
+    fi
     "$PY" -c 'import sys; sys.exit(sys.version_info[:2] not in ((3, 11), (3, 12)))' \
         || die "$PY is Python $("$PY" -c 'import platform; print(platform.python_version())' 2>/dev/null || echo '?'):" \
                "the ROS 2 Jazzy wheels need 3.11 or 3.12 (set EAR_FORCE_PYTHON to one)"
