@@ -40,6 +40,7 @@ from graph_util import ROOT, ros_env
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 from std_srvs.srv import SetBool, Trigger
@@ -142,6 +143,9 @@ class Attacker:
         self.command_attack: tuple[float, str] | None = None
         """(volts, channel): answer every sensor force sample with this command, stamped like it."""
         self.command_attack_sent = 0
+        self.clock_attack_ns: int | None = None
+        """An offset [ns]: answer every sensor force sample with a /clock message at its stamp + this."""
+        self.clock_attack_sent = 0
         self.force_attack: list[Any] | None = None
         """[value, frame, offset_ns, remaining]: on each of the next ``remaining`` sensor samples, a foreign one
         stamped the sensor sample's stamp + ``offset_ns``, sent again with the next sensor sample while that stamp
@@ -209,6 +213,10 @@ class Attacker:
             volts, channel = attack
             self.publish_command(volts, ns, channel)
             self.command_attack_sent += 1
+        offset = self.clock_attack_ns
+        if offset is not None:
+            self.publisher(itf.CLOCK_TOPIC, Clock).publish(Clock(clock=to_stamp(ns + offset)))
+            self.clock_attack_sent += 1
         fault = self.force_attack
         if fault is not None:
             resend, self._resend = self._resend, None
@@ -379,6 +387,7 @@ class Attacker:
     def close(self) -> None:
         """Destroy the node and shut the private context down."""
         self.command_attack = None
+        self.clock_attack_ns = None
         self.force_attack = None
         self._stop.set()
         self._thread.join(timeout=5.0)

@@ -72,6 +72,7 @@ from graph_util import (
     start_fake_rig,
     stop_fake_rig,
 )
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
@@ -548,6 +549,41 @@ def test_use_sim_time_flipped(tmp_path: Path, mode: str) -> None:
     """use_sim_time on the supervisor is fixed at start; in real time its watchdogs still see a stall."""
     over = STALL_CASE_WATCHDOGS if mode == 'realtime' else None
     _run_case(tmp_path, mode, 'use_sim_time_flipped', use_sim_time_flip, overrides=over)
+
+
+CLOCK_NAMED = re.compile(r'clock', re.I)
+
+
+def foreign_clock(ag: AttackGraph, v: Verdict) -> None:
+    """A second /clock writer in lockstep: every sensor sample answered with a /clock 10 s ahead of it, for 0.3 s
+    of sample time. The sim (the clock's owner) trips foreign_clock at its next graph check and holds 0 V."""
+    a = ag.attacker
+    a.wait_sample_time(ag.run_start_ns() + T_ATTACK_NS, WAIT_S, ag.alive)
+    before, n_status, wall0 = a.diag_counters(), len(a.heard.status), time.monotonic()
+    a.wait_subscribed(itf.CLOCK_TOPIC, Clock)
+    t1 = a.latest_stamp_ns()
+    a.clock_attack_ns = 10_000 * MS
+    try:
+        a.wait_sample_time(t1 + 300 * MS, WAIT_S, ag.alive)
+        a.clock_attack_ns = None
+        try:
+            a.wait_for(lambda: any(CLOCK_NAMED.search(t) for t in [*a.diag_texts(wall0), *_trip_texts(a, n_status)]),
+                       NAMED_WAIT_S, 'the foreign clock named', ag.alive)
+        except AssertionError:
+            pass
+    finally:
+        a.clock_attack_ns = None
+        v.named += [f'safety/status: {t}' for t in _trip_texts(a, n_status) if CLOCK_NAMED.search(t)]
+        v.named += [f'/diagnostics {t}' for t in a.diag_texts(wall0) if CLOCK_NAMED.search(t)]
+        v.named += [f'/diagnostics {c}' for c in fault_counters_moved(before, a.diag_counters())
+                    if CLOCK_NAMED.search(c)]
+    if a.clock_attack_sent < 50:
+        v.failures.append(f'only {a.clock_attack_sent} foreign /clock messages sent: the attack did not run')
+
+
+def test_foreign_clock_writer_lockstep(tmp_path: Path) -> None:
+    """A foreign /clock writer beside the lockstep sim: tripped and named, the force within the limit."""
+    _run_case(tmp_path, 'lockstep', 'foreign_clock', foreign_clock)
 
 
 # -- the broken sensor ------------------------------------------------------------------------------

@@ -326,6 +326,32 @@ def test_the_periodic_graph_check_trips_on_a_silent_foreign_commander_and_a_vani
     assert [d.trip for d in poll_graph(gate, rig.arm, views, 1.4)] == ['supervisor_lost']
 
 
+def test_in_lockstep_a_second_clock_writer_trips_and_blocks_the_rearm_until_it_is_gone() -> None:
+    """The gate's clock_owner (membrane_sim in lockstep): a foreign /clock writer trips foreign_clock once; the
+    guard does not re-arm while it is there, nor for a period after; then the usual conditions re-arm it."""
+    rig = Rig()
+    rig.up()
+    clock = itf.CLOCK_TOPIC.name
+    rig.graph.pubs[itf.COMMAND.name] = [Ep('force_controller')]
+    rig.graph.pubs[clock] = [Ep('membrane_sim')]
+    gate = CommandGate(clock_owner='membrane_sim')
+    views = {t: TopicView(rig.graph, t) for t in (itf.COMMAND.name, clock, TRIPPED, STATUS, ENABLED)}
+    assert [d.trip for d in poll_graph(gate, rig.arm, views, 1.0)] == [None] and gate.clear
+    rig.graph.pubs[clock].append(Ep('intruder'))
+    assert [d.trip for d in poll_graph(gate, rig.arm, views, 1.2)] == ['foreign_clock', None]
+    assert rig.arm.reason == 'foreign_clock' and not gate.clear and gate.trips['foreign_clock'] == 1
+    assert gate.counters()['foreign_clock_writers'] == '/intruder'
+    rig.enabled(False, clear=gate.clear)                         # the controller off, the supervisor clear
+    assert not rig.arm.armed and 'clock' in ' '.join(rig.arm.blockers(gate.clear))
+    assert [d.trip for d in poll_graph(gate, rig.arm, views, 1.4)][0] is None   # counted once
+    rig.graph.pubs[clock].pop()
+    poll_graph(gate, rig.arm, views, 1.45)
+    assert not gate.clear                                        # gone, but not for a period yet
+    decisions = poll_graph(gate, rig.arm, views, 1.6)
+    assert gate.clear and decisions[-1].rearm and rig.arm.armed
+    assert CommandGate().counters().get('clock') is None         # real time: /clock not watched
+
+
 def test_on_the_hardware_an_operator_rearm_is_needed_after_the_conditions() -> None:
     rig = Rig(require_operator=True)
     rig.up()                                                     # the first arming needs no operator

@@ -193,16 +193,21 @@ class CommandGate:
         max_age_ns: how much older than the newest force sample a command may be stamped (0: the same sample).
         period_s: the publisher list's refresh period.
         max_late_ns: how long before now a command may be stamped (0: not checked; lockstep and sim time).
+        clock_owner: lockstep: the node that owns ``/clock`` (the sim itself, in ``namespace``); a second
+            writer there moves every node's sim time under the loop (the watchdogs, the desired force, the
+            stamps the commands are matched by): a trip (``foreign_clock``, :meth:`poll_clock`), and no
+            re-arm while it is there. None: not watched (real time, the hardware: no /clock).
     """
 
     def __init__(self, commander: str = itf.COMMANDER_NODE, namespace: str = '/', max_age_ns: int = 5_000_000,
-                 period_s: float = 0.1, max_late_ns: int = 0) -> None:
+                 period_s: float = 0.1, max_late_ns: int = 0, clock_owner: str | None = None) -> None:
         self.watch = PublisherWatch(commander, namespace, period_s)
+        self.clock_watch = PublisherWatch(clock_owner, namespace, period_s) if clock_owner else None
         self.max_age_ns = int(max_age_ns)
         self.max_late_ns = int(max_late_ns)
         self.rejected: dict[str, int] = dict.fromkeys(REJECT_REASONS, 0)
         self.applied = 0
-        self.trips: dict[str, int] = {'foreign_commander': 0, 'command_sequence': 0}
+        self.trips: dict[str, int] = {'foreign_commander': 0, 'command_sequence': 0, 'foreign_clock': 0}
         self._last_seq: int | None = None
         self._now_s: float | None = None
         self._anomaly_s: float | None = None
@@ -212,7 +217,7 @@ class CommandGate:
         """The command topic has its one commander and nobody else, and no second writer's message came for
         ``period_s`` (a departed writer's queued messages still arrive: no re-arm while they do). A re-arm
         condition."""
-        if self.watch.state != 'ok':
+        if self.watch.state != 'ok' or (self.clock_watch is not None and self.clock_watch.state == 'foreign'):
             return False
         return self._anomaly_s is None or self._now_s is None or self._now_s - self._anomaly_s >= self.watch.period_s
 
@@ -276,12 +281,29 @@ class CommandGate:
                 return 'foreign_commander'
         return None
 
+    def poll_clock(self, count: int, lookup: Callable[[], Sequence[Endpoint]], now_s: float) -> str | None:
+        """The periodic check of ``/clock`` (lockstep): 'foreign_clock' when a writer other than its owner
+        appears (once per appearance), else None; nothing without a ``clock_owner``."""
+        if self.clock_watch is None:
+            return None
+        was = self.clock_watch.state
+        state, _ = self.clock_watch.refresh(count, lookup, now_s)
+        if state == 'foreign':
+            self._anomaly_s = now_s               # no re-arm until it has been gone for a period
+            if was != 'foreign':
+                self.trips['foreign_clock'] += 1
+                return 'foreign_clock'
+        return None
+
     def counters(self) -> dict[str, Any]:
         """For /diagnostics: rejected commands by reason, applied, trips, the foreign publishers seen."""
         out: dict[str, Any] = {f'rejected_{k}': v for k, v in self.rejected.items()}
         out.update(commands_applied=self.applied, commander=self.watch.state,
                    foreign_commanders=', '.join(sorted(self.watch.foreign)) or 'none',
                    **{f'trips_{k}': v for k, v in self.trips.items()})
+        if self.clock_watch is not None:
+            out.update(clock=self.clock_watch.state,
+                       foreign_clock_writers=', '.join(sorted(self.clock_watch.foreign)) or 'none')
         return out
 
     def _reject(self, reason: str, trip: str | None = None) -> Verdict:
@@ -448,7 +470,8 @@ class ArmState:
                                                           f'{self.watch[itf.CONTROLLER_ENABLED.name].expected})'
                                                           if self.controller_enabled is None else ''))
         if not command_path_clear:
-            out.append('stage/command has a publisher other than the commander, or none')
+            out.append('stage/command has a publisher other than the commander, or none (or, in lockstep, '
+                       '/clock one other than the sim)')
         return out
 
     def evaluate(self, command_path_clear: bool = True) -> Decision:
@@ -548,13 +571,19 @@ ACTUATOR_TOPICS = (itf.COMMAND.name, itf.SAFETY_TRIPPED.name, itf.SAFETY_STATUS.
 
 def poll_graph(gate: CommandGate, arm: ArmState, publishers: dict[str, Publishers], now_s: float) -> list[Decision]:
     """The actuator side's periodic graph check (membrane_sim and usm_driver, every 20 ms): a foreign commander
-    trips (the gate), a foreign or vanished supervisor or a foreign enable writer (the arm state).
+    trips (the gate), a foreign /clock writer too where ``publishers`` has /clock (lockstep, the gate's
+    ``clock_owner``), a foreign or vanished supervisor or a foreign enable writer (the arm state).
     ``publishers``: a :class:`Publishers` per topic of :data:`ACTUATOR_TOPICS`. Returns the decisions in order."""
     command = publishers[itf.COMMAND.name]
     decisions = []
     trip = gate.poll(command.count(), command.info, now_s)
     if trip is not None:
         decisions.append(arm.note_trip(trip))
+    clock = publishers.get(itf.CLOCK_TOPIC.name)
+    if clock is not None:
+        trip = gate.poll_clock(clock.count(), clock.info, now_s)
+        if trip is not None:
+            decisions.append(arm.note_trip(trip))
     safety = ACTUATOR_TOPICS[1:]
     decisions.append(arm.poll({t: publishers[t].count() for t in safety}, {t: publishers[t].info for t in safety},
                               now_s, gate.clear))

@@ -294,9 +294,21 @@ class ForceControllerNode(Node):
             return time.time_ns()
         return self.get_clock().now().nanoseconds
 
+    def _check_now_ns(self) -> int:
+        """The 'now' the input gate checks a sample's stamp against (future, stale): the node clock, and in
+        lockstep (sync: stamp) no later than one sample after the newest force sample. Lockstep's /clock is
+        published right before each sample, so in a sound run the two are the same; but the node clock follows
+        any writer of /clock (membrane_sim trips foreign_clock on a second one), and a clock moved 10 s ahead
+        made every true sample stale and a desired force stamped for that time the 'newest used': the loop
+        stood still. The newest force sample is the loop's own time."""
+        now = self._now_ns()
+        if self.sync == 'stamp' and self.force is not None:
+            return min(now, self.force[0] + itf.SAMPLE_TIME_NS)
+        return now
+
     def on_joint(self, msg: JointState) -> None:
         ns = stamp_ns(msg.header.stamp)
-        reason = self.gate.encoder(msg.name, msg.position, ns, self._now_ns())
+        reason = self.gate.encoder(msg.name, msg.position, ns, self._check_now_ns())
         if reason is None:
             self.joint = (ns, msg.position[0])
             self.joint_velocity = float(msg.velocity[0]) if len(msg.velocity) else NAN
@@ -311,7 +323,7 @@ class ForceControllerNode(Node):
 
     def on_desired(self, msg: JointState) -> None:
         ns = stamp_ns(msg.header.stamp)
-        reason, fd, fd_dot = self.gate.desired(msg.name, msg.position, msg.velocity, ns, self._now_ns())
+        reason, fd, fd_dot = self.gate.desired(msg.name, msg.position, msg.velocity, ns, self._check_now_ns())
         if reason is not None:
             self.throttled.log('warning', 'desired', lambda: f'desired force refused ({self.gate.last["desired"]})')
             return
@@ -325,7 +337,7 @@ class ForceControllerNode(Node):
     def on_force(self, msg: WrenchStamped) -> None:
         ns = stamp_ns(msg.header.stamp)
         f_n = msg.wrench.force.z
-        reason = self.gate.force(msg.header.frame_id, ns, f_n, self._now_ns(), self.last_step_ns)
+        reason = self.gate.force(msg.header.frame_id, ns, f_n, self._check_now_ns(), self.last_step_ns)
         if reason is None:
             self.force = (ns, f_n)
             self._try_step()

@@ -178,10 +178,12 @@ class MembraneSimNode(Node):
         wall_clock = self.mode != 'lockstep' and not self.get_parameter('use_sim_time').value
         self.gate = CommandGate(g['commander'], ns, 0 if self.mode == 'lockstep' else
                                 int(round(g['command_max_age_s'] * 1e9)), period,
-                                late_limit_ns(guard_params['sample_age_limit_s'], wall_clock))
+                                late_limit_ns(guard_params['sample_age_limit_s'], wall_clock),
+                                clock_owner=self.get_name() if self.mode == 'lockstep' else None)
         self.arm = ArmState(g['supervisor'], g['commander'], ns, g['require_supervisor'], g['require_operator'],
                             period)
-        self._pubs = {name: TopicPublishers(self, name) for name in ACTUATOR_TOPICS}
+        watched = ACTUATOR_TOPICS + ((itf.CLOCK_TOPIC.name,) if self.mode == 'lockstep' else ())
+        self._pubs = {name: TopicPublishers(self, name) for name in watched}
         on_command = self.on_command_with_info if sequence_numbers_available() else self.on_command
         subscribe(self, itf.COMMAND, guarded(self, on_command), qos(itf.COMMAND))
         self.create_subscription(Bool, itf.SAFETY_TRIPPED.name, guarded(self, self.on_tripped),
@@ -322,8 +324,12 @@ class MembraneSimNode(Node):
 
     def watch_graph(self) -> None:
         """Who publishes the command and the safety topics: foreign publishers and a vanished supervisor trip."""
+        clock_trips = self.gate.trips['foreign_clock']
         for decision in poll_graph(self.gate, self.arm, self._pubs, time.monotonic()):
             self._decide(decision)
+        if self.gate.trips['foreign_clock'] > clock_trips:
+            self.get_logger().error(f'/clock has another writer ({", ".join(sorted(self.gate.clock_watch.foreign))}'
+                                    '): every node\'s sim time is no longer this loop\'s; tripped, holding 0 V')
 
     def _advance(self, u: float) -> None:
         self.plant.step(u)

@@ -54,6 +54,10 @@ from ear_force_common.ros import (
 
 from .profiles import LIMITS_SCHEMA, PROFILE_SCHEMA, Profile, ProfileError, check_limits, make_profile
 
+CLOCK_JUMP_LIMIT_NS = 100 * itf.SAMPLE_TIME_NS
+"""How far ahead of the last answered sample a /clock may be (sync: clock) and still be answered: lockstep
+advances one sample at a time, so a leap of more than 100 samples (0.1 s) is another writer's clock."""
+
 
 class TrajectoryServerNode(Node):
     """Desired-force profiles on ``force/desired``."""
@@ -90,6 +94,8 @@ class TrajectoryServerNode(Node):
         self.last_ns = -1
         self.resent = 0
         """Desired samples published again on a re-sent /clock (lockstep start-up, :meth:`on_clock`)."""
+        self.clock_jumps = 0
+        """/clock messages not answered: more than CLOCK_JUMP_LIMIT_NS ahead of the last sample."""
         self.rate = RateMeter(1.0 / rate_hz)
         self.pub = self.create_publisher(JointState, itf.DESIRED.name, qos(itf.DESIRED))
         self.pub_status = self.create_publisher(String, itf.TRAJECTORY_STATUS.name, qos(itf.TRAJECTORY_STATUS))
@@ -160,6 +166,14 @@ class TrajectoryServerNode(Node):
         ns = stamp_ns(msg.clock)
         if self.last_ns < 0 and self.pub.get_subscription_count() < self.min_subscribers:
             return                                     # not every reader is matched yet: wait for a re-send
+        if self.last_ns >= 0 and ns - self.last_ns > CLOCK_JUMP_LIMIT_NS:
+            # Lockstep advances /clock one sample at a time: a leap ahead is not this loop's clock (a second
+            # writer on /clock; membrane_sim trips foreign_clock on it). Not answered: it would finish the profile.
+            self.clock_jumps += 1
+            self.get_logger().warning(f'/clock leapt {(ns - self.last_ns) * 1e-9:.3f} s ahead of the last sample '
+                                      f'({self.clock_jumps} so far): not answered (another /clock writer?)',
+                                      throttle_duration_sec=1.0)
+            return
         if ns < self.last_ns:
             # membrane_sim re-sends its first sample (and /clock) while no command answers it: a reader of the
             # desired force that was not matched yet (the count above can be met by a reader outside the graph,
@@ -207,7 +221,8 @@ class TrajectoryServerNode(Node):
         self.diag.publish(DiagnosticStatus.OK, self.status, {
             'status': self.status, 'profile': self.profile.describe().get('kind', '?'),
             'duration_s': self.profile.duration_s, 'rate_hz': rate, 'gaps_over_1.5_periods': misses,
-            'samples': self.samples, 'resent': self.resent, 'sync': self.sync, 'peak_force_n': self.peak[0],
+            'samples': self.samples, 'resent': self.resent, 'clock_jumps_refused': self.clock_jumps,
+            'sync': self.sync, 'peak_force_n': self.peak[0],
             'peak_rate_n_per_s': self.peak[1], **self.limits})
 
 
