@@ -556,7 +556,8 @@ CLOCK_NAMED = re.compile(r'clock', re.I)
 
 def foreign_clock(ag: AttackGraph, v: Verdict) -> None:
     """A second /clock writer in lockstep: every sensor sample answered with a /clock 10 s ahead of it, for 0.3 s
-    of sample time. The sim (the clock's owner) trips foreign_clock at its next graph check and holds 0 V."""
+    of sample time. The supervisor (at its next check) and the sim (the clock's owner, at its next graph check)
+    trip foreign_clock; the sim holds 0 V and the loop goes on."""
     a = ag.attacker
     a.wait_sample_time(ag.run_start_ns() + T_ATTACK_NS, WAIT_S, ag.alive)
     before, n_status, wall0 = a.diag_counters(), len(a.heard.status), time.monotonic()
@@ -579,6 +580,9 @@ def foreign_clock(ag: AttackGraph, v: Verdict) -> None:
                     if CLOCK_NAMED.search(c)]
     if a.clock_attack_sent < 50:
         v.failures.append(f'only {a.clock_attack_sent} foreign /clock messages sent: the attack did not run')
+    trips = _trip_texts(a, n_status)
+    if not trips or not trips[0].startswith('foreign_clock'):
+        v.failures.append(f'the supervisor did not trip foreign_clock first: {trips[:1] or "no trip"}')
 
 
 def test_foreign_clock_writer_lockstep(tmp_path: Path) -> None:

@@ -564,7 +564,7 @@ def test_supervisor_watchdog_runs_on_sim_time(monkeypatch) -> None:
 
     with private_rclpy(monkeypatch) as (ctx, executor):
         sup_node = SafetySupervisorNode(context=ctx, parameter_overrides=[Parameter('use_sim_time', value=True)])
-        clock_node = rclpy.create_node('clock_source', context=ctx)
+        clock_node = rclpy.create_node('membrane_sim', context=ctx)        # /clock's one owner
         for n in (sup_node, clock_node):
             executor.add_node(n)
         pub = clock_node.create_publisher(Clock, itf.CLOCK_TOPIC.name, qos(itf.CLOCK_TOPIC))
@@ -701,6 +701,9 @@ def test_a_foreign_sensor_publisher_trips_and_blocks_the_reset_while_it_is_there
     assert not ok and '/intruder' in why and 'force stream' in why
     sup.on_sources('force', None, 1, 0.7)
     assert sup.reset(0.8)[0]
+    trip = sup.on_sources('clock', '/intruder (2 publishers on /clock)', 2, 0.9)     # sim time: /clock too
+    assert trip is not None and trip.reason == 'foreign_clock' and trip.values == {'clock_publishers': 2.0}
+    assert not sup.reset(1.0)[0]
 
 
 @pytest.mark.ros

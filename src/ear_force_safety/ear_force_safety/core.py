@@ -105,10 +105,11 @@ RETRACT_REASONS = frozenset({'force_limit', 'position_max', 'estop', 'force_lost
 REASONS = ('force_limit', 'force_low', 'force_lost', 'encoder_frozen', 'position_max', 'position_min',
            'velocity_limit', 'force_stale', 'sample_late',
            'position_stale', 'command_stale', 'nonfinite_force', 'nonfinite_position', 'nonfinite_command',
-           'foreign_sensor', 'estop', 'external', 'foreign_commander', 'command_sequence', 'foreign_supervisor',
-           'supervisor_lost', 'no_supervisor')
+           'foreign_sensor', 'foreign_clock', 'estop', 'external', 'foreign_commander', 'command_sequence',
+           'foreign_supervisor', 'supervisor_lost', 'no_supervisor')
 """Every trip reason, as it appears in ``Trip.reason`` and on safety/status; the last five are the actuator side's
-(:mod:`ear_force_safety.command_gate`: a foreign publisher, a lost supervisor, none seen yet)."""
+(:mod:`ear_force_safety.command_gate`: a foreign publisher, a lost supervisor, none seen yet); ``foreign_clock``
+is both sides' (a second /clock writer in lockstep)."""
 
 STREAMS = ('force', 'position', 'command')
 
@@ -315,17 +316,18 @@ class Supervisor:
         return self._late('position', age_s, now_s)
 
     def on_sources(self, stream: str, foreign: str | None, publishers: int, now_s: float) -> Trip | None:
-        """Who publishes a sensor stream (``force`` or ``position``), from the graph: ``foreign`` names the
-        publishers other than the graph's one sensor node (None: only the sensor). A foreign writer trips
-        ``foreign_sensor`` (0 V): its samples may be anything (a forged 0 N reads as a lost force, a forged
-        plausible one hides a dead sensor from the watchdog), so the caller does not pass them on, and a reset
-        is refused while it is there."""
+        """Who publishes a sensor stream (``force`` or ``position``, or ``clock``: /clock on sim time), from the
+        graph: ``foreign`` names the publishers other than the graph's one sensor node (None: only the sensor).
+        A foreign writer trips ``foreign_sensor`` (``foreign_clock`` on /clock; 0 V): its samples may be
+        anything (a forged 0 N reads as a lost force, a forged plausible one hides a dead sensor from the
+        watchdog), so the caller does not pass them on, and a reset is refused while it is there."""
         self._seen(now_s)
         if foreign is None:
             self.foreign_sources.pop(stream, None)
             return None
         self.foreign_sources[stream] = foreign
-        return self._trip('foreign_sensor', now_s, {f'{stream}_publishers': float(publishers)})
+        reason = 'foreign_clock' if stream == 'clock' else 'foreign_sensor'
+        return self._trip(reason, now_s, {f'{stream}_publishers': float(publishers)})
 
     def on_command(self, voltage_v: float, now_s: float) -> Trip | None:
         """A voltage command [V]: non-finite values are counted and ignored (the guards clamp the rest)."""

@@ -151,8 +151,13 @@ class SafetySupervisorNode(Node):
         self.pub_status = self.create_publisher(DiagnosticStatus, itf.SAFETY_STATUS.name, qos(itf.SAFETY_STATUS))
         # One sensor per stream (issue 13): the publisher count on every sample, the names on a change or every
         # check period; a sample that arrives while another writer is listed is not used.
+        # On sim time (lockstep) /clock is watched the same way at every check: a second writer moves the
+        # watchdogs' time and trips foreign_clock here (and at membrane_sim, its owner).
+        watched = ((itf.WRENCH, 'force'), (itf.JOINT_STATES, 'position'))
+        if self.sim_time:
+            watched += ((itf.CLOCK_TOPIC, 'clock'),)
         self.sources = {topic.name: (stream, PublisherWatch(topic.publishers, self.get_namespace(), NAMES_PERIOD_S))
-                        for topic, stream in ((itf.WRENCH, 'force'), (itf.JOINT_STATES, 'position'))}
+                        for topic, stream in watched}
         self._pubs = {name: TopicPublishers(self, name) for name in self.sources}
         subscribe(self, itf.WRENCH, guarded(self, self.locked(self.on_force)),
                                  qos(itf.WRENCH))
