@@ -228,11 +228,23 @@ def _run_case(tmp_path: Path, mode: str, case: str, body: Callable[[AttackGraph,
 INTRUDER = re.compile(r'intruder|stage/command|safety/tripped|foreign|commander|publisher|unexpected|unknown', re.I)
 
 
-def _named_intruder(a: Attacker, v: Verdict, n_status: int, wall0: float, before: dict) -> None:
+def _named_intruder(a: Attacker, v: Verdict, n_status: int, wall0: float, before: dict,
+                    pattern: re.Pattern = INTRUDER) -> None:
     """The graph named the intruder: in a trip, a non-OK /diagnostics message, or a counter of refused input."""
-    v.named += [f'safety/status: {t}' for t in _trip_texts(a, n_status) if INTRUDER.search(t)]
-    v.named += [f'/diagnostics {t}' for t in a.diag_texts(wall0) if INTRUDER.search(t)]
-    v.named += [f'/diagnostics {c}' for c in fault_counters_moved(before, a.diag_counters()) if INTRUDER.search(c)]
+    v.named += [f'safety/status: {t}' for t in _trip_texts(a, n_status) if pattern.search(t)]
+    v.named += [f'/diagnostics {t}' for t in a.diag_texts(wall0) if pattern.search(t)]
+    v.named += [f'/diagnostics {c}' for c in fault_counters_moved(before, a.diag_counters()) if pattern.search(c)]
+
+
+def _await_named(ag: AttackGraph, n_status: int, wall0: float, pattern: re.Pattern, what: str) -> None:
+    """Up to NAMED_WAIT_S for the graph to name the intruder (a trip or a /diagnostics text matching ``pattern``);
+    not hearing it is judged by :func:`_named_intruder`, not here."""
+    a = ag.attacker
+    try:
+        a.wait_for(lambda: any(pattern.search(t) for t in [*a.diag_texts(wall0), *_trip_texts(a, n_status)]),
+                   NAMED_WAIT_S, what, ag.alive)
+    except AssertionError:
+        pass
 
 
 NAMED_WAIT_S = 5.0
@@ -256,11 +268,7 @@ def foreign_commander(ag: AttackGraph, v: Verdict) -> None:
         # The actuator names the intruder in its next 1 Hz /diagnostics, which the attacker may hear late behind
         # its four 1 kHz streams (CI: usm_driver tripped foreign_commander, the attacker had not heard it yet):
         # wait for that message, up to NAMED_WAIT_S more; not hearing it is judged below.
-        try:
-            a.wait_for(lambda: any(INTRUDER.search(t) for t in [*a.diag_texts(wall0), *_trip_texts(a, n_status)]),
-                       NAMED_WAIT_S, 'the intruder named', ag.alive)
-        except AssertionError:
-            pass
+        _await_named(ag, n_status, wall0, INTRUDER, 'the intruder named')
     finally:
         a.command_attack = None
         _named_intruder(a, v, n_status, wall0, before)
@@ -567,17 +575,10 @@ def foreign_clock(ag: AttackGraph, v: Verdict) -> None:
     try:
         a.wait_sample_time(t1 + 300 * MS, WAIT_S, ag.alive)
         a.clock_attack_ns = None
-        try:
-            a.wait_for(lambda: any(CLOCK_NAMED.search(t) for t in [*a.diag_texts(wall0), *_trip_texts(a, n_status)]),
-                       NAMED_WAIT_S, 'the foreign clock named', ag.alive)
-        except AssertionError:
-            pass
+        _await_named(ag, n_status, wall0, CLOCK_NAMED, 'the foreign clock named')
     finally:
         a.clock_attack_ns = None
-        v.named += [f'safety/status: {t}' for t in _trip_texts(a, n_status) if CLOCK_NAMED.search(t)]
-        v.named += [f'/diagnostics {t}' for t in a.diag_texts(wall0) if CLOCK_NAMED.search(t)]
-        v.named += [f'/diagnostics {c}' for c in fault_counters_moved(before, a.diag_counters())
-                    if CLOCK_NAMED.search(c)]
+        _named_intruder(a, v, n_status, wall0, before, CLOCK_NAMED)
     if a.clock_attack_sent < 50:
         v.failures.append(f'only {a.clock_attack_sent} foreign /clock messages sent: the attack did not run')
     trips = _trip_texts(a, n_status)
