@@ -313,5 +313,12 @@ def test_a_reader_matched_after_the_first_desired_sample_gets_it_on_the_resent_c
         node.on_clock(Clock(clock=to_stamp(itf.SAMPLE_TIME_NS)))    # the run goes on as before
         spin_until(executor, lambda: len(heard['late']) == 3, 'sample 2')
         assert heard['late'][-1] == 2 * itf.SAMPLE_TIME_NS and node.resent == 2
+        # Another writer's /clock 10 s ahead: not answered (it would finish the profile), counted; the next
+        # sample of the loop's own clock is answered as before.
+        node.on_clock(Clock(clock=to_stamp(10 * 1_000_000_000)))
+        assert node.clock_jumps == 1 and node.last_ns == 2 * itf.SAMPLE_TIME_NS and node.status != 'finished'
+        node.on_clock(Clock(clock=to_stamp(2 * itf.SAMPLE_TIME_NS)))
+        spin_until(executor, lambda: len(heard['late']) == 4, 'sample 3')
+        assert heard['late'][-1] == 3 * itf.SAMPLE_TIME_NS and node.samples == 4
         for n in (node, outsider, late):
             n.destroy_node()
