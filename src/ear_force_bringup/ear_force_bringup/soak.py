@@ -3,7 +3,7 @@
 Usage::
 
     python -m ear_force_bringup.soak [--minutes 30] [--matrix config/experiments/paper.yaml]
-        [--laws pi,aitsmfc] [--keep-bags] [--out log/soak]
+        [--laws pi,aitsmfc] [--keep-bags] [--out log/soak] [--compose]
 
 Issue 13's "zero spontaneous trips with the defaults" on the running graph: one
 real-time sim graph (``config/graph_sim.yaml``, mode ``realtime``) runs cell
@@ -111,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
     bag_dir = out / 'bags'
     bag_dir.mkdir(parents=True, exist_ok=True)
     spec = GraphSpec.from_yaml(root / args.graph, root=root)
-    session = Session(spec, 'realtime', out / 'graph')
+    session = Session(spec, 'realtime', out / 'graph', compose=args.compose)
     trips: Counter[str] = Counter()
     runs: Counter[str] = Counter()
     failures: list[str] = []
@@ -121,7 +121,8 @@ def run(args: argparse.Namespace) -> int:
     n = 0
     status = 0
     print(f'soak: {len(cells)} cells per cycle ({", ".join(sorted({c.case for c in cells}))}; laws '
-          f'{", ".join(dict.fromkeys(c.law for c in cells))}), real time, for {args.minutes:g} min; logs in {out}',
+          f'{", ".join(dict.fromkeys(c.law for c in cells))}), real time, '
+          f'{"one process" if args.compose else "one process per node"}, for {args.minutes:g} min; logs in {out}',
           flush=True)
     in_a_row = 0
     counted = ''           # the latched trip already counted (a refused reset leaves it latched)
@@ -189,7 +190,8 @@ def run(args: argparse.Namespace) -> int:
         print(f'  FAILED {f}', flush=True)
     total = sum(trips.values())
     print(f'soak: {total} trips in {n} cells{f", {len(failures)} failures" if failures else ""} '
-          f'({minutes:.1f} min, real time); {machine()}; '
+          f'({minutes:.1f} min, real time, {"one process" if args.compose else "one process per node"}); '
+          f'{machine()}; '
           f'{time.strftime("%Y-%m-%d %H:%M %Z")}', flush=True)
     if status:
         return status
@@ -210,6 +212,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--root', default='.', help='workspace root')
     ap.add_argument('--out', default='log/soak', help='logs and the bags of tripped cells go to OUT/<date>/')
     ap.add_argument('--keep-bags', action='store_true', help='keep every cell\'s bag, not only the tripped ones')
+    ap.add_argument('--compose', action='store_true',
+                    help="the graph's nodes in one process (the launcher's --compose), not one process per node")
     return ap
 
 
