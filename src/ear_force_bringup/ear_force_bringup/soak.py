@@ -120,9 +120,10 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     n = 0
     status = 0
+    layout = 'one process' if args.compose else 'one process per node'
     print(f'soak: {len(cells)} cells per cycle ({", ".join(sorted({c.case for c in cells}))}; laws '
           f'{", ".join(dict.fromkeys(c.law for c in cells))}), real time, '
-          f'{"one process" if args.compose else "one process per node"}, for {args.minutes:g} min; logs in {out}',
+          f'{layout}, for {args.minutes:g} min; logs in {out}',
           flush=True)
     in_a_row = 0
     counted = ''           # the latched trip already counted (a refused reset leaves it latched)
@@ -190,7 +191,7 @@ def run(args: argparse.Namespace) -> int:
         print(f'  FAILED {f}', flush=True)
     total = sum(trips.values())
     print(f'soak: {total} trips in {n} cells{f", {len(failures)} failures" if failures else ""} '
-          f'({minutes:.1f} min, real time, {"one process" if args.compose else "one process per node"}); '
+          f'({minutes:.1f} min, real time, {layout}); '
           f'{machine()}; '
           f'{time.strftime("%Y-%m-%d %H:%M %Z")}', flush=True)
     if status:

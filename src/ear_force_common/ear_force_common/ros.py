@@ -108,7 +108,7 @@ def undecodable(node: Node) -> dict[str, int]:
 def subscribe(node: Node, topic: Topic, callback: Callable[..., Any], profile: QoSProfile) -> Any:
     """``node.create_subscription`` for ``topic``; a 1 kHz stream type (:data:`ear_force_common.cdr.DECODERS`) is
     taken raw and decoded by :mod:`ear_force_common.cdr`, a quarter less CPU per message than rclpy's typed take
-    (docs/benchmarks.md, "Decoding the 1 kHz streams").
+    (docs/benchmarks.md, "The 1 kHz streams decoded from their bytes").
 
     Bytes that module does not read (another CDR encapsulation) go to rclpy's own deserializer; bytes neither
     reads are dropped, counted in :func:`undecodable` and logged (at most once a second), never raised: a
