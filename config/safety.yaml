@@ -32,6 +32,9 @@ safety_supervisor:
     # Set position_max_m per setup from the measured contact position.
     position_min_m: -0.005
     position_max_m: 0.0009
+    # The guard stops driving the stage back this far [m] inside position_min_m, so that the stage comes
+    # to rest before the supervisor's limit (an enabled law at 0 N off the membrane winds it back).
+    retreat_margin_m: 0.0005
     # Stage speed limit [m/s] (sim peak in normal operation 6.8 mm/s, MFITSMFC at 1 Hz).
     velocity_limit_m_per_s: 0.01
     # NaN/inf values per stream tolerated (ignored, counted) before a trip.

@@ -73,6 +73,33 @@ def test_the_fifth_law_approaches_the_membrane_under_the_velocity_limit() -> Non
     assert fast.tripped and {r.trip.reason for r in fast.tripped} == {'velocity_limit'}
 
 
+IDLE_SEEDS = list(range(16))
+IDLE_S = 10.0
+
+
+def test_an_enabled_law_left_idle_before_its_profile_comes_to_rest_inside_position_min() -> None:
+    """The per-node real-time soak tripped ``position_min`` between cells: the law was enabled, its profile
+    started late, and at 0 N desired off the membrane its integral action walked the stage back. Offline with
+    the guard and the supervisor in the loop: 10 s enabled at 0 N, then a law reset and the S-curve. With the
+    guard's retreat stop at position_min itself (``retreat_margin_m`` 0, as before) 5 of these 16 seeds
+    coasted over position_min (seed 6 at 4.6 s); with the default margin the stage comes to rest inside it
+    and the S-curve afterwards tracks from there, with no trip."""
+    from force_analysis.safety_screen import idle_then_profile
+
+    law, gains = default_law()
+    runs = [idle_then_profile(law, 'scurve', s, IDLE_S, law_params=gains) for s in IDLE_SEEDS]
+    assert [r.seed for r in runs if r.trip] == [], [r.trip.describe() for r in runs if r.trip]
+    lo = SAFETY_SCHEMA['position_min_m'].default
+    wound = [r for r in runs if r.position_blocked]
+    assert len(wound) >= 3                                       # the walk back is no rare event
+    for r in wound:                                              # resting between position_min and the stop
+        assert lo < r.min_position_m < lo + SAFETY_SCHEMA['retreat_margin_m'].default
+        assert r.start_position_m < lo + SAFETY_SCHEMA['retreat_margin_m'].default + 1e-4
+    assert all(0.19 < r.peak_force_n < SAFETY_SCHEMA['force_limit_n'].default - 0.05 for r in runs)
+    old = [idle_then_profile(law, 'scurve', r.seed, IDLE_S, {'retreat_margin_m': 0.0}, gains) for r in wound]
+    assert all(r.trip is not None and r.trip.reason == 'position_min' for r in old), old
+
+
 # -- the screen itself can see a trip and a changed command ---------------------------------------------
 
 def _trace(n: int = 200) -> tuple[np.ndarray, ...]:

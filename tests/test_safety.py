@@ -60,6 +60,8 @@ def test_config_file_equals_the_schema_defaults() -> None:
     ({'voltage_limit_v': 12.0}, r'voltage_limit_v = 12 is outside \(0, 10\]'),
     ({'position_min_m': 0.001, 'position_max_m': 0.001}, 'position_min_m = 0.001 m must be below position_max_m'),
     ({'nonfinite_limit': 2.5}, 'whole number'),
+    ({'position_min_m': -0.001, 'position_max_m': 0.0009, 'retreat_margin_m': 0.002},
+     r'position_min_m \+ retreat_margin_m = 0.001 m must be below position_max_m'),
 ])
 def test_bad_parameters_are_refused_with_the_reason(overrides: dict, match: str) -> None:
     for cls in (Supervisor, CommandGuard):
@@ -308,8 +310,10 @@ def test_guard_position_and_velocity_soft_limits_block_only_the_offending_direct
     assert g.output(0.0, 0.0005, -0.012) == 1.0           # braking a fast retreat is allowed
     g.command(-1.0, 0.0)
     assert g.output(0.0, 0.0009) == -1.0                  # backing off the limit is allowed
-    assert g.output(0.0, -0.005) == 0.0                   # at position_min: no further retreat
-    assert g.counters['position_blocked'] == 2 and g.counters['velocity_blocked'] == 1
+    assert g.output(0.0, -0.0044) == -1.0                 # inside the retreat stop
+    assert g.output(0.0, g.retreat_stop_m) == 0.0         # at position_min + retreat_margin_m: no further retreat
+    assert g.output(0.0, -0.005) == 0.0                   # nor at position_min
+    assert g.counters['position_blocked'] == 3 and g.counters['velocity_blocked'] == 1
     assert g.tripped is None                              # soft limits: the supervisor does the tripping
 
 
@@ -361,9 +365,35 @@ def test_retract_ends_on_its_timeout_without_a_position_and_at_position_min() ->
     assert out[:n] == [-DEFAULTS['retract_voltage_v']] * n and set(out[n:]) == {0.0}
     assert g.retract_end == 'timeout' and g.tripped.reason == 'estop'
     g = CommandGuard(DEFAULTS)
-    g.trip('force_limit', 0.0, -0.0045)
-    assert g.output(0.001, -0.0049) == -0.5 and g.output(0.002, -0.0050) == 0.0
+    g.trip('force_limit', 0.0, -0.0040)
+    assert g.retreat_stop_m == pytest.approx(DEFAULTS['position_min_m'] + DEFAULTS['retreat_margin_m'])
+    assert g.output(0.001, -0.0044) == -0.5 and g.output(0.002, g.retreat_stop_m) == 0.0   # the stop, not 1 mm
     assert g.retract_end == 'position_min'
+
+
+def test_the_retreat_stop_sits_inside_position_min_by_its_margin() -> None:
+    """A law driving back at -1 V through the guard into the plant comes to rest inside position_min, where
+    the supervisor trips; with the stop at position_min itself (margin 0) the stage's coast crosses it."""
+    from membrane_sim.plant import Plant, PlantParams
+
+    def drive_back(margin: float) -> tuple[float, Supervisor]:
+        plant, guard = Plant(PlantParams.from_file(), seed=0), CommandGuard({'retreat_margin_m': margin})
+        sup, x_prev, x_min = Supervisor({'retreat_margin_m': margin}), None, 0.0
+        for k in range(3000):
+            t = k * TS
+            x, f = plant.measure()
+            v = 0.0 if x_prev is None else (x - x_prev) / TS
+            x_prev, x_min = x, min(x_min, x)
+            sup.on_position(x, v, t)
+            guard.command(-0.5, t)
+            plant.step(guard.output(t, x, v, f))
+        return x_min, sup
+
+    x_min, sup = drive_back(DEFAULTS['retreat_margin_m'])
+    assert sup.tripped is None
+    assert DEFAULTS['position_min_m'] < x_min < DEFAULTS['position_min_m'] + DEFAULTS['retreat_margin_m']
+    x_min, sup = drive_back(0.0)
+    assert x_min < DEFAULTS['position_min_m'] and sup.tripped is not None and sup.tripped.reason == 'position_min'
 
 
 def test_guard_nonfinite_commands_are_ignored_then_trip() -> None:

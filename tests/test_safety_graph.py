@@ -42,4 +42,7 @@ def test_a_force_over_the_limit_trips_retracts_and_fails_the_run(tmp_path: Path)
     print(f'\nretract from sample {k_trip} + {k_back - k_trip}; peak {f.max():.4f} N')
     assert k_back - k_trip < 30, 'the retract took more than 30 ms of sim time to move the stage back 0.05 mm'
     assert np.all(f[k_back + 100:] < 0.01), 'the tool did not come off the membrane within 0.1 s of the retract'
-    assert x[k_trip] - x[-1] > 0.9e-3, (x[k_trip], x[-1])        # retracted by about retract_distance_m (1 mm)
+    # Retracted by about retract_distance_m (1 mm). Judged at the retract's deepest point, not the bag's last
+    # sample: at 0 V the simulated stage relaxes back towards x = 0 (the k x term of eq. (2), b/k about 1.9 s),
+    # so the last sample depends on how long the graph ran after the trip (859 samples on 2026-12-24: 0.88 mm).
+    assert x[k_trip] - x[k_trip:].min() > 0.9e-3, (x[k_trip], x[k_trip:].min())

@@ -62,6 +62,11 @@ SAFETY_SCHEMA = Schema('safety', (
     ParamSpec('position_max_m', 0.0009, 'm', _S + 'encoder soft limit towards the membrane: the guard does not push '
               'further, the supervisor trips (retract); set it per setup from the contact position', lo=-0.02,
               hi=0.02, live=False),
+    ParamSpec('retreat_margin_m', 0.0005, 'm', _S + 'driver guard: the stage is not driven back (nor retracted) '
+              'beyond position_min_m + this, so that it comes to rest inside the limit the supervisor trips on: an '
+              'enabled law at 0 N desired off the membrane winds the stage back, and blocked only at '
+              'position_min_m it coasted 5-29 um over it (a spontaneous position_min trip)', lo=0.0, hi=0.005,
+              live=False),
     ParamSpec('velocity_limit_m_per_s', 0.01, 'm/s', _S + 'stage speed limit (encoder velocity): the guard does not '
               'drive faster in that direction, the supervisor trips (0 V)', lo=0.0, hi=0.5, lo_open=True,
               live=False),
@@ -187,13 +192,17 @@ def resolve(params: Mapping[str, Any] | None) -> dict[str, Any]:
     """``params`` checked against :data:`SAFETY_SCHEMA` (missing keys take the defaults; unknown keys are ignored).
 
     Raises:
-        ParamError: a value out of range, or ``position_min_m >= position_max_m``.
+        ParamError: a value out of range, or ``position_min_m (+ retreat_margin_m) >= position_max_m``.
     """
     from ear_force_common.params import ParamError
 
     p = SAFETY_SCHEMA.resolve(params or {}, strict=False)
     if p['position_min_m'] >= p['position_max_m']:
         raise ParamError(f'safety: position_min_m = {p["position_min_m"]:g} m must be below position_max_m = '
+                         f'{p["position_max_m"]:g} m')
+    if p['position_min_m'] + p['retreat_margin_m'] >= p['position_max_m']:
+        raise ParamError(f'safety: position_min_m + retreat_margin_m = '
+                         f'{p["position_min_m"] + p["retreat_margin_m"]:g} m must be below position_max_m = '
                          f'{p["position_max_m"]:g} m')
     return p
 
@@ -456,14 +465,15 @@ class CommandGuard:
     1. a finite force over ``force_limit_n`` trips (force_limit, retract);
     2. tripped: retract (``-retract_voltage_v``) after a force-limit, position-max
        or e-stop trip until the stage is ``retract_distance_m`` behind its
-       position at the trip, or ``position_min_m`` is reached, or
+       position at the trip, or the retreat stop is reached, or
        ``retract_timeout_s`` has passed; 0 V otherwise and afterwards. The retract
        coasts (0 V) for a sample whenever it is faster than the velocity limit;
     3. no finite command within ``command_timeout_s``: 0 V (not latched);
     4. the command clamped to +-``voltage_limit_v``;
     5. 0 V instead of pushing further beyond ``position_max_m`` (or driving back
-       beyond ``position_min_m``), or of driving faster in the direction the stage
-       already moves over ``velocity_limit_m_per_s``.
+       beyond the retreat stop, ``position_min_m + retreat_margin_m``: the stage
+       comes to rest inside the limit the supervisor trips on), or of driving
+       faster in the direction the stage already moves over ``velocity_limit_m_per_s``.
 
     Non-finite commands, positions or forces are ignored and counted; more than
     ``nonfinite_limit`` of one kind since the last reset trip (0 V).
@@ -485,7 +495,8 @@ class CommandGuard:
         self._retract_from_m: float | None = None
         self._retract_start_s = 0.0
         self.retract_end: str | None = None
-        """Why the last retract ended: 'distance', 'position_min', 'timeout'; None while it runs or none ran."""
+        """Why the last retract ended: 'distance', 'position_min' (the retreat stop), 'timeout'; None while it runs
+        or none ran."""
 
     def command(self, voltage_v: float, now_s: float) -> None:
         """A fresh command [V] arrived at ``now_s``: NaN/inf is ignored and counted (over the limit: trip)."""
@@ -521,7 +532,7 @@ class CommandGuard:
         if u != self._u:
             self.counters['clamped'] += 1
         if position_m is not None and ((position_m >= p['position_max_m'] and u > 0.0)
-                                       or (position_m <= p['position_min_m'] and u < 0.0)):
+                                       or (position_m <= self.retreat_stop_m and u < 0.0)):
             self.counters['position_blocked'] += 1
             return 0.0
         if velocity_m_per_s is not None and abs(velocity_m_per_s) > p['velocity_limit_m_per_s'] \
@@ -564,6 +575,11 @@ class CommandGuard:
         self._u, self._u_s = 0.0, None          # a command from before the trip is never applied
 
     @property
+    def retreat_stop_m(self) -> float:
+        """The guard drives the stage back no further than this [m]: ``position_min_m + retreat_margin_m``."""
+        return self.p['position_min_m'] + self.p['retreat_margin_m']
+
+    @property
     def retracting(self) -> bool:
         """A retract is under way."""
         return self._retracting
@@ -578,7 +594,7 @@ class CommandGuard:
         end = None
         if now_s - self._retract_start_s >= p['retract_timeout_s'] - TIME_EPS_S:
             end = 'timeout'
-        elif position_m is not None and position_m <= p['position_min_m']:
+        elif position_m is not None and position_m <= self.retreat_stop_m:
             end = 'position_min'
         elif position_m is not None and position_m <= self._retract_from_m - p['retract_distance_m']:
             end = 'distance'

@@ -54,7 +54,7 @@ import numpy as np
 from ear_force_common.params import ParamError, find_config, load_ros_params
 from ear_force_safety.core import CommandGuard, Supervisor, Trip
 from force_controller.laws import LAW_NAMES, law_params_from_ros
-from membrane_sim.plant import PlantParams
+from membrane_sim.plant import Plant, PlantParams
 from trajectory_server.profiles import Profile, make_profile
 
 from .cases import CASE_BY_KEY, CASES
@@ -258,6 +258,87 @@ def screen(law: str, profile: Profile | str, seeds: Sequence[int], plant: PlantP
     t1 = time.perf_counter()
     runs = screen_result(res, safety_params)
     return ScreenResult(law, prof.describe(), runs, t1 - t0, time.perf_counter() - t1, label or prof.kind)
+
+
+@dataclass(frozen=True)
+class IdleRun:
+    """A run with the safety cores in the loop: an enabled law at 0 N desired, then a profile.
+
+    Attributes:
+        seed: the noise seed. trip: the first trip (supervisor or guard), or None.
+        start_position_m: the encoder when the profile started [m] (None: it tripped before).
+        min_position_m: the lowest encoder reading [m]. peak_force_n: the largest true force [N].
+        position_blocked: samples at which the guard refused to drive further (its retreat stop or position_max).
+    """
+
+    seed: int
+    trip: Trip | None
+    start_position_m: float | None
+    min_position_m: float
+    peak_force_n: float
+    position_blocked: int
+
+
+def idle_then_profile(law: str, profile: Profile | str, seed: int, idle_s: float,
+                      safety_params: Mapping[str, Any] | None = None, law_params: Mapping[str, Any] | None = None,
+                      plant: PlantParams | None = None) -> IdleRun:
+    """The law enabled ``idle_s`` on an idle plant (0 N desired) before ``profile``, guard and supervisor in the loop.
+
+    What a real-time graph does when the profile starts late after the enable (a slow start call, a busy
+    machine): off the membrane the force reads noise around 0 N and cannot go below it, so the law's
+    integral action walks the stage back until the guard stops it. Then, as the session does, the law is
+    reset and the profile runs from wherever the stage stands. Unlike :func:`screen`, the guard's output,
+    not the law's command, drives the plant, in membrane_sim's order per sample: measure; the supervisor's
+    ``on_force``, ``on_position``, ``on_command``, ``check``; the guard's ``command`` and ``output``; the plant
+    steps with that output. Scalar Python: about 40 us per sample, so a few seeds, not hundreds.
+
+    Args:
+        law: a law name. profile: a profile or a name for :func:`profile_by_name`. seed: the noise seed.
+        idle_s: how long the law runs at 0 N desired first [s].
+        safety_params, law_params, plant: as :func:`screen`.
+
+    Returns:
+        The run's first trip (it ends there), where the stage stood and the force peak.
+    """
+    from force_controller.core import Measurement
+    from force_controller.laws import make_law
+
+    prof = profile_by_name(profile) if isinstance(profile, str) else profile
+    ctl = make_law(law, law_params)
+    p = Plant(PlantParams.from_file() if plant is None else plant, seed=seed)
+    sup, guard = Supervisor(safety_params), CommandGuard(safety_params)
+    ts = p.p.timing_sample_time_s
+    n_idle = int(round(idle_s / ts))
+    n = n_idle + int(round(prof.duration_s / ts)) + 1
+    meas = Measurement(0.0, 0.0, 0.0, 0.0, 0.0)
+    x_prev: float | None = None
+    trip: Trip | None = None
+    start: float | None = None
+    x_min, f_peak = float('inf'), 0.0
+    for k in range(n):
+        t = k * ts
+        x, f = p.measure()
+        v = 0.0 if x_prev is None else (x - x_prev) / ts      # as membrane_sim publishes the encoder velocity
+        x_prev = x
+        if k == n_idle:
+            ctl.reset()                                        # the session's force_controller/reset
+            start = x
+        fd, fdd = (0.0, 0.0) if k < n_idle else prof.evaluate((k - n_idle) * ts)
+        meas.time_s, meas.position_m, meas.force_n = t, x, f
+        meas.desired_force_n, meas.desired_force_rate_n_per_s = fd, fdd
+        u = ctl.step(meas)
+        sup.on_force(f, t)
+        sup.on_position(x, v, t)
+        sup.on_command(u, t)
+        sup.check(t)
+        guard.command(u, t)
+        y = guard.output(t, x, v, f)
+        x_min, f_peak = min(x_min, x), max(f_peak, float(p.f_true))
+        trip = sup.tripped or guard.tripped
+        if trip is not None:
+            break
+        p.step(y)
+    return IdleRun(seed, trip, start, x_min, f_peak, guard.counters['position_blocked'])
 
 
 def _screen_job(args: tuple[str, str, list[int], dict[str, Any]]) -> ScreenResult:
