@@ -1,5 +1,5 @@
 # ROS 2 parameter file of the trajectory_server node. Defaults are the paper's S-curve
-# (51)-(52): a = 0.6 s, b = 1.6 s, A = 0.2 N (src/trajectory_server/trajectory_server/profiles.py).
+# (51)-(52): a = 0.6 s, b = 1.6 s, A = 0.2 N (src/trajectory_server/trajectory_server/profiles/scurve.py).
 trajectory_server:
   ros__parameters:
     # scurve | sine | step | hold | ramp | csv | sequence
