@@ -462,7 +462,7 @@ def test_launcher_monitor_skips_and_counts_malformed_messages(monkeypatch) -> No
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    from ear_force_bringup.launch import FORCE_I, LATENESS_I, POSITION_I, U_I, Monitor
+    from ear_force_bringup.monitor import FORCE_I, LATENESS_I, POSITION_I, U_I, Monitor
 
     env = ros_env()
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')

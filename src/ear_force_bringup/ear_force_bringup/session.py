@@ -46,7 +46,8 @@ from ear_force_common.ros import STOP, BackgroundExecutor, handle_sigterm
 from ear_force_safety import operator
 
 from .graph import LIVE, RECORDER, Graph, GraphSpec, lockstep_readers, lockstep_view_readers
-from .launch import Monitor, _call, _set_remote, monitor_realtime, operator_call, run_metadata, use_run_token
+from .launch import _call, _set_remote, operator_call, run_metadata, use_run_token
+from .monitor import Monitor, monitor_realtime
 
 WAIT_S = 60.0
 
@@ -95,7 +96,7 @@ class Session:
         rclpy.init()
         handle_sigterm()
         # Lockstep: the full monitor (the sim waits for its readers, lockstep_readers). Real time: a light one, the
-        # commands only (launch.LIGHT_MONITOR); the cell's recorder keeps the streams.
+        # commands only (monitor.LIGHT_MONITOR); the cell's recorder keeps the streams.
         self.monitor = Monitor(use_sim_time=(self.mode == 'lockstep'), streams=(self.mode == 'lockstep'))
         from rclpy.logging import LoggingSeverity
 

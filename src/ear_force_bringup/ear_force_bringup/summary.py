@@ -1,0 +1,162 @@
+"""A launcher run's summary: its ``trace.npz`` and ``summary.json``, and the lines it prints at the end.
+
+The one module of the launcher that uses the analysis (:mod:`force_analysis`); the launcher
+(:mod:`ear_force_bringup.launch`) and its monitor (:mod:`ear_force_bringup.monitor`) import none of it, and the
+launcher loads this module only once its graph has stopped. Two steps, and the trace file between them:
+
+1. :func:`write_trace`: the monitor's raw streams (:class:`ear_force_bringup.monitor.Streams`, ``{stamp_ns:
+   value}`` maps) aligned by :func:`force_analysis.traces.align` into the run's trace (one row per force sample
+   the controller answered: ``stamp_ns``, ``t_s``, ``desired_force_n``, ``measured_force_n``, ``position_m``,
+   ``command_v``), written to the run folder's ``trace.npz``;
+2. :func:`write_summary`: reads that ``trace.npz`` back, takes the statistics over the profile's window
+   (:func:`force_analysis.traces.stats_window`, :func:`force_analysis.metrics.error_stats`) and the paper's
+   numbers for the case (:func:`force_analysis.traces.paper_case`), adds what the launcher observed besides the
+   streams (:class:`Observed`: exit codes, timing, CPU, the profile's window, what it received and skipped) and
+   writes ``summary.json``.
+
+So the statistics come from the file the run leaves behind, as an offline reader of ``trace.npz`` would compute
+them. :func:`print_summary` gives the launcher's closing lines.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ear_force_common import interfaces as itf
+from force_analysis.metrics import error_stats
+from force_analysis.paper import PAPER
+from force_analysis.traces import align, paper_case, stats_window
+
+if TYPE_CHECKING:
+    from .monitor import Streams
+
+TRACE_FILE = 'trace.npz'
+SUMMARY_FILE = 'summary.json'
+
+
+@dataclass
+class Observed:
+    """What the launcher observed of a run besides its streams (those are in ``trace.npz``)."""
+
+    law: str
+    profile: dict[str, Any]
+    """The trajectory_server's profile parameters (its parameter file and the overrides)."""
+    mode: str
+    compose: bool
+    executor: str
+    wall_time_s: float
+    """From the first sample (or, without one, the launcher's start) to the run's end [s]."""
+    total_wall_time_s: float
+    """From the launcher's start to the run's end [s]."""
+    end: str
+    """Why the run ended ('finished', 'stopped', 'interrupted', an error)."""
+    exit_codes: dict[str, int]
+    topics: dict[str, list[str]]
+    bag: str | None
+    pids: list[int]
+    cpu_percent: dict[str, float] | None
+    """Each process's CPU over the run [% of one core] (None: the run never had a first sample)."""
+    timing: dict[str, float]
+    """Real time: the controller's step timing (:meth:`ear_force_bringup.monitor.Monitor.timing`)."""
+    profile_window: dict[str, float]
+    """The profile's window, running -> end (:meth:`ear_force_bringup.monitor.Monitor.window`; {}: never ran)."""
+    received: dict[str, dict[str, float]]
+    skipped: dict[str, int]
+    """Messages left out of the trace, by reason."""
+    controller_off_after_trip_s: float | None = None
+
+
+def write_trace(path: Path, streams: Streams) -> None:
+    """Align the monitor's raw streams (force_analysis.traces.align) and write the trace to ``path`` (npz)."""
+    trace = align(streams.force, streams.desired, streams.position, streams.command, streams.start_ns,
+                  streams.lockstep)
+    np.savez(path, **trace)
+
+
+def read_trace(path: Path) -> dict[str, np.ndarray]:
+    """A trace file's columns by name."""
+    with np.load(path) as data:
+        return {k: data[k] for k in data.files}
+
+
+def summarise(trace: dict[str, np.ndarray], observed: Observed) -> dict[str, Any]:
+    """The content of ``summary.json``: the run's statistics over its trace and what the launcher observed."""
+    o = observed
+    lo, hi, window_text = stats_window(o.profile)
+    t = trace['t_s']
+    out: dict[str, Any] = {'law': o.law, 'mode': o.mode, 'compose': o.compose, 'executor': o.executor,
+                           'profile': o.profile, 'samples': int(t.size), 'wall_time_s': o.wall_time_s,
+                           'end': o.end, 'exit_codes': o.exit_codes, 'window': window_text}
+    if t.size:
+        out['steps_per_wall_s'] = t.size / max(o.wall_time_s, 1e-9)
+        k = np.rint(t / (itf.SAMPLE_TIME_NS / 1e9)).astype(np.int64)
+        out['missing_samples'] = int(k[-1] - k[0] + 1 - k.size)
+    try:
+        st = error_stats(t, trace['desired_force_n'] - trace['measured_force_n'], (lo, hi))
+        out['stats'] = st.as_dict()
+    except ValueError as exc:
+        out['stats_error'] = str(exc)
+    case = paper_case(o.profile)
+    if case:
+        out['paper'] = {'case': case, **PAPER[case].get(o.law, {})}
+    out['total_wall_time_s'] = o.total_wall_time_s
+    out['topics'] = o.topics
+    out['bag'] = o.bag
+    out['pids'] = o.pids
+    if o.cpu_percent is not None:
+        out['cpu_percent'] = o.cpu_percent
+        out['cpu_percent_graph'] = sum(o.cpu_percent.values())
+    timing = dict(o.timing)
+    out['timing'] = timing
+    window = o.profile_window
+    if window:
+        # Counted over the profile's window (running -> end), not from the first sample: the idle time
+        # before the start is no part of the loop's speed. samples_per_wall_s keeps the old measure.
+        out['samples_per_wall_s'] = out.get('steps_per_wall_s')
+        out['steps_per_wall_s'] = window['steps_per_wall_s']
+        out['profile_window'] = window
+        if timing:
+            timing['ticks_stepped_fraction'] = window['ticks_stepped_fraction']
+    out['received'] = o.received
+    out['skipped'] = o.skipped
+    if o.controller_off_after_trip_s is not None:
+        out['controller_off_after_trip_s'] = o.controller_off_after_trip_s
+    return out
+
+
+def write_summary(run_dir: Path, observed: Observed) -> dict[str, Any]:
+    """Read the run folder's ``trace.npz`` (:func:`write_trace`), write its ``summary.json``; returns the summary."""
+    summary = summarise(read_trace(run_dir / TRACE_FILE), observed)
+    (run_dir / SUMMARY_FILE).write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def print_summary(s: dict[str, Any]) -> None:
+    """The launcher's closing lines for a summary: statistics against the paper's, timing, the graph's CPU."""
+    if 'stats' not in s:
+        print(f'[launch] no statistics: {s.get("stats_error", "no samples")}', flush=True)
+        return
+    st = s['stats']
+    paper = s.get('paper', {})
+
+    def mn(v: float | None) -> str:
+        return '—' if v is None else f'{v * 1e3:.2f} mN'
+
+    print(f'[launch] {s["law"]} on {s["profile"].get("profile", "scurve")} ({s["window"]}), '
+          f'{s["samples"]} samples, {s.get("steps_per_wall_s", 0):.0f} steps per wall second', flush=True)
+    print(f'         e_rms {mn(st["e_rms"])} (paper {mn(paper.get("e_rms"))}), '
+          f'e_max {mn(st["e_max"])} (paper {mn(paper.get("e_max"))})', flush=True)
+    tm = s.get('timing') or {}
+    if tm:
+        print(f'         steps on time (<= 1.5 ms) {100 * tm["on_time_fraction"]:.2f} %, sensor-to-command latency '
+              f'p50 {tm["latency_p50_ms"]:.3f} ms, p99 {tm["latency_p99_ms"]:.3f} ms, '
+              f'{tm.get("gaps_over_1.5ms", 0)} late ticks, {100 * tm.get("ticks_stepped_fraction", math.nan):.2f} % '
+              'of the clock\'s ticks stepped', flush=True)
+    if 'cpu_percent_graph' in s:
+        print(f'         graph CPU {s["cpu_percent_graph"]:.0f} % of one core', flush=True)
