@@ -1,7 +1,8 @@
 """Turn the graph's recorded streams into one aligned trace, as the paper's statistics need.
 
-Used by the launcher (from what it received live) and by :mod:`force_analysis.analyze`
-(from a bag), so both compute the same numbers from the same samples.
+Used by the launcher's summary (:mod:`ear_force_bringup.summary`, from what the launcher
+received live) and by :mod:`force_analysis.analyze` (from a bag), so both compute the same
+numbers from the same samples.
 
 Streams are ``{stamp_ns: value}`` maps (dicts, or :class:`force_analysis.bags.Series`).
 A trace has one row per force sample
