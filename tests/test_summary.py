@@ -1,0 +1,79 @@
+"""The launcher's summary (ear_force_bringup.summary) from raw streams, without a graph."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+from ear_force_bringup import summary
+from force_analysis.traces import align
+
+MS = 1_000_000
+"""One sample time [ns] (ear_force_common.interfaces.SAMPLE_TIME_NS)."""
+
+
+def _streams(n: int = 5000, start_ns: int = 10**10) -> SimpleNamespace:
+    """A lockstep run's raw streams as the monitor holds them: ``{stamp_ns: value}``, one sample a millisecond."""
+    rng = np.random.default_rng(3)
+    stamps = [start_ns + k * MS for k in range(n)]
+    force = {s: 0.1 + 1e-3 * float(v) for s, v in zip(stamps, rng.normal(size=n), strict=True)}
+    desired = dict.fromkeys(stamps, 0.1)
+    position = dict.fromkeys(stamps, 1e-4)
+    command = {s: 0.5 for s in stamps[1:]}                  # the first sample not answered yet
+    return SimpleNamespace(force=force, desired=desired, position=position, command=command, start_ns=start_ns,
+                           lockstep=True)
+
+
+def _observed(**over: object) -> summary.Observed:
+    base: dict[str, object] = dict(
+        law='aitsmfc', profile={'profile': 'scurve'}, mode='lockstep', compose=False, executor='events',
+        wall_time_s=2.0, total_wall_time_s=4.0, end='finished', exit_codes={'force_controller': 0}, topics={},
+        bag=None, pids=[1], cpu_percent=None, timing={}, profile_window={}, received={}, skipped={})
+    base.update(over)
+    return summary.Observed(**base)  # type: ignore[arg-type]
+
+
+def test_the_trace_file_is_the_aligned_streams_and_the_summary_is_read_from_it(tmp_path: Path) -> None:
+    raw = _streams()
+    summary.write_trace(tmp_path / summary.TRACE_FILE, raw)
+    trace = summary.read_trace(tmp_path / summary.TRACE_FILE)
+    expected = align(raw.force, raw.desired, raw.position, raw.command, raw.start_ns, raw.lockstep)
+    assert list(trace) == list(expected) == ['stamp_ns', 't_s', 'desired_force_n', 'measured_force_n',
+                                             'position_m', 'command_v']
+    for k, v in expected.items():
+        assert trace[k].dtype == v.dtype and np.array_equal(trace[k], v)
+    s = summary.write_summary(tmp_path, _observed())
+    assert json.loads((tmp_path / summary.SUMMARY_FILE).read_text()) == s
+    assert list(s)[:10] == ['law', 'mode', 'compose', 'executor', 'profile', 'samples', 'wall_time_s', 'end',
+                            'exit_codes', 'window']
+    assert s['samples'] == trace['t_s'].size == 4999 and s['missing_samples'] == 0
+    assert s['window'].startswith('steady state') and s['paper']['case'] == 'scurve' and 'stats' in s
+    assert 'cpu_percent' not in s and 'profile_window' not in s and 'controller_off_after_trip_s' not in s
+    # The statistics come from the file: a trace.npz with other numbers gives other statistics.
+    np.savez(tmp_path / summary.TRACE_FILE, **{**trace, 'measured_force_n': trace['measured_force_n'] + 0.01})
+    assert summary.write_summary(tmp_path, _observed())['stats']['e_rms'] > s['stats']['e_rms']
+
+
+def test_the_profile_window_replaces_the_steps_per_wall_second_and_completes_the_timing(tmp_path: Path) -> None:
+    summary.write_trace(tmp_path / summary.TRACE_FILE, _streams())
+    window = {'profile_wall_s': 5.0, 'ticks': 5000, 'steps': 4999, 'ticks_stepped_fraction': 0.9998,
+              'steps_per_wall_s': 999.8}
+    timing = {'steps': 4999, 'on_time_fraction': 1.0}
+    s = summary.write_summary(tmp_path, _observed(profile_window=window, timing=timing, cpu_percent={'a': 30.0},
+                                                  controller_off_after_trip_s=0.1))
+    assert s['samples_per_wall_s'] == 4999 / 2.0 and s['steps_per_wall_s'] == 999.8
+    assert s['timing'] == {**timing, 'ticks_stepped_fraction': 0.9998} and 'ticks_stepped_fraction' not in timing
+    assert s['cpu_percent_graph'] == 30.0 and s['controller_off_after_trip_s'] == 0.1
+    assert list(s)[-3:] == ['received', 'skipped', 'controller_off_after_trip_s']
+
+
+def test_no_samples_no_statistics(tmp_path: Path, capsys) -> None:
+    empty = SimpleNamespace(force={}, desired={}, position={}, command={}, start_ns=-1, lockstep=False)
+    summary.write_trace(tmp_path / summary.TRACE_FILE, empty)
+    s = summary.write_summary(tmp_path, _observed(mode='realtime'))
+    assert s['samples'] == 0 and 'stats_error' in s and 'missing_samples' not in s
+    summary.print_summary(s)
+    assert capsys.readouterr().out.startswith('[launch] no statistics: ')
