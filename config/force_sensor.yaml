@@ -23,7 +23,7 @@ force_sensor:
       terminal: diff
       min_v: -10.0
       max_v: 10.0
-      # nidaqmx: NI's driver; ear_force_bringup.fake_nidaqmx: the fake NI rig (CI, no hardware).
+      # nidaqmx: NI's driver; ear_force_fakes.fake_nidaqmx: the fake NI rig (CI, no hardware).
       nidaqmx_module: nidaqmx
     filter:
       # The controllers differentiate the force themselves (RED, eq. 45): no filter by default.

@@ -2,7 +2,7 @@
 # config/graph_hardware.yaml --mode realtime` (not a ROS parameter file). usm_driver and
 # force_sensor replace membrane_sim: same topics, types, units and rates, nothing else changes.
 # Bring-up, wiring and the first-contact checklist: docs/hardware.md. Without hardware, run it
-# against `python -m ear_force_bringup.fake_rig` (tests/test_hardware_profile.py shows how).
+# against `python -m ear_force_fakes.fake_rig` (tests/test_hardware_profile.py shows how).
 profile: hardware
 nodes:
   - {package: ear_force_safety, executable: safety_supervisor, node: safety_supervisor,

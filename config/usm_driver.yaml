@@ -56,6 +56,6 @@ usm_driver:
       encoder_resolution_m: 1.0e-7
       # Also supervise the C-867 over GCS (identify, travel, #24 on stop). Keep true.
       gcs_supervision: true
-      # nidaqmx: NI's driver and the real board. ear_force_bringup.fake_nidaqmx: the fake NI rig
-      # (python -m ear_force_bringup.fake_ni_rig), for CI and a bench without hardware.
+      # nidaqmx: NI's driver and the real board. ear_force_fakes.fake_nidaqmx: the fake NI rig
+      # (python -m ear_force_fakes.fake_ni_rig), for CI and a bench without hardware.
       nidaqmx_module: nidaqmx

@@ -30,7 +30,7 @@ def _publish(count: int, rate_hz: float) -> None:
     from sensor_msgs.msg import JointState
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import qos
+    from ear_force_ros.wiring import qos
 
     rclpy.init()
     node = rclpy.create_node('message_cost_writer')
@@ -81,7 +81,7 @@ def _take(kind: str, count: int, executor_kind: str) -> float:
     from sensor_msgs.msg import JointState
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import make_executor, qos, subscribe
+    from ear_force_ros.wiring import make_executor, qos, subscribe
 
     rclpy.init()
     node = rclpy.create_node('message_cost_reader')

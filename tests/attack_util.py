@@ -46,7 +46,7 @@ from std_msgs.msg import Bool, String
 from std_srvs.srv import SetBool, Trigger
 
 from ear_force_common import interfaces as itf
-from ear_force_common.ros import qos, stamp_ns, subscribe, to_stamp
+from ear_force_ros.wiring import qos, stamp_ns, subscribe, to_stamp
 
 TOKEN_ENV = 'EAR_FORCE_OPERATOR_TOKEN'
 """ear_force_safety.token.TOKEN_ENV: the operator token file of a run."""

@@ -147,7 +147,7 @@ def start_fake_rig(tmp_path: Path) -> tuple[int, Path, subprocess.Popen]:
     The caller stops it with :func:`stop_fake_rig` (a fixture's teardown).
     """
     link = tmp_path / 'fs1500ns'
-    proc = subprocess.Popen([sys.executable, '-m', 'ear_force_bringup.fake_rig', '--tcp-port', '0', '--link',
+    proc = subprocess.Popen([sys.executable, '-m', 'ear_force_fakes.fake_rig', '--tcp-port', '0', '--link',
                              str(link)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
                             env=ros_env())
     line = proc.stdout.readline()

@@ -78,7 +78,7 @@ from std_msgs.msg import Bool
 
 from ear_force_common import cdr
 from ear_force_common import interfaces as itf
-from ear_force_common.ros import to_stamp
+from ear_force_ros.wiring import to_stamp
 
 pytestmark = pytest.mark.ros
 

@@ -15,7 +15,7 @@ from graph_util import ros_env
 from rclpy.node import Node
 from rclpy.task import Future
 
-from ear_force_common import ros
+from ear_force_ros import wiring as ros
 
 pytestmark = pytest.mark.ros
 

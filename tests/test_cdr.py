@@ -154,7 +154,7 @@ def test_subscribe_decodes_falls_back_and_drops_what_nothing_reads(monkeypatch) 
     from sensor_msgs.msg import JointState
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import subscribe, undecodable
+    from ear_force_ros.wiring import subscribe, undecodable
 
     topic = dataclasses.replace(itf.JOINT_STATES, name='cdr_test/joint_states')
     profile = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -185,7 +185,7 @@ def test_subscribe_decodes_falls_back_and_drops_what_nothing_reads(monkeypatch) 
         assert undecodable(node) == {topic.name: 2}                  # dropped by both readers, counted per topic
         from diagnostic_msgs.msg import DiagnosticArray
 
-        from ear_force_common.ros import Diagnostics
+        from ear_force_ros.wiring import Diagnostics
 
         reports: list = []
         writer.create_subscription(DiagnosticArray, '/diagnostics', reports.append, 10)

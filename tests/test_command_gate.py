@@ -303,7 +303,7 @@ def test_a_vanished_or_replaced_supervisor_is_a_trip() -> None:
 
 
 class TopicView:
-    """One topic of a :class:`Graph` as ``ear_force_common.ros.TopicPublishers`` shows it."""
+    """One topic of a :class:`Graph` as ``ear_force_ros.wiring.TopicPublishers`` shows it."""
 
     def __init__(self, graph: Graph, topic: str) -> None:
         self.count = lambda: graph.count(topic)
@@ -420,7 +420,7 @@ def test_membrane_sim_in_real_time_admits_one_commander_and_rearms_only_from_the
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Bool
 
-    from ear_force_common.ros import qos
+    from ear_force_ros.wiring import qos
     from membrane_sim.node import MembraneSimNode
 
     clean_stale_fastdds_shm()
@@ -616,7 +616,7 @@ def test_membrane_sim_in_lockstep_trips_on_a_foreign_commander_and_sim_time_goes
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Bool
 
-    from ear_force_common.ros import qos
+    from ear_force_ros.wiring import qos
     from membrane_sim.node import MembraneSimNode
 
     clean_stale_fastdds_shm()

@@ -98,7 +98,7 @@ def test_diagnostics_arrays_carry_their_status() -> None:
     """DiagnosticArray's field is 'status': built with 'statuses=' it was silently empty on /diagnostics."""
     from diagnostic_msgs.msg import DiagnosticStatus
 
-    from ear_force_common.ros import diagnostic_array, diagnostic_status
+    from ear_force_ros.wiring import diagnostic_array, diagnostic_status
 
     st = diagnostic_status('/membrane_sim', 'simulation', DiagnosticStatus.WARN, 'deadline misses',
                            {'rate_hz': 999.51234567, 'misses': 3})
@@ -116,7 +116,7 @@ def test_publisher_count_agrees_with_count_publishers_in_a_namespace_and_remappe
     from std_msgs.msg import Bool
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import publisher_count, qos
+    from ear_force_ros.wiring import publisher_count, qos
 
     with private_rclpy(monkeypatch) as (ctx, executor):
         node = rclpy.create_node('counter', namespace='rig1', context=ctx,

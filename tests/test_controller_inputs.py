@@ -291,8 +291,8 @@ def test_node_refuses_malformed_samples_holds_never_wedges_and_disables(monkeypa
     from std_msgs.msg import Bool
     from std_srvs.srv import Trigger
 
-    from ear_force_common import ros
-    from ear_force_common.ros import qos
+    from ear_force_ros import wiring as ros
+    from ear_force_ros.wiring import qos
     from force_controller.node import ForceControllerNode
 
     env = ros_env()
@@ -533,8 +533,8 @@ def test_node_in_lockstep_answers_every_sample_stamp_and_never_wedges(monkeypatc
     from sensor_msgs.msg import JointState
     from std_srvs.srv import Trigger
 
-    from ear_force_common import ros
-    from ear_force_common.ros import qos
+    from ear_force_ros import wiring as ros
+    from ear_force_ros.wiring import qos
     from force_controller.node import ForceControllerNode
 
     with private_rclpy(monkeypatch) as (ctx, executor):
@@ -611,7 +611,7 @@ def test_a_trip_masked_by_a_false_behind_it_still_disables_the_controller(monkey
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Bool
 
-    from ear_force_common.ros import qos
+    from ear_force_ros.wiring import qos
     from force_controller.node import ForceControllerNode
 
     with private_rclpy(monkeypatch) as (ctx, ctrl_executor):

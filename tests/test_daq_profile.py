@@ -1,7 +1,7 @@
 """The hardware graph profile on the daq path, against the fake NI rig (issue 14): the paper's wiring closes a loop.
 
 usm_driver (``backend: daq``) and force_sensor (``backend: daq``) run unchanged through
-``ear_force_bringup.fake_nidaqmx`` to ``python -m ear_force_bringup.fake_ni_rig``, which plays the board
+``ear_force_fakes.fake_nidaqmx`` to ``python -m ear_force_fakes.fake_ni_rig``, which plays the board
 (1 kHz sample clock, AO, encoder counter, AI, watchdog) around membrane_sim's plant and a C-867 for GCS
 supervision. AITSMFC at Table I gains on the 0.2 N S-curve, recorded and analysed like a sim run.
 
@@ -54,8 +54,8 @@ calibration's gain (1.6 mN per LSB) give 1.77 mN. It is the latency of a time-sh
 STOP_S = 0.05
 """A tripped run's force peaks at most this long after its last command: the stage stops pushing once the trip
 acts (0 V at the board's next edge, #24 to the C-867), and the sim's stage and membrane settle within it."""
-DAQ = ['--set', 'usm_driver.backend=daq', '--set', 'usm_driver.daq.nidaqmx_module=ear_force_bringup.fake_nidaqmx',
-       '--set', 'force_sensor.backend=daq', '--set', 'force_sensor.daq.nidaqmx_module=ear_force_bringup.fake_nidaqmx']
+DAQ = ['--set', 'usm_driver.backend=daq', '--set', 'usm_driver.daq.nidaqmx_module=ear_force_fakes.fake_nidaqmx',
+       '--set', 'force_sensor.backend=daq', '--set', 'force_sensor.daq.nidaqmx_module=ear_force_fakes.fake_nidaqmx']
 SHARED_MACHINE = ['--set', 'force_sensor.stale_timeout_s=0.5', '--set', 'safety_supervisor.force_timeout_s=0.5',
                   '--set', 'safety_supervisor.position_timeout_s=0.5',
                   '--set', 'safety_supervisor.command_trip_timeout_s=0.5',
@@ -69,7 +69,7 @@ SHARED_MACHINE = ['--set', 'force_sensor.stale_timeout_s=0.5', '--set', 'safety_
 
 def _start_rig(tmp_path: Path) -> tuple[subprocess.Popen, str, int]:
     sock = str(tmp_path / 'rig.sock')
-    proc = subprocess.Popen([sys.executable, '-m', 'ear_force_bringup.fake_ni_rig', '--socket', sock, '--priority',
+    proc = subprocess.Popen([sys.executable, '-m', 'ear_force_fakes.fake_ni_rig', '--socket', sock, '--priority',
                              '60'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
                             env=ros_env())
     line = proc.stdout.readline()
@@ -178,7 +178,7 @@ def _stop_a_driver(tmp_path: Path) -> tuple[float, float, str]:
     try:
         exe = ROOT / 'install' / 'usm_driver' / 'lib' / 'usm_driver' / 'usm_driver'
         cmd = [sys.executable, str(exe), '--ros-args', '--params-file', str(ROOT / 'config' / 'usm_driver.yaml'),
-               '-p', 'backend:=daq', '-p', 'daq.nidaqmx_module:=ear_force_bringup.fake_nidaqmx',
+               '-p', 'backend:=daq', '-p', 'daq.nidaqmx_module:=ear_force_fakes.fake_nidaqmx',
                '-p', 'gcs.interface:=tcp', '-p', f'gcs.tcp_port:={port}']
         node = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
                                 env=dict(ros_env(), EAR_FORCE_FAKE_NI=sock))

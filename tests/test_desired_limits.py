@@ -286,7 +286,7 @@ def test_a_reader_matched_after_the_first_desired_sample_gets_it_on_the_resent_c
     from sensor_msgs.msg import JointState
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import qos, stamp_ns, to_stamp
+    from ear_force_ros.wiring import qos, stamp_ns, to_stamp
     from trajectory_server.node import TrajectoryServerNode
 
     with private_rclpy(monkeypatch) as (ctx, executor):

@@ -1,5 +1,5 @@
 """The daq path against the fake NI rig (issue 14): usm_driver's and force_sensor's daq backends, unchanged,
-through ``ear_force_bringup.fake_nidaqmx`` to the rig's board and plant, and the faults the daq path exists for.
+through ``ear_force_fakes.fake_nidaqmx`` to the rig's board and plant, and the faults the daq path exists for.
 
 The rig runs in a thread of the test process here (its clock is the wall clock); the graph test runs it as
 its own process, as on the bench. Reaction times are printed (``-s``) and bounded only loosely: they are
@@ -17,9 +17,9 @@ import pytest
 from nidaqmx.error_codes import DAQmxErrors
 from nidaqmx.errors import DaqError
 
-from ear_force_bringup import fake_nidaqmx as nd
-from ear_force_bringup.fake_ni_rig import AI_RANGE_V, ENV, Rig, RigModel, send_fault
 from ear_force_common.params import ParamError, find_config
+from ear_force_fakes import fake_nidaqmx as nd
+from ear_force_fakes.fake_ni_rig import AI_RANGE_V, ENV, Rig, RigModel, send_fault
 from force_sensor.calibration import Calibration
 from force_sensor.daq_backend import DaqBackend as ForceDaq
 from force_sensor.frame import OVERRANGE
@@ -230,8 +230,8 @@ def test_fake_nidaqmx_needs_a_rig(monkeypatch: pytest.MonkeyPatch, tmp_path: Pat
 def test_the_nidaqmx_module_parameter_accepts_only_known_modules() -> None:
     from ear_force_common.daq import import_nidaqmx
 
-    assert import_nidaqmx('ear_force_bringup.fake_nidaqmx') is nd
-    with pytest.raises(ParamError, match='allowed: nidaqmx, ear_force_bringup.fake_nidaqmx'):
+    assert import_nidaqmx('ear_force_fakes.fake_nidaqmx') is nd
+    with pytest.raises(ParamError, match='allowed: nidaqmx, ear_force_fakes.fake_nidaqmx'):
         import_nidaqmx('os')
 
 

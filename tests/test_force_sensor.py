@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from ear_force_common.params import find_config, load_ros_params
+from ear_force_fakes.fake_sensor import FakeSerialSensor
 from force_sensor import frame as fr
 from force_sensor.calibration import (
     FS1500NS_FULL_SCALE_N,
@@ -18,7 +19,6 @@ from force_sensor.calibration import (
     CalibrationError,
 )
 from force_sensor.daq_backend import OVERRUN_ERROR, TIMEOUT_ERROR, DaqBackend
-from force_sensor.fake_sensor import FakeSerialSensor
 from force_sensor.pipeline import SCHEMA, Batch, ForcePipeline, LowPass, PipelineConfig, StampMapper
 from force_sensor.serial_backend import BackendError, SerialBackend
 
@@ -517,7 +517,7 @@ def test_lifecycle_node_on_fake_pty() -> None:
     from std_srvs.srv import Trigger
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import qos
+    from ear_force_ros.wiring import qos
     from force_sensor.node import ForceSensorNode
 
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -668,8 +668,9 @@ def test_node_process_autostart_and_exit_on_stall(tmp_path: Path) -> None:
     from graph_util import ROOT, ros_env
 
     env = ros_env()
-    fake = subprocess.Popen([sys.executable, '-m', 'force_sensor.fake_sensor', '--pty', '--link', str(tmp_path / 'fs'),
-                             '--force-n', '0.05'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    fake = subprocess.Popen([sys.executable, '-m', 'ear_force_fakes.fake_sensor', '--pty', '--link',
+                             str(tmp_path / 'fs'), '--force-n', '0.05'],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     node = None
     try:
         port = fake.stdout.readline().strip()

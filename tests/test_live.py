@@ -195,8 +195,8 @@ def test_the_live_node_skips_malformed_messages_and_serves_non_finite_values_as_
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
 
-    from ear_force_common.ros import FAILURE, qos, to_stamp
     from ear_force_live.node import LiveNode
+    from ear_force_ros.wiring import FAILURE, qos, to_stamp
 
     clean_stale_fastdds_shm()
     with private_rclpy(monkeypatch) as (ctx, executor):

@@ -73,7 +73,7 @@ def test_the_controller_enables_only_with_the_token_and_never_while_tripped(tmp_
     from std_srvs.srv import SetBool
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import qos
+    from ear_force_ros.wiring import qos
     from ear_force_safety import operator
     from force_controller.node import ForceControllerNode
 

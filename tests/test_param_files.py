@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from ear_force_common.params import ParamError, read_param_file, section_matches
-from ear_force_common.ros import command_line_overrides, ros_arguments
+from ear_force_ros.wiring import command_line_overrides, ros_arguments
 
 ROOT = Path(__file__).resolve().parents[1]
 SAFETY = 'safety_supervisor'
@@ -190,7 +190,7 @@ def test_check_overrides_on_built_nodes(ctx, tmp_path) -> None:
     """Programmatic overrides and a params file the process got: an unknown name is refused with a hint."""
     from rclpy.parameter import Parameter
 
-    from ear_force_common.ros import check_overrides
+    from ear_force_ros.wiring import check_overrides
     from ear_force_safety.node import SafetySupervisorNode
 
     node = SafetySupervisorNode(context=ctx, parameter_overrides=[Parameter('forcelimit_n', value=0.1)])
@@ -221,7 +221,7 @@ def test_use_sim_time_refused_at_runtime(ctx) -> None:
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
 
-    from ear_force_common.ros import start_checks
+    from ear_force_ros.wiring import start_checks
     from ear_force_safety.node import SafetySupervisorNode
 
     sup = SafetySupervisorNode(context=ctx)

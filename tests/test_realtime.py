@@ -156,7 +156,7 @@ print(json.dumps({**res, 'sched': got['sched']}))
 
 @pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO needs root or an rtprio line in limits.d')
 def test_leave_fifo_puts_every_thread_back_on_the_default_scheduler() -> None:
-    """The teardown after the loop runs time-shared (ear_force_common.ros.run_nodes): no FIFO thread is left."""
+    """The teardown after the loop runs time-shared (ear_force_ros.wiring.run_nodes): no FIFO thread is left."""
     code = r"""
 import os, threading, json
 from ear_force_common.realtime import RealtimeSettings, apply, leave_fifo

@@ -28,8 +28,8 @@ def test_a_recorder_stalled_behind_three_histories_of_samples_records_them_all(m
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
-    from ear_force_common.ros import qos
     from ear_force_recorder.node import RecorderNode
+    from ear_force_ros.wiring import qos
     from force_analysis.bags import read_run
 
     bag = tmp_path / 'stalled'

@@ -206,8 +206,8 @@ SUBSCRIBER = textwrap.dedent('''
     import rclpy
     from rclpy.qos import HistoryPolicy
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import qos
-    from ear_force_common.ros import message_class
+    from ear_force_ros.wiring import qos
+    from ear_force_ros.wiring import message_class
 
     expected = json.loads(sys.argv[1])
     rclpy.init()
@@ -296,7 +296,7 @@ def test_player_plays_a_window_of_chosen_topics_without_a_clock(run_bag) -> None
 
 @pytest.mark.ros
 def test_a_looping_player_stops_cleanly_on_a_signal(run_bag) -> None:
-    """SIGTERM (SIGINT has the same handler, ear_force_common.ros.handle_sigterm) ends it at once, status 0."""
+    """SIGTERM (SIGINT has the same handler, ear_force_ros.wiring.handle_sigterm) ends it at once, status 0."""
     bag, _ = run_bag
     proc = subprocess.Popen([sys.executable, '-m', 'ear_force_recorder.player', str(bag), '--loop', '--rate', '4'],
                             env=ros_env(), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -19,11 +19,11 @@ from ear_force_safety.core import (
     REASONS,
     RETRACT_REASONS,
     SAFETY_SCHEMA,
-    CommandGuard,
     Supervisor,
     Trip,
     resolve,
 )
+from ear_force_safety.guard import CommandGuard
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULTS = SAFETY_SCHEMA.defaults()
@@ -461,7 +461,7 @@ def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch, t
     from std_srvs.srv import Trigger
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import qos, to_stamp
+    from ear_force_ros.wiring import qos, to_stamp
     from ear_force_safety.token import TOKEN_ENV, read_token
 
     clean_stale_fastdds_shm()
@@ -589,7 +589,7 @@ def test_supervisor_watchdog_runs_on_sim_time(monkeypatch) -> None:
     from rosgraph_msgs.msg import Clock
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import qos
+    from ear_force_ros.wiring import qos
     from ear_force_safety.node import SafetySupervisorNode
 
     with private_rclpy(monkeypatch) as (ctx, executor):
@@ -748,7 +748,7 @@ def test_the_supervisor_node_trips_on_a_foreign_force_writer_and_ignores_its_sam
     from sensor_msgs.msg import JointState
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import qos, to_stamp
+    from ear_force_ros.wiring import qos, to_stamp
     from ear_force_safety.node import SafetySupervisorNode
 
     with private_rclpy(monkeypatch) as (ctx, executor):
@@ -806,7 +806,7 @@ def test_the_estop_is_answered_while_the_stream_executor_is_stuck(monkeypatch) -
     from std_srvs.srv import Trigger
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import qos
+    from ear_force_ros.wiring import qos
     from ear_force_safety.node import ESTOP_NODE_SUFFIX, SafetySupervisorNode
 
     with private_rclpy(monkeypatch) as (ctx, streams):
@@ -861,7 +861,7 @@ def test_a_dead_estop_thread_ends_the_supervisor(monkeypatch) -> None:
     never a supervisor that runs on without an e-stop."""
     from graph_util import private_rclpy
 
-    from ear_force_common.ros import FAILURE
+    from ear_force_ros.wiring import FAILURE
     from ear_force_safety.node import SafetySupervisorNode
 
     with private_rclpy(monkeypatch) as (ctx, _):

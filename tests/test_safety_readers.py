@@ -21,7 +21,7 @@ SAFETY_TOPICS = {'/' + t.name for t in (itf.SAFETY_TRIPPED, itf.SAFETY_STATUS, i
 
 
 def test_the_safety_topics_readers_keep_every_change() -> None:
-    from ear_force_common.ros import qos
+    from ear_force_ros.wiring import qos
 
     for topic in (itf.SAFETY_TRIPPED, itf.SAFETY_STATUS, itf.CONTROLLER_ENABLED):
         assert topic.qos.depth == 1 and topic.qos.durability == 'transient_local'      # latched writers
@@ -36,10 +36,10 @@ def test_every_node_reads_the_safety_state_with_the_reader_depth(monkeypatch) ->
     from graph_util import private_rclpy
     from rclpy.parameter import Parameter
 
+    from ear_force_fakes.fake_c867 import FakeC867, TcpTransport
     from ear_force_safety.node import SafetySupervisorNode
     from force_controller.node import ForceControllerNode
     from membrane_sim.node import MembraneSimNode
-    from usm_driver.fake_c867 import FakeC867, TcpTransport
     from usm_driver.node import UsmDriverNode
 
     transport = TcpTransport(FakeC867()).start()
@@ -71,7 +71,7 @@ def test_a_trip_masked_by_a_hit_and_run_false_still_trips_the_stage_guard(monkey
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Bool
 
-    from ear_force_common.ros import qos
+    from ear_force_ros.wiring import qos
     from membrane_sim.node import MembraneSimNode
 
     with private_rclpy(monkeypatch) as (ctx, sim_executor):

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from ear_force_bringup.session import Session
+from ear_force_bringup.session import Session, recorder_outcome
 
 
 class FakeRecorder:
@@ -52,3 +52,18 @@ def test_a_cell_that_runs_through_keeps_its_recorder_for_its_own_stop() -> None:
     session._record_cell = lambda *_: {'wall_s': 1.0}
     assert session._start_recorded({}, Path('.'), 1.0) == {'wall_s': 1.0}
     assert session.recorder.started == 1 and session.recorder.stopped == 0
+
+
+def test_a_recorder_stopped_after_closing_its_bag_is_counted_not_failed(tmp_path: Path) -> None:
+    """The per-node soak's "recorder exited with -15": the recorder logged its closed bag, then hung in its DDS
+    teardown and got SIGTERM. metadata.yaml (written at close only) tells that apart from a lost bag."""
+    bag = tmp_path / 'bag'
+    bag.mkdir()
+    assert recorder_outcome({'recorder': 0}, bag, tmp_path) == 0
+    with pytest.raises(RuntimeError, match=r'the recorder exited with \{.recorder.: -15\} before closing its bag'):
+        recorder_outcome({'recorder': -15}, bag, tmp_path)
+    with pytest.raises(RuntimeError, match='before closing its bag'):
+        recorder_outcome({}, bag, tmp_path)                 # no recorder at all
+    (bag / 'metadata.yaml').write_text('rosbag2_bagfile_information: {}\n')
+    assert recorder_outcome({'recorder': -15}, bag, tmp_path) == -15
+    assert recorder_outcome({'recorder': 0}, bag, tmp_path) == 0

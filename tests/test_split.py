@@ -222,7 +222,7 @@ PUBLISHER = textwrap.dedent('''
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import JointState
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import qos
+    from ear_force_ros.wiring import qos
 
     from rclpy.duration import Duration
     from std_msgs.msg import String

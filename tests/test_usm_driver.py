@@ -1,6 +1,6 @@
 """usm_driver without ROS: the fake C-867 through pipython's own gateways, both backends, fault injection.
 
-The fake controller (usm_driver.fake_c867) is driven over a pty with pipython's
+The fake controller (ear_force_fakes.fake_c867) is driven over a pty with pipython's
 PISerial and over localhost TCP with PISocket. The daq backend is tested at the
 nidaqmx API boundary with a fake Task / WatchdogTask (no NI driver here).
 """
@@ -20,10 +20,10 @@ from pipython import GCSDevice, GCSError
 from pipython.pidevice.interfaces.piserial import PISerial
 from pipython.pidevice.interfaces.pisocket import PISocket
 
+from ear_force_fakes.fake_c867 import FakeC867, PtyTransport, TcpTransport
 from usm_driver import units
 from usm_driver.daq import DaqBackend
 from usm_driver.driver import Driver, DriverError
-from usm_driver.fake_c867 import FakeC867, PtyTransport, TcpTransport
 from usm_driver.gcs import (
     E_STOP,
     ControllerError,
@@ -166,8 +166,8 @@ def test_fake_c867_with_pipython(transport: tuple[str, FakeC867, Any]) -> None:
 
 
 def test_fake_standalone_cli() -> None:
-    """``python -m usm_driver.fake_c867 --tcp 0`` serves pipython until SIGTERM, then exits 0."""
-    proc = subprocess.Popen([sys.executable, '-m', 'usm_driver.fake_c867', '--tcp', '0'], stdout=subprocess.PIPE,
+    """``python -m ear_force_fakes.fake_c867 --tcp 0`` serves pipython until SIGTERM, then exits 0."""
+    proc = subprocess.Popen([sys.executable, '-m', 'ear_force_fakes.fake_c867', '--tcp', '0'], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline()

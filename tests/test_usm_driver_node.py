@@ -22,8 +22,8 @@ from typing import Any
 import pytest
 from graph_util import WAIT_S, WALL_CLOCK
 
+from ear_force_fakes.fake_c867 import FakeC867, TcpTransport
 from usm_driver import units
-from usm_driver.fake_c867 import FakeC867, TcpTransport
 
 pytestmark = pytest.mark.ros
 
@@ -56,7 +56,7 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
     from std_srvs.srv import Trigger
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import qos
+    from ear_force_ros.wiring import qos
     from usm_driver.node import UsmDriverNode
 
     clean_stale_fastdds_shm()
@@ -312,7 +312,7 @@ def test_usm_driver_lifecycle_node(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_usm_driver_process_against_the_standalone_fake() -> None:
     """The two commands of a hardware profile against the fake: both as processes, as the launcher would run them.
 
-    ``python -m usm_driver.fake_c867 --tcp 0`` and ``python -m usm_driver.node`` with autostart and
+    ``python -m ear_force_fakes.fake_c867 --tcp 0`` and ``python -m usm_driver.node`` with autostart and
     a 1 kHz poll over TCP: JointState flows; SIGINT stops the node cleanly (exit 0), and the fake
     saw its stop (#24, servo off).
     """
@@ -328,10 +328,10 @@ def test_usm_driver_process_against_the_standalone_fake() -> None:
     from sensor_msgs.msg import JointState
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import qos
+    from ear_force_ros.wiring import qos
 
     env = ros_env()
-    fake = subprocess.Popen([sys.executable, '-m', 'usm_driver.fake_c867', '--tcp', '0'], stdout=subprocess.PIPE,
+    fake = subprocess.Popen([sys.executable, '-m', 'ear_force_fakes.fake_c867', '--tcp', '0'], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
     node = None
     ctx = Context()

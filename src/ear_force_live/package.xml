@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>ear_force_common</exec_depend>
+  <exec_depend>ear_force_ros</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

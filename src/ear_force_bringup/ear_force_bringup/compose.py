@@ -18,7 +18,7 @@ from collections.abc import Callable
 
 from rclpy.node import Node
 
-from ear_force_common.ros import run_nodes
+from ear_force_ros.wiring import run_nodes
 
 
 def load_class(path: str) -> Callable[[], Node]:

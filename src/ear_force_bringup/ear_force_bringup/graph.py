@@ -12,7 +12,7 @@ log file in the run folder; each gets SIGTERM if the launcher dies
 Parameters cannot be lost on the way: a profile's mode entry or a ``--set`` for a
 node the profile does not run is refused before anything starts
 (:meth:`GraphSpec.check_node`); the parameter names are checked by each node at
-its start (``ear_force_common.ros.check_overrides``), and a node that refuses one
+its start (``ear_force_ros.wiring.check_overrides``), and a node that refuses one
 exits with one ``error: ...`` line, which :meth:`Graph.failure_report` reports
 as the option or profile entry the value came from.
 """

@@ -44,7 +44,7 @@ from std_srvs.srv import Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError, load_ros_params
 from ear_force_common.realtime import LOOP_PRIORITY, OPERATOR_PRIORITY
-from ear_force_common.ros import STOP, BackgroundExecutor, handle_sigterm
+from ear_force_ros.wiring import STOP, BackgroundExecutor, handle_sigterm
 from ear_force_safety import operator
 from ear_force_safety.token import TOKEN_ENV, token_path
 

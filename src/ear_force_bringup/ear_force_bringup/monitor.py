@@ -29,7 +29,7 @@ from std_srvs.srv import Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.realtime import LOOP_PRIORITY, RealtimeSettings
 from ear_force_common.realtime import apply as realtime_apply
-from ear_force_common.ros import qos, stamp_ns, subscribe
+from ear_force_ros.wiring import qos, stamp_ns, subscribe
 from ear_force_safety.command_gate import UNKNOWN_NAMES, PublisherWatch
 
 PERIOD_I = itf.STATE_CHANNELS.index('period_s')
@@ -69,7 +69,7 @@ def monitor_realtime(mode: str, priority: int, executor_kind: str, tag: str = 'l
     experiment session runs
     so too since 2026-12-15, as the launcher's monitor did; it did not cure the real-time soak's stalls
     (docs/safety.md, "Real-time soak"). Not with the single executor: its nodes stay time-shared
-    (ear_force_common.ros.apply_realtime), and an observer above them starved them (the stage guard did not
+    (ear_force_ros.wiring.apply_realtime), and an observer above them starved them (the stage guard did not
     arm within 60 s).
     """
     if mode != 'realtime' or priority <= 0 or executor_kind != 'events':

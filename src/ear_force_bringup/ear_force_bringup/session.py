@@ -42,7 +42,7 @@ from std_srvs.srv import SetBool, Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.params import load_ros_params
 from ear_force_common.realtime import OPERATOR_PRIORITY
-from ear_force_common.ros import STOP, BackgroundExecutor, handle_sigterm
+from ear_force_ros.wiring import STOP, BackgroundExecutor, handle_sigterm
 from ear_force_safety import operator
 
 from .graph import LIVE, RECORDER, Graph, GraphSpec, lockstep_readers, lockstep_view_readers
@@ -75,6 +75,7 @@ class Session:
         self.graph = Graph(spec, mode, run_dir, compose=compose, executor=executor, overrides=over,
                            standalone=[LIVE] if live else [])
         self.recorder: Graph | None = None
+        self._bag = Path()                              # the running cell's bag
         self.monitor: Monitor | None = None
         self.executor: Any = None
         self.clients: dict[str, Any] = {}
@@ -230,6 +231,7 @@ class Session:
         self.recorder = Graph(empty, self.mode, log_dir, overrides=rec_over, standalone=[RECORDER])
         mon.recorder = ''
         mon.clear_trace()
+        self._bag = bag
         return self._start_recorded(traj, log_dir, timeout_s)
 
     def _start_recorded(self, traj: dict[str, Any], log_dir: Path, timeout_s: float) -> dict[str, Any]:
@@ -302,12 +304,11 @@ class Session:
         deadline = time.monotonic() + 5.0
         while mon.latest_command_ns < end_ns and time.monotonic() < deadline:
             self._spin(0.02)
-        codes = self._stop_cell()
-        if codes.get('recorder', 1) != 0:
-            raise RuntimeError(f'the recorder exited with {codes} (log {log_dir})')
+        killed = recorder_outcome(self._stop_cell(), self._bag, log_dir)
         if mon.safety:
             raise RuntimeError(f'safety trip: {mon.safety}')
-        return {'wall_s': time.monotonic() - t0, 'commands': len(mon.command), 'start_ns': mon.start_ns}
+        return {'wall_s': time.monotonic() - t0, 'commands': len(mon.command), 'start_ns': mon.start_ns,
+                'recorder_killed_after_close': killed}
 
 
     def _disable(self) -> None:
@@ -331,6 +332,25 @@ class Session:
         codes = self.recorder.stop() if self.recorder is not None else {}
         self.recorder = None
         return codes
+
+
+def recorder_outcome(codes: dict[str, int], bag: Path, log_dir: Path) -> int:
+    """How a cell's recorder ended: 0 (exit 0), or its exit code when it closed ``bag`` and was then stopped.
+
+    ``metadata.yaml`` is written when the bag is closed, never by a recorder stopped before that. A recorder that
+    closed its bag, then hung in its DDS teardown (Fast DDS 2.14.5's participant livelock, see
+    :meth:`Graph.stop`) and got SIGTERM, left a complete bag: counted, not a failed cell (the per-node soak of
+    2026-12-24 had one such cell in each of two runs).
+
+    Raises:
+        RuntimeError: the recorder did not exit 0 and its bag has no metadata.yaml (a lost or partial bag).
+    """
+    code = codes.get('recorder', 1)
+    if code == 0:
+        return 0
+    if not (bag / 'metadata.yaml').is_file():
+        raise RuntimeError(f'the recorder exited with {codes} before closing its bag (log {log_dir})')
+    return code
 
 
 def run_cells(spec: GraphSpec, mode: str, cells: Sequence[Any], bag_for: Callable[[Any], Path],

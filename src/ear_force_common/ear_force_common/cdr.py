@@ -8,7 +8,7 @@ subscriber, 115 against 87 us of CPU per message (``scripts/message_cost.py``, d
 The graph takes about eight such messages per millisecond (force and encoder to the controller and
 the supervisor, the desired force, the command to the actuator, the supervisor and the monitor):
 about a fifth of a core. A node subscribes with ``raw=True`` and decodes here
-(:func:`ear_force_common.ros.subscribe`).
+(:func:`ear_force_ros.wiring.subscribe`).
 
 The decoded message is a light object with the message's field names (``msg.header.stamp.sec``,
 ``msg.header.frame_id``, ``msg.name``, ``msg.position`` (a tuple; rclpy's is an ``array('d')``),
@@ -19,7 +19,7 @@ The format is the OMG CDR (XCDR1) that ROS 2's rmw_fastrtps writes: a 4-byte enc
 counted from the end of that header; strings are a uint32 length with the terminating NUL, then the
 bytes; sequences a uint32 count, then the elements. Anything else (another encapsulation, a buffer
 that does not parse) raises :class:`CdrError`; the caller then hands the bytes to rclpy's own
-deserializer (:func:`ear_force_common.ros.subscribe`). Where this reader is more lenient than
+deserializer (:func:`ear_force_ros.wiring.subscribe`). Where this reader is more lenient than
 rclpy's: a string of length 0 or without its NUL, and text that is not UTF-8 (replaced), are read;
 none of them changes a number, a stamp or a count. Pure Python (struct); tested against rclpy's and
 rosbags' serializers in ``tests/test_cdr.py``.

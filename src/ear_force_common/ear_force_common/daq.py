@@ -2,7 +2,7 @@
 
 The drivers' ``daq.nidaqmx_module`` parameter names it; only the names in
 :data:`NIDAQMX_MODULES` are accepted (a parameter never imports arbitrary code).
-``ear_force_bringup.fake_nidaqmx`` talks to ``python -m ear_force_bringup.fake_ni_rig``
+``ear_force_fakes.fake_nidaqmx`` talks to ``python -m ear_force_fakes.fake_ni_rig``
 (CI runs the hardware graph profile on it); the driver packages never import it themselves.
 """
 
@@ -13,9 +13,9 @@ from types import ModuleType
 
 from .params import ParamError, ParamSpec
 
-NIDAQMX_MODULES = ('nidaqmx', 'ear_force_bringup.fake_nidaqmx')
+NIDAQMX_MODULES = ('nidaqmx', 'ear_force_fakes.fake_nidaqmx')
 NIDAQMX_MODULE_HELP = ("the nidaqmx API the daq backend uses: nidaqmx (NI's, the real board) or "
-                       'ear_force_bringup.fake_nidaqmx (the fake NI rig of CI and the bench without hardware)')
+                       'ear_force_fakes.fake_nidaqmx (the fake NI rig of CI and the bench without hardware)')
 NIDAQMX_MODULE_SPEC = ParamSpec('daq.nidaqmx_module', 'nidaqmx', '-', NIDAQMX_MODULE_HELP, choices=NIDAQMX_MODULES,
                                 live=False)
 """The ``daq.nidaqmx_module`` parameter of both drivers (usm_driver, force_sensor)."""

@@ -1,7 +1,7 @@
 """The graph's interfaces in one place: topic names, message types, QoS, units, channel names.
 
 Pure data (no rclpy import): the nodes turn the QoS entries into rclpy
-profiles through :mod:`ear_force_common.ros`, the recorder (issue 4) and the
+profiles through :mod:`ear_force_ros.wiring`, the recorder (issue 4) and the
 docs read the same table.
 
 Only standard interfaces are used (common_interfaces, std_srvs,

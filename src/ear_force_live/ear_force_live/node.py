@@ -32,7 +32,7 @@ from sensor_msgs.msg import JointState
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError
-from ear_force_common.ros import Diagnostics, declare_schema, guarded, qos, read_schema, run_nodes, stamp_ns
+from ear_force_ros.wiring import Diagnostics, declare_schema, guarded, qos, read_schema, run_nodes, stamp_ns
 
 from . import channels as ch
 from .channels import LIVE_SCHEMA, Decimator, is_loopback

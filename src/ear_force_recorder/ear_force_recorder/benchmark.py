@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from force_analysis.benchmark import cpu_model
+from ear_force_common.machine import cpu_model
 
 
 def _column(wrench: bool) -> object:

@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     from sensor_msgs.msg import JointState
 
     from ear_force_common import interfaces as itf
-    from ear_force_common.ros import qos
+    from ear_force_ros.wiring import qos
 
     rclpy.init()
     node = rclpy.create_node('load_publisher')

@@ -29,7 +29,7 @@ from std_msgs.msg import String
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError
 from ear_force_common.realtime import OBSERVER_PRIORITY
-from ear_force_common.ros import declare_realtime, guarded, message_class, qos, run_nodes
+from ear_force_ros.wiring import declare_realtime, guarded, message_class, qos, run_nodes
 
 from .bag import DEFAULT_FLUSH_PERIOD_S, BagError, BagWriter
 

@@ -61,7 +61,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from ear_force_common import interfaces as itf
 from ear_force_common.interfaces import QosSpec
 from ear_force_common.params import ParamError
-from ear_force_common.ros import guarded, handle_sigterm, message_class, qos, spin, start_checks, to_stamp
+from ear_force_ros.wiring import guarded, handle_sigterm, message_class, qos, spin, start_checks, to_stamp
 
 CLOCK = itf.CLOCK_TOPIC.recorded
 _KNOWN = {t.recorded: t for t in itf.TOPICS}

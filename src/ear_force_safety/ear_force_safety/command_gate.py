@@ -1,7 +1,7 @@
 """One commander, and a guard that re-arms only from where it should: the actuator side's pure core.
 
 No rclpy here. membrane_sim and usm_driver run the same two objects in front of
-their :class:`ear_force_safety.core.CommandGuard` (issue 13):
+their :class:`ear_force_safety.guard.CommandGuard` (issue 13):
 
 * :class:`CommandGate` decides for every ``stage/command`` message whether it
   is applied. The topic must have exactly one publisher, the commander node
@@ -92,7 +92,7 @@ class Endpoint(Protocol):
 
 
 class Publishers(Protocol):
-    """The publishers of one topic (``ear_force_common.ros.TopicPublishers``): a cheap count, the list on demand."""
+    """The publishers of one topic (``ear_force_ros.wiring.TopicPublishers``): a cheap count, the list on demand."""
 
     def count(self) -> int: ...
 
@@ -330,7 +330,7 @@ def sequence_numbers_available(executor_kind: str | None = None) -> bool:
     rclpy 7.1.6's EventsExecutor fails on a subscription callback that takes ``(msg, info)``
     (``SystemError: null argument to internal routine``, measured here); the SingleThreadedExecutor
     passes the info. ``executor_kind`` defaults to ``$EAR_FORCE_EXECUTOR`` (what
-    ``ear_force_common.ros.run_nodes`` spins with, ``events`` if unset). Without the numbers the
+    ``ear_force_ros.wiring.run_nodes`` spins with, ``events`` if unset). Without the numbers the
     command path still has the publisher count on every message and the node names.
     """
     import os

@@ -33,7 +33,7 @@ from collections.abc import Callable
 from typing import Any
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -44,7 +44,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
-from ear_force_common.ros import (
+from ear_force_ros.wiring import (
     FAILURE,
     Diagnostics,
     TopicPublishers,
@@ -59,31 +59,14 @@ from ear_force_common.ros import (
 )
 
 from .command_gate import PublisherWatch
-from .core import NODE_SCHEMA, RETRACT_REASONS, SAFETY_SCHEMA, Supervisor, Trip, resolve
+from .core import NODE_SCHEMA, SAFETY_SCHEMA, Supervisor, Trip, resolve
 from .operator import CONSOLE, TokenParameter
+from .status import status_message
 
 NAMES_PERIOD_S = 0.02
 """How often the sensor streams' publishers are listed by name (~50 us each; 5 ms of CPU per second for both) besides
 every change of their count (read on every sample, a few us). A writer that takes the sensor's place between two
 listings, the count unchanged, has its samples used for at most this long."""
-
-
-def retract_reason(msg: DiagnosticStatus) -> str | None:
-    """The trip reason of a safety/status message (as :func:`status_message` writes it) if it asks a driver
-    to retract (:data:`RETRACT_REASONS`, level ERROR); None otherwise."""
-    reason = next((kv.value for kv in msg.values if kv.key == 'reason'), None)
-    return reason if msg.level == DiagnosticStatus.ERROR and reason in RETRACT_REASONS else None
-
-
-def status_message(trip: Trip | None, message: str, hardware_id: str = 'safety_supervisor') -> DiagnosticStatus:
-    """The latched safety/status: level ERROR with the trip's reason, time and values, or OK."""
-    if trip is None:
-        return DiagnosticStatus(level=DiagnosticStatus.OK, name='safety', message=message, hardware_id=hardware_id,
-                                values=[KeyValue(key='reason', value='')])
-    values = [KeyValue(key='reason', value=trip.reason), KeyValue(key='time_s', value=f'{trip.time_s:.9g}')]
-    values += [KeyValue(key=k, value=f'{v:.9g}') for k, v in trip.values.items()]
-    return DiagnosticStatus(level=DiagnosticStatus.ERROR, name='safety', message=message, hardware_id=hardware_id,
-                            values=values)
 
 
 ESTOP_NODE_SUFFIX = '_estop'

@@ -184,7 +184,7 @@ def _act(args: argparse.Namespace, node: Node, executor: Any) -> tuple[bool, str
     from diagnostic_msgs.msg import DiagnosticStatus
     from std_srvs.srv import SetBool, Trigger
 
-    from ear_force_common.ros import qos
+    from ear_force_ros.wiring import qos
 
     if args.action == 'reset':
         return reset(executor, node)

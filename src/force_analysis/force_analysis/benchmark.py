@@ -22,22 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ear_force_common.machine import cpu_model
 from force_controller.laws import LAW_LABELS, LAW_NAMES
 from membrane_sim.plant import PlantParams
 from trajectory_server.profiles import SCurve
 
 from .runner import WORKERS, run_batch, run_one
-
-
-def cpu_model() -> str:
-    """The CPU's model name (/proc/cpuinfo), for benchmark headers."""
-    try:
-        for line in Path('/proc/cpuinfo').read_text().splitlines():
-            if line.startswith('model name'):
-                return line.split(':', 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or 'unknown CPU'
 
 
 def _single(law: str, seconds: float, repeats: int) -> float:

@@ -2,7 +2,7 @@
 
 Each run of an offline batch (:func:`force_analysis.runner.run_batch`) is put
 through the safety layer's own cores, :class:`ear_force_safety.core.Supervisor`
-and :class:`ear_force_safety.core.CommandGuard`, with the parameters of
+and :class:`ear_force_safety.guard.CommandGuard`, with the parameters of
 :data:`ear_force_safety.core.SAFETY_SCHEMA` (its defaults are config/safety.yaml),
 sample by sample on the sample time, in the order the lockstep graph calls them:
 
@@ -52,7 +52,8 @@ from typing import Any
 import numpy as np
 
 from ear_force_common.params import ParamError, find_config, load_ros_params
-from ear_force_safety.core import CommandGuard, Supervisor, Trip
+from ear_force_safety.core import Supervisor, Trip
+from ear_force_safety.guard import CommandGuard
 from force_controller.laws import LAW_NAMES, law_params_from_ros
 from membrane_sim.plant import Plant, PlantParams
 from trajectory_server.profiles import Profile, make_profile

@@ -59,7 +59,7 @@ from ear_force_common import interfaces as itf
 from ear_force_common.decimation import Decimator
 from ear_force_common.params import ParamError, ParamSpec, Schema
 from ear_force_common.realtime import LoopStats
-from ear_force_common.ros import (
+from ear_force_ros.wiring import (
     Diagnostics,
     RateMeter,
     Throttled,

@@ -43,7 +43,7 @@ from ear_force_common import interfaces as itf
 from ear_force_common.daq import import_nidaqmx
 from ear_force_common.params import ParamError, find_config
 from ear_force_common.realtime import boost_io_thread, io_thread_priority
-from ear_force_common.ros import (
+from ear_force_ros.wiring import (
     FAILURE,
     Diagnostics,
     declare_realtime,

@@ -29,7 +29,7 @@ Modes (parameter ``mode``):
   once; time goes on.
 
 Safety, as a driver enforces it: every command passes through
-:class:`ear_force_safety.core.CommandGuard` (parameters ``safety.*``, the
+:class:`ear_force_safety.guard.CommandGuard` (parameters ``safety.*``, the
 defaults of ``config/safety.yaml``) before it reaches the plant: voltage
 clamp, a stale command gives 0 V, position and velocity limits, the force
 limit on the measured force, and while ``safety/tripped`` is true 0 V or a
@@ -67,7 +67,7 @@ from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import find_config
-from ear_force_common.ros import (
+from ear_force_ros.wiring import (
     Diagnostics,
     RateMeter,
     TopicPublishers,
@@ -90,8 +90,9 @@ from ear_force_safety.command_gate import (
     poll_graph,
     sequence_numbers_available,
 )
-from ear_force_safety.core import GUARD_PREFIX, CommandGuard, lab_safety_schema
-from ear_force_safety.node import retract_reason
+from ear_force_safety.core import GUARD_PREFIX, lab_safety_schema
+from ear_force_safety.guard import CommandGuard
+from ear_force_safety.status import retract_reason
 
 from .plant import CONFIG_FILE, Plant, PlantParams
 

@@ -39,7 +39,7 @@ from std_srvs.srv import Trigger
 
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError
-from ear_force_common.ros import (
+from ear_force_ros.wiring import (
     Diagnostics,
     RateMeter,
     check_parameters,

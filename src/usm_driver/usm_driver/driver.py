@@ -1,7 +1,7 @@
 """usm_driver's pure core (no rclpy): the sample loop, the lifecycle steps and the driver-side safety.
 
 :class:`Driver` owns a backend (:class:`usm_driver.gcs.GcsBackend` or
-:class:`usm_driver.daq.DaqBackend`) and a :class:`ear_force_safety.core.CommandGuard`.
+:class:`usm_driver.daq.DaqBackend`) and a :class:`ear_force_safety.guard.CommandGuard`.
 Once configured it runs one I/O thread: each cycle it reads the position, asks
 the guard for the voltage (0 V unless active), writes it, and hands the sample
 to ``on_sample``. The daq backend paces the loop on its hardware sample clock;
@@ -37,7 +37,8 @@ from typing import Any
 
 from ear_force_common.daq import NIDAQMX_MODULE_SPEC
 from ear_force_common.params import ParamSpec, Schema
-from ear_force_safety.core import SAFETY_SCHEMA, CommandGuard
+from ear_force_safety.core import SAFETY_SCHEMA
+from ear_force_safety.guard import CommandGuard
 
 BACKENDS = ('gcs', 'daq')
 

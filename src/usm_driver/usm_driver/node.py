@@ -63,7 +63,7 @@ from ear_force_common import interfaces as itf
 from ear_force_common.daq import import_nidaqmx
 from ear_force_common.params import ParamError, Schema
 from ear_force_common.realtime import io_thread_priority
-from ear_force_common.ros import (
+from ear_force_ros.wiring import (
     Diagnostics,
     TopicPublishers,
     check_parameters,
@@ -88,8 +88,8 @@ from ear_force_safety.command_gate import (
     sequence_numbers_available,
 )
 from ear_force_safety.core import GUARD_PREFIX, lab_safety_schema
-from ear_force_safety.node import retract_reason
 from ear_force_safety.operator import TokenParameter
+from ear_force_safety.status import retract_reason
 
 from .driver import DRIVER_SCHEMA, Driver, DriverError, Sample
 from .gcs import GcsBackend, GcsController

@@ -1,6 +1,7 @@
 """rclpy plumbing shared by every node: QoS, stamps, parameters from schemas, diagnostics, spinning.
 
-The only module of ear_force_common that imports rclpy; the cores never import it.
+The rclpy side of ear_force_common (its pure modules: interfaces, params, realtime, cdr); the cores never
+import it, and nothing in ear_force_common imports this package.
 
 Spinning: rclpy 7.1.6's ``rclpy.experimental.EventsExecutor`` costs about half
 the CPU of the SingleThreadedExecutor at 1 kHz, but its ``spin()`` ignores
@@ -48,9 +49,9 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 
-from .interfaces import DIAGNOSTICS_TOPIC, QosSpec, Topic
-from .params import ParamError, Schema, read_param_file
-from .realtime import (
+from ear_force_common.interfaces import DIAGNOSTICS_TOPIC, QosSpec, Topic
+from ear_force_common.params import ParamError, Schema, read_param_file
+from ear_force_common.realtime import (
     IO_SWITCH_INTERVAL_S,
     LOOP_PRIORITY,
     REALTIME_SCHEMA,
@@ -58,7 +59,7 @@ from .realtime import (
     leave_fifo,
     realtime_schema,
 )
-from .realtime import apply as realtime_apply
+from ear_force_common.realtime import apply as realtime_apply
 
 EXECUTORS = ('events', 'single')
 
@@ -119,7 +120,7 @@ def subscribe(node: Node, topic: Topic, callback: Callable[..., Any], profile: Q
 
     from rclpy.serialization import deserialize_message
 
-    from .cdr import DECODERS, CdrError
+    from ear_force_common.cdr import DECODERS, CdrError
 
     msg_class = message_class(topic.type)
     decode = DECODERS.get(topic.type)
@@ -264,7 +265,7 @@ class Override:
 
     def applies_to(self, node_fqn: str) -> bool:
         """Whether rcl gives this value to the node ``node_fqn``."""
-        from .params import section_matches
+        from ear_force_common.params import section_matches
 
         return section_matches(self.pattern, node_fqn)
 

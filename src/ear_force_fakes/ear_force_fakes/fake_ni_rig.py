@@ -3,8 +3,8 @@ FS1500NS on an analog input, NI's hardware watchdog), played by one process arou
 
 Usage::
 
-    python -m ear_force_bringup.fake_ni_rig --socket /tmp/rig.sock [--tcp-port 0] [--seed 0]
-    python -m ear_force_bringup.fake_ni_rig --socket /tmp/rig.sock --fault encoder_freeze   # to a running rig
+    python -m ear_force_fakes.fake_ni_rig --socket /tmp/rig.sock [--tcp-port 0] [--seed 0]
+    python -m ear_force_fakes.fake_ni_rig --socket /tmp/rig.sock --fault encoder_freeze   # to a running rig
 
 What it plays:
 
@@ -39,7 +39,7 @@ Wire format (AF_UNIX stream; fixed records, little-endian): a client sends 16-by
 ``(op u8, 7 pad, value f64)`` (:data:`RECORD`), the first one ``OP_HELLO`` with its role; the rig
 sends 16-byte records ``(k i64, value f64)`` (:data:`SAMPLE`): per edge k the count (counter
 clients) or the volts (AI clients); a negative k is an event (:data:`SAMPLE_EXPIRED`). The client side
-is :mod:`ear_force_bringup.fake_nidaqmx`.
+is :mod:`ear_force_fakes.fake_nidaqmx`.
 
 A test and demonstration tool: its numbers say nothing about the real device's.
 """
@@ -61,7 +61,7 @@ from pathlib import Path
 from typing import Any
 
 ENV = 'EAR_FORCE_FAKE_NI'
-"""Environment variable with the rig's socket path, read by :mod:`ear_force_bringup.fake_nidaqmx`."""
+"""Environment variable with the rig's socket path, read by :mod:`ear_force_fakes.fake_nidaqmx`."""
 RECORD = struct.Struct('<B7xd')
 SAMPLE = struct.Struct('<qd')
 OP_HELLO, OP_WRITE, OP_START, OP_RESET, OP_STOP, OP_FAULT = 1, 2, 3, 4, 5, 6
@@ -312,7 +312,7 @@ def send_fault(path: str, name: str) -> None:
 
 def _c867(plant: Any) -> Any:
     """A FakeC867 whose stage only mirrors the plant (the rig writes its position) and that notes stops."""
-    from usm_driver.fake_c867 import FakeC867, StageModel
+    from ear_force_fakes.fake_c867 import FakeC867, StageModel
 
     class MirrorStage(StageModel):
         def advance(self, smo: int, servo: bool, target_mm: float) -> None:
@@ -330,7 +330,7 @@ def _c867(plant: Any) -> Any:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the rig until SIGINT/SIGTERM (or send one fault to a running rig)."""
-    from force_sensor.fake_sensor import DEFAULT_CALIBRATION
+    from ear_force_fakes.fake_sensor import DEFAULT_CALIBRATION
     from usm_driver.units import ENCODER_RESOLUTION_M
 
     ap = argparse.ArgumentParser(prog='fake_ni_rig', description=__doc__.split('\n')[0])
@@ -365,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
     model = RigModel(plant, cal, args.encoder_resolution_m)
     c867 = tcp = None
     if args.tcp_port >= 0:
-        from usm_driver.fake_c867 import TcpTransport
+        from ear_force_fakes.fake_c867 import TcpTransport
 
         c867 = _c867(plant)
         tcp = TcpTransport(c867, args.tcp_port)

@@ -1,8 +1,8 @@
 """The part of the ``nidaqmx`` API that the daq backends use, served by the fake NI rig.
 
 A stand-in for NI's ``nidaqmx`` package, selected by the drivers' ``daq.nidaqmx_module``
-parameter (``ear_force_bringup.fake_nidaqmx``; the default is ``nidaqmx``). Every task
-is a connection to one running :mod:`ear_force_bringup.fake_ni_rig` process, found at
+parameter (``ear_force_fakes.fake_nidaqmx``; the default is ``nidaqmx``). Every task
+is a connection to one running :mod:`ear_force_fakes.fake_ni_rig` process, found at
 the path in the environment variable ``EAR_FORCE_FAKE_NI`` (the rig prints it). The rig
 holds the simulated stage, membrane and sensor and runs the board's sample clock; what
 is here only moves samples and writes:
@@ -21,7 +21,7 @@ is here only moves samples and writes:
 
 Errors are ``nidaqmx.errors.DaqError`` with NI's own error codes
 (``nidaqmx.error_codes.DAQmxErrors``), so the backends' error handling is the one
-that runs against the real driver. The wire format is in :mod:`ear_force_bringup.fake_ni_rig`.
+that runs against the real driver. The wire format is in :mod:`ear_force_fakes.fake_ni_rig`.
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ errors = SimpleNamespace(DaqError=DaqError)
 def _rig_path() -> str:
     path = os.environ.get(ENV, '')
     if not path:
-        raise DaqError(f'fake nidaqmx: {ENV} is not set (start python -m ear_force_bringup.fake_ni_rig and export '
+        raise DaqError(f'fake nidaqmx: {ENV} is not set (start python -m ear_force_fakes.fake_ni_rig and export '
                        f'the path it prints)', DAQmxErrors.INVALID_DEVICE_ID.value)
     return path
 

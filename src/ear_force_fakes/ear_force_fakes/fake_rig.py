@@ -2,10 +2,10 @@
 
 Usage::
 
-    python -m ear_force_bringup.fake_rig [--tcp-port 0] [--link /tmp/fs1500ns] [--noise-n 0.0005]
+    python -m ear_force_fakes.fake_rig [--tcp-port 0] [--link /tmp/fs1500ns] [--noise-n 0.0005]
 
-The fake controller (:mod:`usm_driver.fake_c867`, with its M-663 stage model)
-serves GCS on localhost TCP; the fake sensor (:mod:`force_sensor.fake_sensor`)
+The fake controller (:mod:`ear_force_fakes.fake_c867`, with its M-663 stage model)
+serves GCS on localhost TCP; the fake sensor (:mod:`ear_force_fakes.fake_sensor`)
 streams frames at 1 kHz on a pty. The sensor's true force is the simulated
 membrane's static contact law at the fake stage's position,
 f = K (x - x_c)^n for x > x_c (K, n, x_c from ``config/membrane_sim.yaml``), so
@@ -58,9 +58,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--noise-n', type=float, default=0.0005, help='sensor noise rms [N]')
     args = ap.parse_args(argv)
 
-    from force_sensor.fake_sensor import FakeSerialSensor
+    from ear_force_fakes.fake_c867 import FakeC867, StageModel, TcpTransport
+    from ear_force_fakes.fake_sensor import FakeSerialSensor
     from membrane_sim.plant import PlantParams
-    from usm_driver.fake_c867 import FakeC867, StageModel, TcpTransport
 
     plant = PlantParams.from_file()
     # The stage as eq. (48) identified it, stiffness included (the fake's default is a bare stage).

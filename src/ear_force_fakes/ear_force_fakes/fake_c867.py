@@ -33,7 +33,7 @@ TMN/TMX. Integrated lazily on wall time (0.1 ms steps) whenever it is queried.
 Wire time: with ``baud`` > 0 the fake waits 10 bits per byte of each command and
 of each answer, as an RS-232 line at that rate would (a pty has no baud rate).
 
-Standalone: ``python -m usm_driver.fake_c867 --tcp 50000`` or ``--pty`` (prints the
+Standalone: ``python -m ear_force_fakes.fake_c867 --tcp 50000`` or ``--pty`` (prints the
 slave device path; ``--link PATH`` also makes a symlink to it).
 """
 
@@ -52,7 +52,7 @@ import tty
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from .units import SMO_FULL_SCALE, volts_from_smo
+from usm_driver.units import SMO_FULL_SCALE, volts_from_smo
 
 AXIS = '1'
 IDN = '(c)2026 usm_driver fake_c867 (not a PI product), C-867.fake, 0000000000, 0.1.0'
@@ -540,8 +540,8 @@ class TcpTransport(_Transport):
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m usm_driver.fake_c867 --tcp PORT | --pty [--link PATH] [--baud N]``."""
-    ap = argparse.ArgumentParser(prog='python -m usm_driver.fake_c867', description=__doc__.split('\n')[0])
+    """``python -m ear_force_fakes.fake_c867 --tcp PORT | --pty [--link PATH] [--baud N]``."""
+    ap = argparse.ArgumentParser(prog='python -m ear_force_fakes.fake_c867', description=__doc__.split('\n')[0])
     where = ap.add_mutually_exclusive_group(required=True)
     where.add_argument('--tcp', type=int, metavar='PORT', help='serve on 127.0.0.1:PORT (0: a free port)')
     where.add_argument('--pty', action='store_true', help='serve on a pseudo-terminal; prints its path')

@@ -21,7 +21,7 @@ Faults, each counted in :attr:`FakeSerialSensor.injected`:
 
 Standalone, for end-to-end tests::
 
-    python -m force_sensor.fake_sensor --pty [--link /tmp/fs1500ns] [--force-n 0.05]
+    python -m ear_force_fakes.fake_sensor --pty [--link /tmp/fs1500ns] [--force-n 0.05]
         [--sine-amplitude-n 0.1 --sine-frequency-hz 1] [--at 2.0:stall=1.0 --at 3.5:corrupt=5]
 
 prints the device path (the pty's slave, or the link) on its first stdout line, then streams
@@ -47,9 +47,8 @@ from typing import Any
 import numpy as np
 
 from ear_force_common.params import find_config
-
-from .calibration import Calibration
-from .frame import OVERRANGE, TX_OVERFLOW, Frame, encode
+from force_sensor.calibration import Calibration
+from force_sensor.frame import OVERRANGE, TX_OVERFLOW, Frame, encode
 
 FAULTS = ('corrupt', 'drop', 'overrange', 'stall', 'garbage', 'freeze')
 DEFAULT_CALIBRATION = 'calibration/fs1500ns_example.yaml'
@@ -291,7 +290,7 @@ def _parse_at(spec: str) -> tuple[float, str, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m force_sensor.fake_sensor --pty``: stream until SIGINT/SIGTERM."""
+    """``python -m ear_force_fakes.fake_sensor --pty``: stream until SIGINT/SIGTERM."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument('--pty', action='store_true', required=True, help='create a pty and print its path')
