@@ -337,11 +337,19 @@ def test_node_refuses_malformed_samples_holds_never_wedges_and_disables(monkeypa
         def refused() -> int:
             return sum(gate.counts.values())
 
+        sent = [0]                                      # the newest stamp send() chose itself
+
         def send(f: float, x: float = 1e-4, *, frame: str = itf.TOOL_FRAME, stamp: int | None = None,
                  joint: JointState | None = None, desired: JointState | None = None, answered: bool = True) -> int:
             """Encoder and desired first (waited for), then the force; returns the stamp."""
-            # Stamps go forward even right after the sample stamped ahead of the clock below.
-            ns = max(now_ns(), ctrl.last_step_ns + 1) if stamp is None else stamp
+            # Stamps go forward even right after the sample stamped ahead of the clock below, and every sample
+            # gets its own: a refused force sample does not advance last_step_ns, so within the 9 ms that
+            # the clock needs to pass the sample stamped ahead, five NaN samples and the good one after them
+            # shared one stamp, and the good one's "command" was the first NaN's held one (-0.07 V, enabled).
+            if stamp is None:
+                ns = sent[0] = max(now_ns(), ctrl.last_step_ns + 1, sent[0] + 1)
+            else:
+                ns = stamp
             sec, nsec = divmod(ns, 1_000_000_000)
             js = joint if joint is not None else JointState(name=ST, position=[x], velocity=[0.0])
             js.header.stamp.sec, js.header.stamp.nanosec = sec, nsec
