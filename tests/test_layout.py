@@ -131,3 +131,17 @@ def test_the_pure_side_pulls_in_no_rclpy(top: str) -> None:
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert json.loads(proc.stdout.strip().splitlines()[-1]) == [], f'{top} pulls in ROS'
+
+
+def test_the_launcher_reaches_the_analysis_only_through_its_summary() -> None:
+    """launch (start), monitor and the session's machinery load no force_analysis module; only the summary step
+    (ear_force_bringup.summary, which reads the run's trace.npz) does."""
+    code = ('import json, sys\n'
+            'import ear_force_bringup.launch, ear_force_bringup.monitor, ear_force_bringup.session\n'
+            'print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] == "force_analysis")))\n'
+            'import ear_force_bringup.summary\n'
+            'print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] == "force_analysis")))\n')
+    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    before, after = (json.loads(line) for line in proc.stdout.strip().splitlines()[-2:])
+    assert before == [] and after, (before, after)
