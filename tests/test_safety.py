@@ -371,23 +371,17 @@ def test_retract_ends_on_its_timeout_without_a_position_and_at_position_min() ->
     assert g.retract_end == 'position_min'
 
 
-def test_the_retreat_stop_sits_inside_position_min_by_its_margin() -> None:
-    """A law driving back at -1 V through the guard into the plant comes to rest inside position_min, where
+def test_the_retreat_stop_sits_inside_position_min_by_its_margin(plant_params) -> None:
+    """A law driving back at -0.5 V through the guard into the plant comes to rest inside position_min, where
     the supervisor trips; with the stop at position_min itself (margin 0) the stage's coast crosses it."""
-    from membrane_sim.plant import Plant, PlantParams
 
     def drive_back(margin: float) -> tuple[float, Supervisor]:
-        plant, guard = Plant(PlantParams.from_file(), seed=0), CommandGuard({'retreat_margin_m': margin})
-        sup, x_prev, x_min = Supervisor({'retreat_margin_m': margin}), None, 0.0
-        for k in range(3000):
-            t = k * TS
-            x, f = plant.measure()
-            v = 0.0 if x_prev is None else (x - x_prev) / TS
-            x_prev, x_min = x, min(x_min, x)
-            sup.on_position(x, v, t)
-            guard.command(-0.5, t)
-            plant.step(guard.output(t, x, v, f))
-        return x_min, sup
+        r = push_into_membrane(plant_params, -0.5, n=3000, retreat_margin_m=margin)
+        sup = Supervisor({'retreat_margin_m': margin})
+        v = np.diff(r['x'], prepend=r['x'][0]) / TS               # as push_into_membrane hands the guard
+        for t, x, vk in zip(r['t'].tolist(), r['x'].tolist(), v.tolist(), strict=True):
+            sup.on_position(x, vk, t)
+        return float(r['x'].min()), sup
 
     x_min, sup = drive_back(DEFAULTS['retreat_margin_m'])
     assert sup.tripped is None
