@@ -9,6 +9,7 @@
 
   <exec_depend>ear_force_common</exec_depend>
   <exec_depend>ear_force_ros</exec_depend>
+  <exec_depend>ear_force_safety</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>force_analysis</exec_depend>

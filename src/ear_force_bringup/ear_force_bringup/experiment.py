@@ -9,8 +9,8 @@ By default every cell runs against ONE running graph
 (:mod:`ear_force_bringup.session`): for each cell the runner sets the
 controller's law and gains and the profile through the nodes' parameters,
 resets the controller and the simulated plant (seed) through their services,
-starts a recorder, starts the profile, waits for it to end and stops the
-recorder. One bag per run, named ``<date>_<law>_<case>_s<seed>_<mode>``, under
+opens a bag on the session's recorder, starts the profile, waits for it to
+end and closes the bag. One bag per run, named ``<date>_<law>_<case>_s<seed>_<mode>``, under
 ``bags/``. In lockstep a cell is the offline runner's run for that seed, bit
 for bit. ``--fresh-graph`` instead starts a whole new graph per cell with
 ``ear_force_bringup.launch --record`` (slower; each cell then also gets the

@@ -15,7 +15,7 @@ and measured force, position, command) and ``summary.json``.
 
 The launcher's start and stop: the command line (:func:`main`, :func:`build_parser`), the overrides and the
 profile it runs, the graph's processes (:mod:`ear_force_bringup.graph`), the operator's calls and the services
-that start a run (:func:`operator_call`, :func:`_call`, :func:`_set_remote`), the run loop (:func:`run`). The
+that start a run (:func:`operator_call`, :func:`_call`, :func:`set_params`), the run loop (:func:`run`). The
 graph is watched by :class:`ear_force_bringup.monitor.Monitor`; once the graph has stopped,
 :mod:`ear_force_bringup.summary` writes the run's trace.npz and summary.json from the monitor's raw streams.
 This module imports no analysis (force_analysis).
@@ -100,20 +100,30 @@ def _parse_at(item: str) -> Scheduled:
     return Scheduled(t, node, name, value)
 
 
-def _set_remote(executor: Any, node: Node, target: str, name: str, value: Any, timeout_s: float = 5.0) -> str:
-    """Set a parameter on another node (spinning the launcher's own executor); '' or the reason."""
+def set_params(executor: Any, node: Node, target: str, values: dict[str, Any], timeout_s: float = 5.0) -> str:
+    """Set parameters on another node in one call (spinning the caller's executor); '' or the reasons.
+
+    One ``set_parameters`` request for all ``values`` (the node applies them one by one and answers each): the
+    experiment session sets a law's dozen gains per cell, and one call per parameter cost 45 ms each on 2 cores
+    (0.7 s a cell, 13 s of the main command's 20 cells).
+    """
     from rclpy.parameter_client import AsyncParameterClient
 
+    if not values:
+        return ''
     clients = _PARAM_CLIENTS.setdefault(id(node), {})
     client = clients.get(target) or clients.setdefault(target, AsyncParameterClient(node, target))
     if not client.wait_for_services(timeout_sec=timeout_s):
         return f'{target} has no parameter services'
-    future = client.set_parameters([Parameter(name, value=value)])
+    future = client.set_parameters([Parameter(name, value=value) for name, value in values.items()])
     executor.spin_until_future_complete(future, timeout_sec=timeout_s)
     if not future.done():
-        return f'{target}: no answer to set {name}'
-    result = future.result().results[0]
-    return '' if result.successful else result.reason
+        return f'{target}: no answer to set {", ".join(values)}'
+    results = future.result().results
+    if len(values) == 1:
+        return '' if results[0].successful else results[0].reason
+    return '; '.join(f'{name} = {value!r}: {r.reason}' for (name, value), r in zip(values.items(), results, strict=True)
+                     if not r.successful)
 
 
 _PARAM_CLIENTS: dict[int, dict[str, Any]] = {}
@@ -361,7 +371,7 @@ def _follow(r: _Run) -> tuple[int, str]:
                     ok, why = operator.enable(executor, monitor)      # enabling needs the operator token
                     why = '' if ok else why
                 else:
-                    why = _set_remote(executor, monitor, item.node, item.name, item.value)
+                    why = set_params(executor, monitor, item.node, {item.name: item.value})
                 print(f'[launch] t = {item.at_s:g} s: {item.node}.{item.name} = {item.value!r}'
                       f'{" rejected: " + why if why else ""}', flush=True)
         if monitor.safety:

@@ -29,7 +29,7 @@ from std_srvs.srv import Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.realtime import LOOP_PRIORITY, RealtimeSettings
 from ear_force_common.realtime import apply as realtime_apply
-from ear_force_ros.wiring import qos, stamp_ns, subscribe
+from ear_force_ros.wiring import cdr_stamp_ns, qos, stamp_ns, subscribe
 from ear_force_safety.command_gate import UNKNOWN_NAMES, PublisherWatch
 
 PERIOD_I = itf.STATE_CHANNELS.index('period_s')
@@ -42,7 +42,7 @@ MONITOR_DEPTH = 100_000
 
 LIGHT_MONITOR = itf.VIEW
 """The QoS of a light monitor's command reader (an experiment session in real time): the session needs only the
-newest command's stamp (has the controller stepped to the profile's end?), and its cell's recorder keeps every
+newest command's stamp (has the controller stepped to the profile's end?), and the session's recorder keeps every
 stream. Best effort, so a session that falls behind costs the controller no retransmissions. Measured 2026-12-15
 (2 cores): with the full monitor (five deep reliable 1 kHz readers, about 35 % of a core) beside the graph
 (160 %) and the recorder, the soak's session starved and missed its parameter answers."""
@@ -106,7 +106,7 @@ class Monitor(Node):
         """What the monitor reads of the 1 kHz streams:
 
         * lockstep (``use_sim_time``): force, desired force, encoder and command, each deep and reliable (the sim
-          waits for every reader; the trace is every sample of each stream);
+          waits for every reader; the trace is every sample of each stream), and the controller state's stamps;
         * real time: the controller's state only, deep and reliable: one message per step with what the step
           used and gave (itf.STATE_CHANNELS), so the trace is the loop's own and the timing is the loop's.
           Measured 2026-12-23 (2 cores): the five readers took about 22 % of a core beside the graph;
@@ -133,10 +133,16 @@ class Monitor(Node):
             self._stream(itf.DESIRED, self.on_desired, _deep(itf.DESIRED))
             self._stream(itf.JOINT_STATES, self.on_joint, _deep(itf.JOINT_STATES))
             self._stream(itf.COMMAND, self.on_command, _deep(itf.COMMAND))
+            # The state's stamp only (raw, undecoded): it is what the controller publishes last in a step, so a
+            # session's recorder closes a cell's bag on it (ear_force_recorder.node, close_after).
+            self.create_subscription(JointState, itf.CONTROLLER_STATE.name, self.on_state_stamp,
+                                     qos(itf.CONTROLLER_STATE, reader=True), raw=True)
         else:
             self._stream(itf.COMMAND, self.on_command, qos(LIGHT_MONITOR))
         self.create_subscription(String, itf.TRAJECTORY_STATUS.name, self.on_status, qos(itf.TRAJECTORY_STATUS))
         self.recorder = ''
+        self.recorder_status = ''
+        """The recorder's last status in full ('recording: bags/run1'); :attr:`recorder` is its first word."""
         self.create_subscription(String, 'recorder/status', self.on_recorder, qos(itf.LATCHED))
         self.safety = ''
         """The latest safety trip ('' while none): reason and values from safety/status."""
@@ -168,6 +174,9 @@ class Monitor(Node):
         self.latest_command_ns = -1
         """The first force stamp and the newest command stamp [ns]: scalars the main thread may read while the
         executor's thread fills the dicts (BackgroundExecutor)."""
+        self.newest: dict[str, int] = {}
+        """The newest stamp [ns] heard on each stream, by its recorded topic name (a session closes its cell's bag
+        once the recorder has these: ``recorder`` parameter ``close_after``)."""
         self.start_ns = 0
         self.frozen = False
         """Set when the launcher stops the graph: the trace is what was in by then (the spin thread goes on
@@ -213,6 +222,7 @@ class Monitor(Node):
         if self.first_wall is None:
             self.first_wall = time.monotonic()
         self.force[ns] = f_n
+        self._heard(itf.WRENCH, ns)
         self.latest_ns = max(self.latest_ns, ns)
         if self.first_force_ns is None or ns < self.first_force_ns:
             self.first_force_ns = ns
@@ -226,7 +236,9 @@ class Monitor(Node):
         if value is None:
             self._skip('desired')
             return
-        self.desired[stamp_ns(msg.header.stamp)] = value
+        ns = stamp_ns(msg.header.stamp)
+        self.desired[ns] = value
+        self._heard(itf.DESIRED, ns)
 
     def on_joint(self, msg: JointState) -> None:
         if self.frozen:
@@ -235,7 +247,9 @@ class Monitor(Node):
         if value is None:
             self._skip('joint')
             return
-        self.position[stamp_ns(msg.header.stamp)] = value
+        ns = stamp_ns(msg.header.stamp)
+        self.position[ns] = value
+        self._heard(itf.JOINT_STATES, ns)
 
     def on_step(self, msg: JointState) -> None:
         """force_controller/state (real time): the step's force, desired force, position and command, and its
@@ -254,6 +268,7 @@ class Monitor(Node):
         if self.first_wall is None:
             self.first_wall = time.monotonic()
         self.force[ns], self.position[ns], self.command[ns] = float(p[FORCE_I]), float(p[POSITION_I]), float(p[U_I])
+        self._heard(itf.CONTROLLER_STATE, ns)
         if math.isfinite(p[DESIRED_I]):
             self.desired[ns] = float(p[DESIRED_I])
         self.latest_ns = max(self.latest_ns, ns)
@@ -277,9 +292,15 @@ class Monitor(Node):
             return
         ns = stamp_ns(msg.header.stamp)
         self.command[ns] = value
+        self._heard(itf.COMMAND, ns)
         self.latest_command_ns = max(self.latest_command_ns, ns)
         if self.status == 'running':
             self.window_command += 1
+
+    def on_state_stamp(self, data: bytes) -> None:
+        ns = cdr_stamp_ns(data)
+        if ns is not None and not self.frozen:
+            self._heard(itf.CONTROLLER_STATE, ns)
 
     def on_safety(self, msg: DiagnosticStatus) -> None:
         if msg.level == DiagnosticStatus.ERROR:
@@ -293,7 +314,13 @@ class Monitor(Node):
         self.controller_enabled = bool(msg.data)
 
     def on_recorder(self, msg: String) -> None:
+        self.recorder_status = msg.data
         self.recorder = msg.data.split(':', 1)[0]
+
+    def _heard(self, topic: itf.Topic, ns: int) -> None:
+        name = topic.recorded
+        if ns > self.newest.get(name, -1):
+            self.newest[name] = ns
 
     def on_status(self, msg: String) -> None:
         self.status = msg.data.split(':', 1)[0]
@@ -347,6 +374,7 @@ class Monitor(Node):
             stream.clear()
         self.status, self.start_ns, self.first_force_ns, self.latest_command_ns = '', -1, None, -1
         self.window_k = None
+        self.newest = {}
 
     def raw_streams(self) -> Streams:
         """The raw streams received so far, as force_analysis.traces.align takes them (no copies)."""

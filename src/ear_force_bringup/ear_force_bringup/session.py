@@ -8,8 +8,8 @@ For each cell the session, through the nodes' own parameters and services:
    earlier cell's gains stays behind);
 2. sets every profile parameter of the trajectory_server the same way, and
    membrane_sim's ``seed``;
-3. starts a recorder for the cell's bag (its own process, run metadata from
-   :func:`ear_force_bringup.launch.run_metadata`) and waits until it records;
+3. opens the cell's bag on the session's one recorder (``switchable``, started with the graph; the operator
+   token, run metadata from :func:`ear_force_bringup.launch.run_metadata`) and waits until it records;
 4. calls ``membrane_sim/reset`` (a fresh plant at rest; in lockstep this
    pauses the simulation), enables the controller with the operator token
    (:mod:`ear_force_safety.operator`; after a trip in an earlier cell it first
@@ -17,7 +17,12 @@ For each cell the session, through the nodes' own parameters and services:
    law from scratch);
 5. calls ``trajectory_server/start`` and, in lockstep, ``membrane_sim/start``;
 6. waits for ``finished`` and the command for the profile's last sample;
-7. lockstep: ``membrane_sim/reset`` pauses the simulation at once; stops the recorder.
+7. lockstep: ``membrane_sim/reset`` pauses the simulation at once; disables the controller; closes the bag once
+   the recorder holds the newest sample the session's monitor heard on each stream (``close_after``: a count of
+   what arrived, no wait), and checks it is complete.
+
+One recorder for the session instead of one process per cell: starting a recorder took 1.6-3.5 s of each
+cell's 8.6 s (2 cores, 2026-12-24), its discovery on top of the running graph.
 
 In lockstep a cell is then the same run as on a fresh graph, and as the
 offline runner's for its seed, bit for bit (``tests/test_experiment.py``
@@ -46,7 +51,7 @@ from ear_force_ros.wiring import STOP, BackgroundExecutor, handle_sigterm
 from ear_force_safety import operator
 
 from .graph import LIVE, RECORDER, Graph, GraphSpec, lockstep_readers, lockstep_view_readers
-from .launch import _call, _set_remote, operator_call, run_metadata, use_run_token
+from .launch import _call, operator_call, run_metadata, set_params, use_run_token
 from .monitor import Monitor, monitor_realtime
 
 WAIT_S = 60.0
@@ -63,7 +68,7 @@ class Session:
         over = {k: dict(v) for k, v in (base_overrides or {}).items()}
         over.setdefault('trajectory_server', {})['autostart'] = False
         if mode == 'lockstep':
-            # Readers of every stream: the node, this monitor, each cell's recorder, the supervisor.
+            # Readers of every stream: the node, this monitor, the session's recorder, the supervisor.
             for node, n in lockstep_readers(spec, recorder=True).items():
                 over.setdefault(node, {}).setdefault('min_subscribers', n)
             for node, values in lockstep_view_readers(recorder=True, live=live).items():
@@ -75,10 +80,13 @@ class Session:
         self.graph = Graph(spec, mode, run_dir, compose=compose, executor=executor, overrides=over,
                            standalone=[LIVE] if live else [])
         self.recorder: Graph | None = None
-        self._bag = Path()                              # the running cell's bag
+        """The session's recorder (``switchable``), started with the graph; each cell opens and closes a bag."""
+        self._bag: Path | None = None                   # the open bag
         self.monitor: Monitor | None = None
         self.executor: Any = None
         self.clients: dict[str, Any] = {}
+        self.recorder_teardown = 0
+        """The recorder's exit code when it was stopped in its DDS teardown after closing every bag (0: none)."""
 
     def files_of(self, node: str) -> dict[str, Any]:
         """A node's parameters as its parameter files give them (before any cell changes them)."""
@@ -97,7 +105,7 @@ class Session:
         rclpy.init()
         handle_sigterm()
         # Lockstep: the full monitor (the sim waits for its readers, lockstep_readers). Real time: a light one, the
-        # commands only (monitor.LIGHT_MONITOR); the cell's recorder keeps the streams.
+        # commands only (monitor.LIGHT_MONITOR); the session's recorder keeps the streams.
         self.monitor = Monitor(use_sim_time=(self.mode == 'lockstep'), streams=(self.mode == 'lockstep'))
         from rclpy.logging import LoggingSeverity
 
@@ -125,13 +133,41 @@ class Session:
                 raise RuntimeError(f'node exited during start-up: {self.graph.failure_report()}')
             if time.monotonic() > deadline:
                 raise RuntimeError(f'the graph did not come up within {WAIT_S:g} s')
+        self._start_recorder()
+
+    def _start_recorder(self) -> None:
+        """The session's recorder, with no bag open until a cell opens one; waits until it has every stream."""
+        rec_over = {'recorder': {**self.overrides.get('recorder', {}),      # --set recorder.split_duration_s=60 ...
+                                 'switchable': True, 'bag_path': '', 'use_sim_time': self.mode == 'lockstep'}}
+        empty = GraphSpec(self.spec.profile, [], self.spec.modes, self.spec.root)
+        self.recorder = Graph(empty, self.mode, self.run_dir / 'recorder', overrides=rec_over, standalone=[RECORDER])
+        self.recorder.start()
+        mon = self.monitor
+        assert mon is not None
+        deadline = time.monotonic() + WAIT_S
+        while mon.recorder != 'ready':
+            self._spin(0.05)
+            if self.recorder.failed():
+                raise RuntimeError(f'the recorder exited: {self.recorder.failure_report()}')
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'the recorder did not find the graph\'s streams within {WAIT_S:g} s '
+                                   f'(status {mon.recorder_status!r})')
 
     def stop(self) -> dict[str, int]:
-        """Stop any recorder, then the graph; returns the graph's exit codes."""
+        """Stop the recorder (it closes a bag left open), then the graph; returns the exit codes."""
+        codes: dict[str, int] = {}
         if self.recorder is not None:
-            self.recorder.stop()
+            rec = self.recorder.stop()
             self.recorder = None
-        codes = self.graph.stop()
+            try:
+                self.recorder_teardown = recorder_outcome(rec, self._bag)
+            except RuntimeError as exc:
+                print(f'[session] {exc}', flush=True)
+                codes.update(rec)
+            if self.recorder_teardown:
+                print(f'[session] the recorder exited {self.recorder_teardown} after closing every bag (stopped in '
+                      'its DDS teardown; nothing lost)', flush=True)
+        codes.update(self.graph.stop())
         if self.monitor is not None:
             self.executor.stop()
             self.executor.remove_node(self.monitor)
@@ -185,14 +221,13 @@ class Session:
         mon.safety = ''
 
     def _set(self, node: str, values: dict[str, Any]) -> None:
-        for name, value in values.items():
-            why = _set_remote(self.executor, self.monitor, node, name, value)
-            if why:
-                raise RuntimeError(f'{node}.{name} = {value!r}: {why}')
+        why = set_params(self.executor, self.monitor, node, values)
+        if why:
+            raise RuntimeError(f'{node}: {why}')
 
     # -- one cell -----------------------------------------------------------------------------------
     def run_cell(self, law: str, gains: dict[str, Any], profile: dict[str, Any], seed: int, bag: Path,
-                 log_dir: Path, timeout_s: float = 600.0) -> dict[str, Any]:
+                 timeout_s: float = 600.0) -> dict[str, Any]:
         """Run one cell into ``bag``; returns a summary (raises RuntimeError on failure)."""
         from force_controller.laws import law_params_from_ros, law_schema
         from trajectory_server.profiles import PROFILE_SCHEMA
@@ -217,60 +252,84 @@ class Session:
         self._set('trajectory_server', traj)
         if self.sim:
             self._set('membrane_sim', {'seed': int(seed)})
-        # The cell's recorder, with the run metadata a bag carries.
+        # The cell's bag, with the run metadata a bag carries.
         overrides = {k: dict(v) for k, v in self.overrides.items()}
         overrides.setdefault('force_controller', {}).update({'law': law, **{f'{law}.{k}': v for k, v in gains.items()}})
         overrides['membrane_sim'] = {**overrides.get('membrane_sim', {}), 'seed': int(seed)}
         meta = run_metadata(self.spec, self.spec.root, overrides, dict(traj), law, self.args)
         meta['session'] = 'cells on one running graph'
-        log_dir.mkdir(parents=True, exist_ok=True)
-        rec_over = {'recorder': {**self.overrides.get('recorder', {}),      # --set recorder.split_duration_s=60 ...
-                                 'bag_path': str(bag), 'run_metadata': json.dumps(meta, sort_keys=True, default=str),
-                                 'use_sim_time': self.mode == 'lockstep'}}
-        empty = GraphSpec(self.spec.profile, [], self.spec.modes, self.spec.root)
-        self.recorder = Graph(empty, self.mode, log_dir, overrides=rec_over, standalone=[RECORDER])
-        mon.recorder = ''
         mon.clear_trace()
-        self._bag = bag
-        return self._start_recorded(traj, log_dir, timeout_s)
+        return self._in_bag(bag, meta, traj, timeout_s)
 
-    def _start_recorded(self, traj: dict[str, Any], log_dir: Path, timeout_s: float) -> dict[str, Any]:
-        """Start the cell's recorder and run the cell (:meth:`_record_cell`); on any failure stop that recorder.
-
-        A cell that fails after its recorder started (an enable refused, a trip while it started, a call
-        unanswered) must not leave the recorder running: the soak once had five of them at once, each a full
-        reader of the 1 kHz streams, and the load they added tripped the cells after.
-        """
-        assert self.recorder is not None
-        self.recorder.start()
+    def _in_bag(self, bag: Path, meta: dict[str, Any], traj: dict[str, Any], timeout_s: float) -> dict[str, Any]:
+        """Open the cell's bag and run the cell (:meth:`_record_cell`, which closes it); on any failure after the
+        open: 0 V and the bag closed with what it holds (the next cell opens its own)."""
+        self._open_bag(bag, meta)
         try:
-            return self._record_cell(traj, log_dir, timeout_s)
+            return self._record_cell(traj, timeout_s)
         except Exception:
-            self._abandon_recorder()
+            self._abandon_bag()
             raise
 
-    def _abandon_recorder(self) -> None:
-        """After a failed cell: 0 V and the cell's recorder stopped (it keeps what it recorded); never raises."""
-        if self.recorder is None:
-            return
-        try:
-            self._disable()
-        except RuntimeError:
-            pass                                        # the recorder still goes; the next cell disables again
-        self.recorder.stop()
-        self.recorder = None
+    def _open_bag(self, bag: Path, meta: dict[str, Any]) -> None:
+        """Open ``bag`` on the session's recorder (operator token) and wait until it records."""
+        mon = self.monitor
+        assert mon is not None and self.recorder is not None
+        ok, why = operator.present(self.executor, mon, RECORDER.node, 'bag_token',
+                                   {'run_metadata': json.dumps(meta, sort_keys=True, default=str),
+                                    'bag_path': str(bag)})
+        if not ok:
+            raise RuntimeError(f'the recorder did not open {bag}: {why}')
+        self._bag = bag
+        self._await_recorder(f'recording: {bag}')
 
-    def _record_cell(self, traj: dict[str, Any], log_dir: Path, timeout_s: float) -> dict[str, Any]:
-        """The recorded part of :meth:`run_cell`: from the recorder's start to the cell's end."""
+    def _await_recorder(self, status: str) -> str:
+        """Spin until the recorder's status is ``status`` (a close: or that with its incomplete note); returns it."""
         mon = self.monitor
         assert mon is not None and self.recorder is not None
         deadline = time.monotonic() + WAIT_S
-        while mon.recorder != 'recording':
-            self._spin(0.05)
+        while not (mon.recorder_status == status or mon.recorder_status.startswith(f'{status} (incomplete')):
+            self._spin(0.01)
             if self.recorder.failed():
-                raise RuntimeError(f'the recorder exited: {self.recorder.failed()} (log {log_dir})')
+                raise RuntimeError(f'the recorder exited: {self.recorder.failure_report()}')
             if time.monotonic() > deadline:
-                raise RuntimeError(f'the recorder did not start within {WAIT_S:g} s')
+                raise RuntimeError(f'the recorder did not report {status!r} within {WAIT_S:g} s '
+                                   f'(status {mon.recorder_status!r})')
+        return mon.recorder_status
+
+    def _close_bag(self, after: dict[str, int]) -> None:
+        """Close the open bag once the recorder holds, on each stream, the stamp ``after`` names (the newest the
+        monitor heard); a bag the recorder had to close without them is an error."""
+        mon = self.monitor
+        assert mon is not None
+        bag, self._bag = self._bag, None
+        if bag is None:
+            return
+        ok, why = operator.present(self.executor, mon, RECORDER.node, 'bag_token',
+                                   {'close_after': json.dumps(after), 'bag_path': ''})
+        if not ok:
+            raise RuntimeError(f'the recorder did not close {bag}: {why}')
+        status = self._await_recorder(f'closed: {bag}')
+        if status != f'closed: {bag}':
+            raise RuntimeError(f'recorder: {status}')
+        if not (bag / 'metadata.yaml').is_file():
+            raise RuntimeError(f'the recorder closed {bag} without its metadata.yaml')
+
+    def _abandon_bag(self) -> None:
+        """After a failed cell: 0 V and the cell's bag closed with what it holds; never raises."""
+        try:
+            self._disable()
+        except RuntimeError:
+            pass                                        # the bag still closes; the next cell disables again
+        try:
+            self._close_bag({})
+        except RuntimeError as exc:
+            print(f'[session] {exc}', flush=True)
+
+    def _record_cell(self, traj: dict[str, Any], timeout_s: float) -> dict[str, Any]:
+        """The recorded part of :meth:`run_cell`: from the recorder's start to the cell's end."""
+        mon = self.monitor
+        assert mon is not None and self.recorder is not None
         # Plant and law from scratch right before the start: in real time nothing waits, and a law left
         # running on an idle plant while the recorder starts drifts (AITSMFC backed off 0.46 mm in 2 s).
         # Disabled (0 V) first: a law still holding the last cell's state must never drive the fresh plant
@@ -304,19 +363,18 @@ class Session:
         deadline = time.monotonic() + 5.0
         while mon.latest_command_ns < end_ns and time.monotonic() < deadline:
             self._spin(0.02)
-        killed = recorder_outcome(self._stop_cell(), self._bag, log_dir)
+        self._stop_cell()
         if mon.safety:
             raise RuntimeError(f'safety trip: {mon.safety}')
-        return {'wall_s': time.monotonic() - t0, 'commands': len(mon.command), 'start_ns': mon.start_ns,
-                'recorder_killed_after_close': killed}
+        return {'wall_s': time.monotonic() - t0, 'commands': len(mon.command), 'start_ns': mon.start_ns}
 
 
     def _disable(self) -> None:
         """force_controller/enable false: 0 V (anyone may disable; no token needed)."""
         self._trigger(itf.SRV_ENABLE, SetBool.Request(data=False))
 
-    def _stop_cell(self) -> dict[str, int]:
-        """Lockstep: pause at once (the bag ends with the profile); then stop the cell's recorder.
+    def _stop_cell(self) -> None:
+        """Lockstep: pause at once (the bag ends with the profile); 0 V; then close the cell's bag.
 
         After a trip the profile is stopped too (trajectory_server/stop), so the next cell can set its own.
         """
@@ -328,28 +386,26 @@ class Session:
         # winds the stage back (the 30 min real-time soak tripped position_min at -5 mm and velocity_limit
         # between cells). The next cell enables it again with the operator token.
         self._disable()
-        self._spin(0.3)                                 # let the recorder take the last messages
-        codes = self.recorder.stop() if self.recorder is not None else {}
-        self.recorder = None
-        return codes
+        assert self.monitor is not None
+        self._close_bag(dict(self.monitor.newest))
 
 
-def recorder_outcome(codes: dict[str, int], bag: Path, log_dir: Path) -> int:
-    """How a cell's recorder ended: 0 (exit 0), or its exit code when it closed ``bag`` and was then stopped.
+def recorder_outcome(codes: dict[str, int], open_bag: Path | None) -> int:
+    """How the session's recorder ended: 0 (exit 0), or its exit code when it exited otherwise with every bag closed.
 
-    ``metadata.yaml`` is written when the bag is closed, never by a recorder stopped before that. A recorder that
-    closed its bag, then hung in its DDS teardown (Fast DDS 2.14.5's participant livelock, see
-    :meth:`Graph.stop`) and got SIGTERM, left a complete bag: counted, not a failed cell (the per-node soak of
-    2026-12-24 had one such cell in each of two runs).
+    ``open_bag``: the bag open when it was stopped (None: none). ``metadata.yaml`` is written when a bag is closed,
+    never by a recorder stopped before that. A recorder that had closed its bags, then hung in its DDS teardown
+    (Fast DDS 2.14.5's participant livelock, see :meth:`Graph.stop`) and got SIGTERM, lost nothing: counted, not a
+    failure (the per-node soak of 2026-12-24 had one such recorder in each of two runs, then one per cell).
 
     Raises:
-        RuntimeError: the recorder did not exit 0 and its bag has no metadata.yaml (a lost or partial bag).
+        RuntimeError: the recorder did not exit 0 and the open bag has no metadata.yaml (a lost or partial bag).
     """
     code = codes.get('recorder', 1)
     if code == 0:
         return 0
-    if not (bag / 'metadata.yaml').is_file():
-        raise RuntimeError(f'the recorder exited with {codes} before closing its bag (log {log_dir})')
+    if open_bag is not None and not (open_bag / 'metadata.yaml').is_file():
+        raise RuntimeError(f'the recorder exited with {codes} before closing {open_bag}')
     return code
 
 
@@ -366,7 +422,7 @@ def run_cells(spec: GraphSpec, mode: str, cells: Sequence[Any], bag_for: Callabl
         for cell in cells:
             bag = bag_for(cell)
             try:
-                session.run_cell(cell.law, cell.gains, cell.profile, cell.seed, bag, log_root / bag.name)
+                session.run_cell(cell.law, cell.gains, cell.profile, cell.seed, bag)
                 on_done(cell, bag, '')
             except RuntimeError as exc:
                 on_done(cell, None, str(exc))

@@ -126,7 +126,6 @@ def run(args: argparse.Namespace) -> int:
           f'{layout}, for {args.minutes:g} min; logs in {out}',
           flush=True)
     in_a_row = 0
-    killed = 0             # cells whose recorder closed its bag, then had to be stopped in its DDS teardown
     counted = ''           # the latched trip already counted (a refused reset leaves it latched)
     try:
         session.start()
@@ -145,16 +144,11 @@ def run(args: argparse.Namespace) -> int:
             runs[cell.case] += 1
             result = 'ok'
             try:
-                info = session.run_cell(cell.law, cell.gains, cell.profile, cell.seed, bag, out / 'cells' / bag.name)
+                info = session.run_cell(cell.law, cell.gains, cell.profile, cell.seed, bag)
                 result = f'ok ({info["commands"]} commands, {info["wall_s"]:.1f} s)'
-                if info.get('recorder_killed_after_close'):
-                    killed += 1
-                    result += (f'; the recorder closed its bag, then hung in its teardown and was stopped '
-                               f'({info["recorder_killed_after_close"]})')
                 in_a_row = 0
                 if not args.keep_bags:
                     shutil.rmtree(bag, ignore_errors=True)
-                    shutil.rmtree(out / 'cells' / bag.name, ignore_errors=True)
             except RuntimeError as exc:
                 why = str(exc)
                 if why.startswith('safety trip'):
@@ -194,9 +188,9 @@ def run(args: argparse.Namespace) -> int:
         print(f'  trip  {r}', flush=True)
     for f in failures:
         print(f'  FAILED {f}', flush=True)
-    if killed:
-        print(f'  {killed} cells: the recorder closed a complete bag, then hung in its teardown (stopped; not a '
-              'failure)', flush=True)
+    if session.recorder_teardown:
+        print(f'  the recorder closed every bag, then hung in its teardown (stopped, exit {session.recorder_teardown}; '
+              'not a failure)', flush=True)
     total = sum(trips.values())
     print(f'soak: {total} trips in {n} cells{f", {len(failures)} failures" if failures else ""} '
           f'({minutes:.1f} min, real time, {layout}); '

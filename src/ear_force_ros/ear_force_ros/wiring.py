@@ -30,6 +30,7 @@ import functools
 import math
 import os
 import re
+import struct
 import sys
 import tempfile
 import time
@@ -172,6 +173,27 @@ class TopicPublishers:
 def stamp_ns(stamp: Time) -> int:
     """A message stamp as integer nanoseconds."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def cdr_stamp_ns(data: bytes | memoryview) -> int | None:
+    """The leading stamp [ns] of a serialized message whose first field is a ``builtin_interfaces/Time`` (a
+    ``std_msgs/Header``'s stamp, a ``rosgraph_msgs/Clock``), read from its CDR bytes without decoding the rest;
+    None if the bytes are too short.
+
+    CDR: a 4-byte encapsulation header (its second byte odd: little endian), then ``int32 sec``, ``uint32 nanosec``.
+    """
+    if len(data) < 12:
+        return None
+    sec, nsec = struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def starts_with_stamp(type_name: str) -> bool:
+    """Whether messages of ``type_name`` ('pkg/msg/Type') start with a stamp (:func:`cdr_stamp_ns` reads it)."""
+    if type_name == 'rosgraph_msgs/msg/Clock':
+        return True
+    fields = message_class(type_name).get_fields_and_field_types()
+    return next(iter(fields.values()), '') == 'std_msgs/Header'
 
 
 def to_stamp(ns: int) -> Time:
