@@ -9,7 +9,8 @@ from typing import Any
 import pytest
 
 from ear_force_bringup import session as session_mod
-from ear_force_bringup.session import Session, recorder_outcome
+from ear_force_bringup.graph import recorder_outcome
+from ear_force_bringup.session import Session
 
 
 def _session(monkeypatch: pytest.MonkeyPatch, status: str = '') -> tuple[Session, list[tuple[str, dict]]]:
@@ -111,3 +112,16 @@ def test_a_recorder_stopped_after_closing_every_bag_is_counted_not_failed(tmp_pa
         recorder_outcome({}, bag)                                      # no recorder at all
     (bag / 'metadata.yaml').write_text('rosbag2_bagfile_information: {}\n')
     assert recorder_outcome({'recorder': -15}, bag) == -15
+
+
+def test_the_launcher_fails_a_run_on_its_recorder_only_when_the_bag_is_not_complete(tmp_path: Path) -> None:
+    from ear_force_bringup.launch import failed_nodes
+
+    bag = tmp_path / 'bag'
+    bag.mkdir()
+    codes = {'membrane_sim': 0, 'force_controller': 0, 'recorder': -15}
+    assert failed_nodes(codes, bag) == {'recorder': -15}               # no metadata.yaml: the bag is not complete
+    assert failed_nodes({**codes, 'force_controller': 1}, None) == {'force_controller': 1, 'recorder': -15}
+    (bag / 'metadata.yaml').write_text('rosbag2_bagfile_information: {}\n')
+    assert failed_nodes(codes, bag) == {}
+    assert failed_nodes({**codes, 'force_controller': 1}, bag) == {'force_controller': 1}

@@ -371,3 +371,23 @@ class Graph:
             deadline = time.monotonic() + wait_s
             while time.monotonic() < deadline and any(p.poll() is None for p in alive):
                 time.sleep(0.05)
+
+
+def recorder_outcome(codes: dict[str, int], open_bag: Path | None) -> int:
+    """How a recorder ended: 0 (exit 0), or its exit code when it exited otherwise with every bag closed.
+
+    ``open_bag``: the bag open when it was stopped (None: none; the launcher's recorder always has its one bag).
+    ``metadata.yaml`` is written when a bag is closed, never by a recorder stopped before that. A recorder that had
+    closed its bags, then hung in its DDS teardown (Fast DDS 2.14.5's participant livelock, see :meth:`Graph.stop`)
+    and got SIGTERM, lost nothing: counted, not a failure (the per-node soak of 2026-12-24 had one such recorder in
+    each of two runs). Used by the experiment session for its one recorder and by the launcher for ``--record``.
+
+    Raises:
+        RuntimeError: the recorder did not exit 0 and the open bag has no metadata.yaml (a lost or partial bag).
+    """
+    code = codes.get('recorder', 1)
+    if code == 0:
+        return 0
+    if open_bag is not None and not (open_bag / 'metadata.yaml').is_file():
+        raise RuntimeError(f'the recorder exited with {codes} before closing {open_bag}')
+    return code

@@ -15,7 +15,7 @@ and measured force, position, command) and ``summary.json``.
 
 The launcher's start and stop: the command line (:func:`main`, :func:`build_parser`), the overrides and the
 profile it runs, the graph's processes (:mod:`ear_force_bringup.graph`), the operator's calls and the services
-that start a run (:func:`operator_call`, :func:`_call`, :func:`set_params`), the run loop (:func:`run`). The
+that start a run (:func:`operator_call`, :func:`call_service`, :func:`set_params`), the run loop (:func:`run`). The
 graph is watched by :class:`ear_force_bringup.monitor.Monitor`; once the graph has stopped,
 :mod:`ear_force_bringup.summary` writes the run's trace.npz and summary.json from the monitor's raw streams.
 This module imports no analysis (force_analysis).
@@ -48,7 +48,17 @@ from ear_force_ros.wiring import STOP, BackgroundExecutor, handle_sigterm
 from ear_force_safety import operator
 from ear_force_safety.token import TOKEN_ENV, token_path
 
-from .graph import LIVE, MODES, RECORDER, Graph, GraphSpec, lockstep_readers, lockstep_view_readers, resolve_profile
+from .graph import (
+    LIVE,
+    MODES,
+    RECORDER,
+    Graph,
+    GraphSpec,
+    lockstep_readers,
+    lockstep_view_readers,
+    recorder_outcome,
+    resolve_profile,
+)
 from .monitor import Monitor, monitor_realtime
 
 
@@ -319,8 +329,8 @@ def _bring_up(r: _Run) -> None:
     idle = Future()
     ready = (lambda: monitor.matched() and monitor.recorder == 'recording') if args.record else monitor.matched
     if args.mode == 'lockstep':
-        _call(executor, monitor, monitor.sim_start_client, 'membrane_sim/start', args.startup_timeout_s,
-              ready, graph, took_effect=lambda: bool(monitor.force))
+        call_service(executor, monitor, monitor.sim_start_client, 'membrane_sim/start', args.startup_timeout_s,
+                     ready, graph, took_effect=lambda: bool(monitor.force))
     while rclpy.ok() and not STOP['requested'] and not monitor.flowing():
         executor.spin_until_future_complete(idle, timeout_sec=0.1)
         if graph.failed():
@@ -346,10 +356,10 @@ def _bring_up(r: _Run) -> None:
                 raise RuntimeError(f'the stage guard did not arm within {args.startup_timeout_s:g} s (see '
                                    'membrane_sim/usm_driver diagnostics: arm_state)')
         operator_call(executor, monitor, operator.enable, graph)
-        _call(executor, monitor, monitor.ctrl_reset_client, 'force_controller/reset', args.startup_timeout_s,
-              ready, graph, took_effect=lambda: False)     # after enable: fresh, not a handover from 0 V
-        _call(executor, monitor, monitor.start_client, 'trajectory_server/start', args.startup_timeout_s,
-              ready, graph, took_effect=lambda: monitor.status == 'running')
+        call_service(executor, monitor, monitor.ctrl_reset_client, 'force_controller/reset', args.startup_timeout_s,
+                     ready, graph, took_effect=lambda: False)     # after enable: fresh, not a handover from 0 V
+        call_service(executor, monitor, monitor.start_client, 'trajectory_server/start', args.startup_timeout_s,
+                     ready, graph, took_effect=lambda: monitor.status == 'running')
 
 
 def _follow(r: _Run) -> tuple[int, str]:
@@ -410,6 +420,21 @@ def _stop_graph(r: _Run) -> dict[str, int]:
     return codes
 
 
+def failed_nodes(codes: dict[str, int], bag: Path | None) -> dict[str, int]:
+    """The nodes whose exit fails the run: every non-zero exit, except a recorder's after it closed ``bag``
+    (:func:`ear_force_bringup.graph.recorder_outcome`: stopped in its DDS teardown, the bag complete; said once)."""
+    bad = {n: c for n, c in codes.items() if c != 0}
+    if RECORDER.node in bad and bag is not None:
+        try:
+            recorder_outcome(codes, bag)
+        except RuntimeError:
+            return bad                      # no metadata.yaml: a lost or partial bag, a failed run
+        print(f'[launch] the recorder exited {codes[RECORDER.node]} after closing {bag} (stopped in its DDS '
+              'teardown; the bag is complete)', flush=True)
+        del bad[RECORDER.node]
+    return bad
+
+
 def _finish(r: _Run, status: int, reason: str) -> int:
     """Stop the graph (after a trip once the controller said it is off), write the run's trace.npz and
     summary.json (:mod:`ear_force_bringup.summary`), print the summary; returns the exit status."""
@@ -426,7 +451,7 @@ def _finish(r: _Run, status: int, reason: str) -> int:
     streams, timing, window, received = monitor.raw_streams(), monitor.timing(), monitor.window(), monitor.received()
     monitor.destroy_node()
     rclpy.try_shutdown()
-    bad = {n: c for n, c in codes.items() if c != 0}
+    bad = failed_nodes(codes, r.bag_path)
     if bad and status == 0:
         status, reason = 1, f'node exit codes {bad}'
     if bad:
@@ -452,7 +477,7 @@ def _finish(r: _Run, status: int, reason: str) -> int:
     return status
 
 
-def _call(executor: Any, monitor: Monitor, client: Any, what: str, timeout_s: float, ready: Any,
+def call_service(executor: Any, monitor: Monitor, client: Any, what: str, timeout_s: float, ready: Any,
           graph: Graph, took_effect: Any, request: Any = None) -> None:
     """Wait for ``ready()`` and the service, call it (std_srvs/Trigger, or ``request``), and insist on success.
 

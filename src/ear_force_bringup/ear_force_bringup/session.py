@@ -50,8 +50,8 @@ from ear_force_common.realtime import OPERATOR_PRIORITY
 from ear_force_ros.wiring import STOP, BackgroundExecutor, handle_sigterm
 from ear_force_safety import operator
 
-from .graph import LIVE, RECORDER, Graph, GraphSpec, lockstep_readers, lockstep_view_readers
-from .launch import _call, operator_call, run_metadata, set_params, use_run_token
+from .graph import LIVE, RECORDER, Graph, GraphSpec, lockstep_readers, lockstep_view_readers, recorder_outcome
+from .launch import call_service, operator_call, run_metadata, set_params, use_run_token
 from .monitor import Monitor, monitor_realtime
 
 WAIT_S = 60.0
@@ -340,11 +340,11 @@ class Session:
             self._trigger(itf.SRV_SIM_RESET)
         operator_call(self.executor, mon, operator.enable, self.graph)   # hardware starts disabled; needs the token
         self._trigger(itf.SRV_CTRL_RESET)              # after enable: a fresh law, not a handover from 0 V
-        _call(self.executor, mon, mon.start_client, 'trajectory_server/start', WAIT_S, lambda: True, self.graph,
-              took_effect=lambda: mon.status == 'running')
+        call_service(self.executor, mon, mon.start_client, 'trajectory_server/start', WAIT_S, lambda: True,
+                     self.graph, took_effect=lambda: mon.status == 'running')
         if self.mode == 'lockstep':
-            _call(self.executor, mon, mon.sim_start_client, 'membrane_sim/start', WAIT_S, lambda: True, self.graph,
-                  took_effect=lambda: bool(mon.force))
+            call_service(self.executor, mon, mon.sim_start_client, 'membrane_sim/start', WAIT_S, lambda: True,
+                         self.graph, took_effect=lambda: bool(mon.force))
         t0 = time.monotonic()
         while not (mon.status == 'finished' and mon.start_ns >= 0):
             self._spin(0.05)
@@ -388,25 +388,6 @@ class Session:
         self._disable()
         assert self.monitor is not None
         self._close_bag(dict(self.monitor.newest))
-
-
-def recorder_outcome(codes: dict[str, int], open_bag: Path | None) -> int:
-    """How the session's recorder ended: 0 (exit 0), or its exit code when it exited otherwise with every bag closed.
-
-    ``open_bag``: the bag open when it was stopped (None: none). ``metadata.yaml`` is written when a bag is closed,
-    never by a recorder stopped before that. A recorder that had closed its bags, then hung in its DDS teardown
-    (Fast DDS 2.14.5's participant livelock, see :meth:`Graph.stop`) and got SIGTERM, lost nothing: counted, not a
-    failure (the per-node soak of 2026-12-24 had one such recorder in each of two runs, then one per cell).
-
-    Raises:
-        RuntimeError: the recorder did not exit 0 and the open bag has no metadata.yaml (a lost or partial bag).
-    """
-    code = codes.get('recorder', 1)
-    if code == 0:
-        return 0
-    if open_bag is not None and not (open_bag / 'metadata.yaml').is_file():
-        raise RuntimeError(f'the recorder exited with {codes} before closing {open_bag}')
-    return code
 
 
 def run_cells(spec: GraphSpec, mode: str, cells: Sequence[Any], bag_for: Callable[[Any], Path],
