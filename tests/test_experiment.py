@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 from graph_util import ROOT, ros_env
 
 from ear_force_bringup.experiment import load_matrix
@@ -64,6 +65,16 @@ def test_a_matrix_on_one_running_graph_equals_the_offline_runner(tmp_path: Path)
         for key in ('e_rms', 'e_max', 'e_std', 'e_sem'):
             assert abs(r[key] - getattr(st, key)) < 1e-9, (r['bag'], key, r[key], getattr(st, key))
     assert (out / 'report.html').is_file() and (out / 'table_ii.json').is_file()
+    # One recorder opened and closed every bag: each holds every stream to the end of its own cell (the stream
+    # the controller publishes last, its state, as many as the commands) and starts with the latched state.
+    streams = ('/clock', '/stage/joint_states', '/force/wrench', '/stage/command', '/force_controller/state')
+    for bag in bags:
+        info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        counts = {t['topic_metadata']['name']: t['message_count'] for t in info['topics_with_message_count']}
+        assert len({counts[t] for t in streams}) == 1 and counts['/stage/command'] >= 2000, (bag.name, counts)
+        for latched in ('/safety/tripped', '/safety/status', '/stage/armed', '/force_controller/law'):
+            assert counts[latched] >= 1, (bag.name, latched, counts)
+        assert 'incomplete' not in info['custom_data'], info['custom_data']
     # compare pairs the runs by their recorded seeds: the fifth law's set against itself, no difference.
     from force_analysis import compare
 
