@@ -14,7 +14,7 @@ bash scripts/setup.sh >&2  # keep stdout for the results
 # shellcheck disable=SC1091
 . scripts/env.sh
 echo "== 1/3 the paper's matrix on the simulated graph, lockstep, one bag per run"
-echo "   (python -m ear_force_bringup.experiment config/experiments/paper.yaml: 20 runs, the paper's four laws and ours, about 6 minutes)"
+echo "   (python -m ear_force_bringup.experiment config/experiments/paper.yaml: 20 runs, the paper's four laws and ours, 2-5 minutes)"
 python -m ear_force_bringup.experiment config/experiments/paper.yaml --out out/experiments
 REPORT=$(ls -td out/experiments/*_paper 2>/dev/null | head -n 1)
 echo

@@ -142,16 +142,7 @@ class Session:
         empty = GraphSpec(self.spec.profile, [], self.spec.modes, self.spec.root)
         self.recorder = Graph(empty, self.mode, self.run_dir / 'recorder', overrides=rec_over, standalone=[RECORDER])
         self.recorder.start()
-        mon = self.monitor
-        assert mon is not None
-        deadline = time.monotonic() + WAIT_S
-        while mon.recorder != 'ready':
-            self._spin(0.05)
-            if self.recorder.failed():
-                raise RuntimeError(f'the recorder exited: {self.recorder.failure_report()}')
-            if time.monotonic() > deadline:
-                raise RuntimeError(f'the recorder did not find the graph\'s streams within {WAIT_S:g} s '
-                                   f'(status {mon.recorder_status!r})')
+        self._await_recorder('ready: ')                 # every stream's writer found; no bag open
 
     def stop(self) -> dict[str, int]:
         """Stop the recorder (it closes a bag left open), then the graph; returns the exit codes."""
@@ -284,7 +275,11 @@ class Session:
         self._await_recorder(f'recording: {bag}')
 
     def _await_recorder(self, status: str) -> str:
-        """Spin until the recorder's status is ``status`` (a close: or that with its incomplete note); returns it."""
+        """Spin until the recorder's status is ``status`` (a close: or that with its incomplete note); returns it.
+
+        Raises:
+            RuntimeError: the recorder exited, or did not report it within WAIT_S (naming its last status).
+        """
         mon = self.monitor
         assert mon is not None and self.recorder is not None
         deadline = time.monotonic() + WAIT_S
