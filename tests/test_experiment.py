@@ -162,7 +162,11 @@ def test_a_session_with_the_live_view_runs_it_beside_the_graph_and_waits_for_its
     live = Session(spec, 'lockstep', tmp_path / 'b', live=True)
     assert plain.graph.standalone == [] and live.graph.standalone == [LIVE]
     assert live.overrides['live']['use_sim_time'] is True and 'live' not in plain.overrides
-    for node, n in lockstep_readers(spec, recorder=True).items():
+    # The session's monitor reads none of the streams the loop waits on (only the controller's state): the
+    # controller, the recorder and the supervisor.
+    assert lockstep_readers(spec, recorder=True, monitor=False) == {'membrane_sim': 3, 'trajectory_server': 2,
+                                                                    'force_controller': 3}
+    for node, n in lockstep_readers(spec, recorder=True, monitor=False).items():
         assert plain.overrides[node]['min_subscribers'] == live.overrides[node]['min_subscribers'] == n
     assert plain.overrides['force_controller']['view.min_subscribers'] == 1
     assert live.overrides['force_controller']['view.min_subscribers'] == 2

@@ -140,7 +140,7 @@ class GraphSpec:
         return files
 
 
-def lockstep_readers(spec: GraphSpec, recorder: bool) -> dict[str, int]:
+def lockstep_readers(spec: GraphSpec, recorder: bool, monitor: bool = True) -> dict[str, int]:
     """Each lockstep writer's ``min_subscribers``: every reader its first sample must reach.
 
     membrane_sim's force/encoder and the controller's command are read by the controller (or
@@ -148,10 +148,11 @@ def lockstep_readers(spec: GraphSpec, recorder: bool) -> dict[str, int]:
     the controller, the monitor and a recorder. A writer that starts with fewer matched loses sample 0
     for the others (the monitor then saw every run one sample late). The live view (``live``) reads none
     of them: it reads the controller's view stream, whose readers (a recorder, the live view) are
-    :func:`lockstep_view_readers`.
+    :func:`lockstep_view_readers`. ``monitor`` False: an experiment session's monitor, which reads none of them
+    (:class:`ear_force_bringup.monitor.Monitor` ``steps_stamps``).
     """
     supervisor = int(any(e.node == 'safety_supervisor' for e in spec.nodes))
-    base = 2 + int(recorder)
+    base = 1 + int(monitor) + int(recorder)
     return {'membrane_sim': base + supervisor, 'trajectory_server': base, 'force_controller': base + supervisor}
 
 

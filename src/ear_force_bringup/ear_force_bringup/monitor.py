@@ -102,7 +102,7 @@ class Streams:
 class Monitor(Node):
     """The launcher's node: watches the graph's topics and records what it needs."""
 
-    def __init__(self, use_sim_time: bool, streams: bool = True) -> None:
+    def __init__(self, use_sim_time: bool, streams: bool = True, steps_stamps: bool = False) -> None:
         """What the monitor reads of the 1 kHz streams:
 
         * lockstep (``use_sim_time``): force, desired force, encoder and command, each deep and reliable (the sim
@@ -111,7 +111,11 @@ class Monitor(Node):
           used and gave (itf.STATE_CHANNELS), so the trace is the loop's own and the timing is the loop's.
           Measured 2026-12-23 (2 cores): the five readers took about 22 % of a core beside the graph;
         * ``streams`` False: only the commands, best effort, and no timing (an experiment session in real time,
-          whose recorder keeps the streams: see :data:`LIGHT_MONITOR`).
+          whose recorder keeps the streams: see :data:`LIGHT_MONITOR`);
+        * ``steps_stamps`` (an experiment session in lockstep, whose recorder keeps the streams): the controller's
+          state only, raw and undecoded, for the stamps of its steps (first, newest, count): no reader of the
+          streams the loop waits on. Each reader of a stream costs its writer a delivery in every publish, and
+          the controller's command publish was 39 % of its busy time with four readers (py-spy, 2026-12-24).
         """
         super().__init__('launcher', parameter_overrides=[Parameter('use_sim_time', value=use_sim_time)])
         self.force: dict[int, float] = {}
@@ -126,17 +130,17 @@ class Monitor(Node):
         self.state_watch = PublisherWatch(itf.COMMANDER_NODE)
         """Who publishes force_controller/state (real time: the trace's one source)."""
         self.state_sub: Any = None
-        if self.steps_only:
+        if steps_stamps:
+            self.stream_topics.add(itf.CONTROLLER_STATE.recorded)
+            self.create_subscription(JointState, itf.CONTROLLER_STATE.name, self.on_step_stamp,
+                                     _deep(itf.CONTROLLER_STATE), raw=True)
+        elif self.steps_only:
             self.state_sub = self._stream(itf.CONTROLLER_STATE, self.on_step, _deep(itf.CONTROLLER_STATE))
         elif streams:
             self._stream(itf.WRENCH, self.on_force, _deep(itf.WRENCH))
             self._stream(itf.DESIRED, self.on_desired, _deep(itf.DESIRED))
             self._stream(itf.JOINT_STATES, self.on_joint, _deep(itf.JOINT_STATES))
             self._stream(itf.COMMAND, self.on_command, _deep(itf.COMMAND))
-            # The state's stamp only (raw, undecoded): it is what the controller publishes last in a step, so a
-            # session's recorder closes a cell's bag on it (ear_force_recorder.node, close_after).
-            self.create_subscription(JointState, itf.CONTROLLER_STATE.name, self.on_state_stamp,
-                                     qos(itf.CONTROLLER_STATE, reader=True), raw=True)
         else:
             self._stream(itf.COMMAND, self.on_command, qos(LIGHT_MONITOR))
         self.create_subscription(String, itf.TRAJECTORY_STATUS.name, self.on_status, qos(itf.TRAJECTORY_STATUS))
@@ -174,6 +178,8 @@ class Monitor(Node):
         self.latest_command_ns = -1
         """The first force stamp and the newest command stamp [ns]: scalars the main thread may read while the
         executor's thread fills the dicts (BackgroundExecutor)."""
+        self.steps_heard = 0
+        """``steps_stamps``: the controller's steps heard since :meth:`clear_trace`."""
         self.newest: dict[str, int] = {}
         """The newest stamp [ns] heard on each stream, by its recorded topic name (a session closes its cell's bag
         once the recorder has these: ``recorder`` parameter ``close_after``)."""
@@ -297,10 +303,19 @@ class Monitor(Node):
         if self.status == 'running':
             self.window_command += 1
 
-    def on_state_stamp(self, data: bytes) -> None:
+    def on_step_stamp(self, data: bytes) -> None:
+        """``steps_stamps``: a step's stamp; it stands for the sample's force and its command too."""
         ns = cdr_stamp_ns(data)
-        if ns is not None and not self.frozen:
-            self._heard(itf.CONTROLLER_STATE, ns)
+        if ns is None or self.frozen:
+            return
+        self.steps_heard += 1
+        self._heard(itf.CONTROLLER_STATE, ns)
+        if self.first_force_ns is None or ns < self.first_force_ns:
+            self.first_force_ns = ns
+        self.latest_ns = max(self.latest_ns, ns)
+        self.latest_command_ns = max(self.latest_command_ns, ns)
+        if self.status == 'running':
+            self.window_command += 1
 
     def on_safety(self, msg: DiagnosticStatus) -> None:
         if msg.level == DiagnosticStatus.ERROR:
@@ -374,7 +389,7 @@ class Monitor(Node):
             stream.clear()
         self.status, self.start_ns, self.first_force_ns, self.latest_command_ns = '', -1, None, -1
         self.window_k = None
-        self.newest = {}
+        self.newest, self.steps_heard = {}, 0
 
     def raw_streams(self) -> Streams:
         """The raw streams received so far, as force_analysis.traces.align takes them (no copies)."""

@@ -18,8 +18,8 @@ For each cell the session, through the nodes' own parameters and services:
 5. calls ``trajectory_server/start`` and, in lockstep, ``membrane_sim/start``;
 6. waits for ``finished`` and the command for the profile's last sample;
 7. lockstep: ``membrane_sim/reset`` pauses the simulation at once; disables the controller; closes the bag once
-   the recorder holds the newest sample the session's monitor heard on each stream (``close_after``: a count of
-   what arrived, no wait), and checks it is complete.
+   the recorder holds the newest step the session's monitor heard (``close_after``: lockstep the controller's
+   state, real time its commands; a count of what arrived, no wait), and checks it is complete.
 
 One recorder for the session instead of one process per cell: starting a recorder took 1.6-3.5 s of each
 cell's 8.6 s (2 cores, 2026-12-24), its discovery on top of the running graph.
@@ -68,8 +68,9 @@ class Session:
         over = {k: dict(v) for k, v in (base_overrides or {}).items()}
         over.setdefault('trajectory_server', {})['autostart'] = False
         if mode == 'lockstep':
-            # Readers of every stream: the node, this monitor, the session's recorder, the supervisor.
-            for node, n in lockstep_readers(spec, recorder=True).items():
+            # Readers of every stream: the node, the session's recorder, the supervisor (this monitor reads only the
+            # controller's state: Monitor steps_stamps).
+            for node, n in lockstep_readers(spec, recorder=True, monitor=False).items():
                 over.setdefault(node, {}).setdefault('min_subscribers', n)
             for node, values in lockstep_view_readers(recorder=True, live=live).items():
                 for key, n in values.items():
@@ -104,9 +105,10 @@ class Session:
 
         rclpy.init()
         handle_sigterm()
-        # Lockstep: the full monitor (the sim waits for its readers, lockstep_readers). Real time: a light one, the
-        # commands only (monitor.LIGHT_MONITOR); the session's recorder keeps the streams.
-        self.monitor = Monitor(use_sim_time=(self.mode == 'lockstep'), streams=(self.mode == 'lockstep'))
+        # Lockstep: the controller's state only, raw (Monitor steps_stamps; no writer waits for it). Real time: the
+        # commands only (monitor.LIGHT_MONITOR). The session's recorder keeps the streams.
+        lockstep = self.mode == 'lockstep'
+        self.monitor = Monitor(use_sim_time=lockstep, streams=lockstep, steps_stamps=lockstep)
         from rclpy.logging import LoggingSeverity
 
         self.monitor.get_logger().set_level(LoggingSeverity.WARN)      # the progress bar says what runs
@@ -339,7 +341,7 @@ class Session:
                      self.graph, took_effect=lambda: mon.status == 'running')
         if self.mode == 'lockstep':
             call_service(self.executor, mon, mon.sim_start_client, 'membrane_sim/start', WAIT_S, lambda: True,
-                         self.graph, took_effect=lambda: bool(mon.force))
+                         self.graph, took_effect=lambda: mon.first_force_ns is not None)
         t0 = time.monotonic()
         while not (mon.status == 'finished' and mon.start_ns >= 0):
             self._spin(0.05)
@@ -361,7 +363,8 @@ class Session:
         self._stop_cell()
         if mon.safety:
             raise RuntimeError(f'safety trip: {mon.safety}')
-        return {'wall_s': time.monotonic() - t0, 'commands': len(mon.command), 'start_ns': mon.start_ns}
+        commands = mon.steps_heard if self.mode == 'lockstep' else len(mon.command)
+        return {'wall_s': time.monotonic() - t0, 'commands': commands, 'start_ns': mon.start_ns}
 
 
     def _disable(self) -> None:
