@@ -106,7 +106,7 @@ class Monitor(Node):
         """What the monitor reads of the 1 kHz streams:
 
         * lockstep (``use_sim_time``): force, desired force, encoder and command, each deep and reliable (the sim
-          waits for every reader; the trace is every sample of each stream), and the controller state's stamps;
+          waits for every reader; the trace is every sample of each stream);
         * real time: the controller's state only, deep and reliable: one message per step with what the step
           used and gave (itf.STATE_CHANNELS), so the trace is the loop's own and the timing is the loop's.
           Measured 2026-12-23 (2 cores): the five readers took about 22 % of a core beside the graph;
@@ -181,8 +181,9 @@ class Monitor(Node):
         self.steps_heard = 0
         """``steps_stamps``: the controller's steps heard since :meth:`clear_trace`."""
         self.newest: dict[str, int] = {}
-        """The newest stamp [ns] heard on each stream, by its recorded topic name (a session closes its cell's bag
-        once the recorder has these: ``recorder`` parameter ``close_after``)."""
+        """The newest stamp [ns] of the controller's steps (``steps_stamps``) and of the commands (the light
+        monitor), by recorded topic name: a session closes its cell's bag once the recorder has these
+        (``recorder`` parameter ``close_after``)."""
         self.start_ns = 0
         self.frozen = False
         """Set when the launcher stops the graph: the trace is what was in by then (the spin thread goes on
@@ -228,7 +229,6 @@ class Monitor(Node):
         if self.first_wall is None:
             self.first_wall = time.monotonic()
         self.force[ns] = f_n
-        self._heard(itf.WRENCH, ns)
         self.latest_ns = max(self.latest_ns, ns)
         if self.first_force_ns is None or ns < self.first_force_ns:
             self.first_force_ns = ns
@@ -242,9 +242,7 @@ class Monitor(Node):
         if value is None:
             self._skip('desired')
             return
-        ns = stamp_ns(msg.header.stamp)
-        self.desired[ns] = value
-        self._heard(itf.DESIRED, ns)
+        self.desired[stamp_ns(msg.header.stamp)] = value
 
     def on_joint(self, msg: JointState) -> None:
         if self.frozen:
@@ -253,9 +251,7 @@ class Monitor(Node):
         if value is None:
             self._skip('joint')
             return
-        ns = stamp_ns(msg.header.stamp)
-        self.position[ns] = value
-        self._heard(itf.JOINT_STATES, ns)
+        self.position[stamp_ns(msg.header.stamp)] = value
 
     def on_step(self, msg: JointState) -> None:
         """force_controller/state (real time): the step's force, desired force, position and command, and its
@@ -274,7 +270,6 @@ class Monitor(Node):
         if self.first_wall is None:
             self.first_wall = time.monotonic()
         self.force[ns], self.position[ns], self.command[ns] = float(p[FORCE_I]), float(p[POSITION_I]), float(p[U_I])
-        self._heard(itf.CONTROLLER_STATE, ns)
         if math.isfinite(p[DESIRED_I]):
             self.desired[ns] = float(p[DESIRED_I])
         self.latest_ns = max(self.latest_ns, ns)

@@ -165,7 +165,7 @@ class RecorderNode(Node):
         clock = self.get_clock()
         name = topic.recorded
         latched = self.switchable and topic.qos.durability == 'transient_local'
-        has_stamp = name in self.stamped
+        has_stamp = self.switchable and name in self.stamped    # only a switchable recorder closes on stamps
 
         def on_message(data: bytes) -> None:
             if latched:

@@ -79,7 +79,36 @@ def _ramp_rate(name: str, value: Any) -> float:
     return v
 
 
-class Step(Profile):
+class _Ramped(Profile):
+    """A profile that is one :class:`_RampTo` (:class:`Step`, :class:`Hold`): its value, peak and ramp time."""
+
+    _ramp: _RampTo
+
+    def _set_ramp(self, name: str, initial_n: float, level_n: float, t0: float, rate: float, duration_s: float,
+                  starts: str) -> None:
+        """The ramp, which must end within ``duration_s`` (ProfileError naming ``name``.duration_s otherwise)."""
+        self._ramp = _RampTo(initial_n, level_n, t0, rate)
+        _not_less(f'{name}.duration_s', duration_s, starts, t0 + self._ramp.time_s,
+                  f'the ramp from {initial_n:g} N to {level_n:g} N at {rate:g} N/s must finish within the experiment')
+
+    @property
+    def ramp_time_s(self) -> float:
+        """How long the ramp from ``initial_n`` to ``level_n`` takes [s]."""
+        return self._ramp.time_s
+
+    def peak(self, start_n: float | None = 0.0) -> tuple[float, float]:
+        """Closed form of :meth:`Profile.peak`: ``max(initial_n, level_n)`` and the ramp rate (or the start jump)."""
+        f, rate = self._ramp.peak()
+        return f, max(rate, self._start_jump_rate(start_n))
+
+    def _value(self, t: float) -> tuple[float, float]:
+        return self._ramp.value(t)
+
+    def _values(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return self._ramp.values(t)
+
+
+class Step(_Ramped):
     """Force step from ``initial_n`` to ``level_n`` at ``at_s``, ramped at ``ramp_rate_n_per_s``.
 
     The force does not jump: from ``at_s`` it ramps linearly at
@@ -114,16 +143,9 @@ class Step(Profile):
         _greater('step.duration_s', self._duration_s, 'step.at_s', self.at_s)
         self.initial_n = _non_negative('step.initial_n', initial_n, 'N', _PUSH)
         self.ramp_rate_n_per_s = _ramp_rate('step.ramp_rate_n_per_s', ramp_rate_n_per_s)
-        self._ramp = _RampTo(self.initial_n, self.level_n, self.at_s, self.ramp_rate_n_per_s)
-        _not_less('step.duration_s', self._duration_s, 'step.at_s + the ramp time', self.at_s + self._ramp.time_s,
-                  f'the ramp from {self.initial_n:g} N to {self.level_n:g} N at {self.ramp_rate_n_per_s:g} N/s '
-                  'must finish within the experiment')
+        self._set_ramp('step', self.initial_n, self.level_n, self.at_s, self.ramp_rate_n_per_s, self._duration_s,
+                       'step.at_s + the ramp time')
         super().__init__()
-
-    @property
-    def ramp_time_s(self) -> float:
-        """How long the ramp from ``initial_n`` to ``level_n`` takes [s]."""
-        return self._ramp.time_s
 
     def describe(self) -> dict[str, Any]:
         """Kind and parameters.
@@ -140,17 +162,6 @@ class Step(Profile):
             'initial_n': self.initial_n,
             'ramp_rate_n_per_s': self.ramp_rate_n_per_s,
         }
-
-    def peak(self, start_n: float | None = 0.0) -> tuple[float, float]:
-        """Closed form of :meth:`Profile.peak`: ``max(initial_n, level_n)`` and the ramp rate (or the start jump)."""
-        f, rate = self._ramp.peak()
-        return f, max(rate, self._start_jump_rate(start_n))
-
-    def _value(self, t: float) -> tuple[float, float]:
-        return self._ramp.value(t)
-
-    def _values(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
-        return self._ramp.values(t)
 
 
 class Ramp(Profile):
@@ -227,7 +238,7 @@ class Ramp(Profile):
         return f, np.where(on, self._slope, 0.0)
 
 
-class Hold(Profile):
+class Hold(_Ramped):
     """Constant force, reached by a ramp from ``initial_n`` at ``ramp_rate_n_per_s`` from ``t = 0``.
 
     The ramp starts from the current desired force: 0 N by default (the
@@ -257,16 +268,9 @@ class Hold(Profile):
         self._duration_s = _positive('hold.duration_s', duration_s, 's', 'length of the experiment')
         self.ramp_rate_n_per_s = _ramp_rate('hold.ramp_rate_n_per_s', ramp_rate_n_per_s)
         self.initial_n = _non_negative('hold initial force', initial_n, 'N', _PUSH)
-        self._ramp = _RampTo(self.initial_n, self.level_n, 0.0, self.ramp_rate_n_per_s)
-        _not_less('hold.duration_s', self._duration_s, 'the ramp time', self._ramp.time_s,
-                  f'the ramp from {self.initial_n:g} N to {self.level_n:g} N at {self.ramp_rate_n_per_s:g} N/s '
-                  'must finish within the experiment')
+        self._set_ramp('hold', self.initial_n, self.level_n, 0.0, self.ramp_rate_n_per_s, self._duration_s,
+                       'the ramp time')
         super().__init__()
-
-    @property
-    def ramp_time_s(self) -> float:
-        """How long the ramp from ``initial_n`` to ``level_n`` takes [s]."""
-        return self._ramp.time_s
 
     def describe(self) -> dict[str, Any]:
         """Kind and parameters.
@@ -277,14 +281,3 @@ class Hold(Profile):
         """
         return {'kind': self.kind, 'level_n': self.level_n, 'duration_s': self._duration_s,
                 'ramp_rate_n_per_s': self.ramp_rate_n_per_s, 'initial_n': self.initial_n}
-
-    def peak(self, start_n: float | None = 0.0) -> tuple[float, float]:
-        """Closed form of :meth:`Profile.peak`: ``max(initial_n, level_n)`` and the ramp rate (or the start jump)."""
-        f, rate = self._ramp.peak()
-        return f, max(rate, self._start_jump_rate(start_n))
-
-    def _value(self, t: float) -> tuple[float, float]:
-        return self._ramp.value(t)
-
-    def _values(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
-        return self._ramp.values(t)
