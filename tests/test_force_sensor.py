@@ -658,6 +658,57 @@ def test_lifecycle_node_on_fake_pty() -> None:
 
 
 @pytest.mark.ros
+def test_an_autostarted_sensor_publishes_nothing_read_before_an_executor_runs_it() -> None:
+    """Composed (ear_force_bringup.compose), the sensor starts reading at construction and the executor spins only once
+    the process's other nodes are built: what the reader took meanwhile must not reach the process's own readers (the
+    supervisor, the controller) as a late burst (it tripped sample_late on the fake NI rig). Held back until the
+    node's first executor callback (ear_force_ros.wiring.Spinning), counted as dropped."""
+    import rclpy
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from ear_force_common import interfaces as itf
+    from ear_force_ros.wiring import qos
+    from force_sensor.node import ForceSensorNode
+
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=210 + (os.getpid() + 7) % 20)
+    fake = FakeSerialSensor(force_n=0.0, noise_n=0.0005, seed=6, fifo_frames=2000).start()
+    ex = SingleThreadedExecutor(context=ctx)
+    node = None
+    try:
+        node = ForceSensorNode(context=ctx, parameter_overrides=[
+            Parameter('serial.port', value=fake.path), Parameter('autostart', value=True),
+            Parameter('tare.samples', value=100), Parameter('stale_timeout_s', value=STALE_S)])
+        assert node.state == 'active'
+        cli = rclpy.create_node('fs_spin_client', context=ctx)
+        stamps: list[int] = []
+        cli.create_subscription(WrenchStamped, itf.WRENCH.name,
+                                lambda m: stamps.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec),
+                                qos(itf.WRENCH))
+        end = time.monotonic() + 10.0
+        while node.dropped_before_active < 200 and time.monotonic() < end:   # active, read, not spun: held back
+            time.sleep(0.01)
+        assert node.dropped_before_active >= 200 and node.published == 0, (node.dropped_before_active, node.published)
+        t_spin = time.time_ns()
+        ex.add_node(node)
+        ex.add_node(cli)
+        end = time.monotonic() + 10.0
+        while len(stamps) < 100 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+        assert len(stamps) >= 100 and node.spinning.started
+        assert t_spin <= node.publish_from_ns <= min(stamps), (t_spin, node.publish_from_ns, min(stamps))
+    finally:
+        if node is not None:
+            node.close()
+        fake.stop()
+        ex.shutdown()
+        rclpy.shutdown(context=ctx)
+
+
+@pytest.mark.ros
 def test_node_process_autostart_and_exit_on_stall(tmp_path: Path) -> None:
     """What a launcher does: the fake's CLI, then the node on config/force_sensor.yaml (autostart, exit_on_error)."""
     import signal

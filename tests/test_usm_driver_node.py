@@ -383,6 +383,62 @@ def test_usm_driver_process_against_the_standalone_fake() -> None:
     assert "'#24': 1" in err and fake.returncode == 0, err
 
 
+def test_usm_driver_autostart_activates_and_publishes_only_once_an_executor_runs_it(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Composed (ear_force_bringup.compose), the executor spins only once every node of the process is built. The
+    driver configures in its constructor (its loop reads the encoder from then on) but activates (arms the
+    watchdogs) and publishes only at its first executor callback (ear_force_ros.wiring.Spinning): no sample read
+    before then reaches the process's own readers, and no watchdog runs while the rest is still being built."""
+    import rclpy
+    from graph_util import clean_stale_fastdds_shm, ros_env
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from ear_force_common import interfaces as itf
+    from ear_force_ros.wiring import qos
+    from usm_driver.node import UsmDriverNode
+
+    clean_stale_fastdds_shm()
+    env = ros_env()
+    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
+        monkeypatch.setenv(key, env[key])
+    transport = TcpTransport(FakeC867()).start()
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
+    executor = SingleThreadedExecutor(context=ctx)
+    driver = None
+    try:
+        driver = UsmDriverNode(context=ctx, parameter_overrides=[
+            Parameter('backend', value='gcs'), Parameter('autostart', value=True),
+            Parameter('gcs.interface', value='tcp'), Parameter('gcs.tcp_port', value=transport.port),
+            Parameter('gcs.timeout_ms', value=2000), Parameter('gcs.poll_rate_hz', value=200.0)])
+        node = rclpy.create_node('usm_driver_spin_test', context=ctx)
+        stamps: list[int] = []
+        node.create_subscription(JointState, itf.JOINT_STATES.name,
+                                 lambda m: stamps.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec),
+                                 qos(itf.JOINT_STATES))
+        _wait(lambda: driver.dropped_before_spin >= 20, WAIT_S, 'samples read before the spin')
+        assert driver._state_machine.current_state[1] == 'inactive'       # configured, not armed
+        t_spin = driver.get_clock().now().nanoseconds
+        executor.add_node(driver)
+        executor.add_node(node)
+        end = time.monotonic() + WAIT_S
+        while len(stamps) < 20 and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+        assert len(stamps) >= 20, (len(stamps), driver.fault)
+        assert driver._state_machine.current_state[1] == 'active', driver.fault
+        assert t_spin <= driver.publish_from_ns <= min(stamps), (t_spin, driver.publish_from_ns, min(stamps))
+    finally:
+        if driver is not None:
+            driver.close()
+            driver.destroy_node()
+        executor.shutdown()
+        transport.close()
+        rclpy.try_shutdown(context=ctx)
+
+
 def test_usm_driver_has_no_safety_limits_without_its_file(monkeypatch: pytest.MonkeyPatch) -> None:
     """No config/safety.yaml found: an error, not the schema's defaults (issue 11: they were taken silently)."""
     import usm_driver.node as node

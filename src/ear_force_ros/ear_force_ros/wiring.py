@@ -734,6 +734,33 @@ def guarded(node: Node, fn: Callable[..., Any]) -> Callable[..., Any]:
     return wrapper
 
 
+class Spinning:
+    """Whether an executor runs ``node`` yet: set by the node's first timer callback, then its timer is gone.
+
+    A node that publishes from its own I/O thread (force_sensor's reader, usm_driver's loop) starts that thread at
+    construction (autostart). In a composed process (``ear_force_bringup.compose``) the process's other nodes are
+    built, checked and given their real-time settings after it, and only then does the one executor spin: what the
+    thread published meanwhile waits in the queues of the process's own readers (the supervisor, the controller) and
+    reaches them up to 0.3 s late, a burst that the supervisor rightly trips ``sample_late`` on. Seen on the fake NI
+    rig, composed (2026-12-24): 4 of 5 runs tripped at start-up that way, the first 90 ms after the spin began, with
+    force samples 300 ms old in the queue. Such a node publishes only once ``started``; ``on_start`` runs (in the
+    executor, guarded: an exception ends the process's spin with a failure) right before it is set.
+    """
+
+    PERIOD_S = 0.001
+
+    def __init__(self, node: Node, on_start: Callable[[], None] | None = None) -> None:
+        self.started = False
+        self._on_start = on_start
+        self._timer = node.create_timer(self.PERIOD_S, guarded(node, self._first))
+
+    def _first(self) -> None:
+        self._timer.cancel()
+        if not self.started and self._on_start is not None:
+            self._on_start()
+        self.started = True
+
+
 def make_executor(kind: str) -> Executor:
     """'events' (rclpy.experimental.EventsExecutor) or 'single' (SingleThreadedExecutor)."""
     if kind == 'events':

@@ -27,6 +27,7 @@ one-line error.
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 import traceback
@@ -46,6 +47,7 @@ from ear_force_common.realtime import boost_io_thread, io_thread_priority
 from ear_force_ros.wiring import (
     FAILURE,
     Diagnostics,
+    Spinning,
     declare_realtime,
     declare_schema,
     guarded,
@@ -99,6 +101,9 @@ class ForceSensorNode(LifecycleNode):
         self.publish_from_ns = 0
         """Samples stamped before this [ns, ROS clock] are not published (set at activation)."""
         self.dropped_before_active = 0
+        self.spinning = Spinning(self, self._publish_from_now)
+        """Samples go out only once an executor runs this node (a composed process spins once all its nodes are
+        built: the reader's samples would wait in its other nodes' queues meanwhile); counted as dropped."""
         self.params: dict[str, Any] = {}
         self.cal: Calibration | None = None
         self.backend: SerialBackend | DaqBackend | None = None
@@ -210,11 +215,15 @@ class ForceSensorNode(LifecycleNode):
         # Only samples taken from now on go out: what the reader buffered before (a tare's window, a board's backlog
         # right after configure: up to 0.5 s on the fake NI rig) is no current force, and a reader that steps on it
         # is a stale loop. Counted (dropped_before_active).
-        self.publish_from_ns = self.get_clock().now().nanoseconds
+        self._publish_from_now()
         self.active = True
         self.state = 'active'
         self.get_logger().info(f'active: publishing {itf.WRENCH.name}')
         return TransitionCallbackReturn.SUCCESS
+
+    def _publish_from_now(self) -> None:
+        """Samples stamped from now on go out (at activation, and again once the executor runs the node)."""
+        self.publish_from_ns = self.get_clock().now().nanoseconds
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Stop publishing (keeps reading); ERROR when called for a fault."""
@@ -288,7 +297,8 @@ class ForceSensorNode(LifecycleNode):
             if len(out.force_n):
                 self.first_sample.set()
                 if self.active:
-                    start = self.publish_from_ns
+                    # Not before the executor runs this node either (Spinning): counted as dropped.
+                    start = self.publish_from_ns if self.spinning.started else sys.maxsize
                     for ns, f in zip(out.stamps_ns.tolist(), out.force_n.tolist(), strict=True):
                         if ns < start:
                             self.dropped_before_active += 1

@@ -14,8 +14,9 @@ The core is :class:`usm_driver.driver.Driver`; this node maps the lifecycle onto
 
 A fault in the sample loop (link lost, controller silent for ``gcs.timeout_ms``)
 takes the node through ErrorProcessing to Unconfigured and says why in its log
-and diagnostics (ERROR). With ``autostart`` (default) it configures and
-activates itself at start (``ros2 run``, the launcher); a failed autostart ends
+and diagnostics (ERROR). With ``autostart`` (default) it configures itself at
+start (``ros2 run``, the launcher) and activates once its executor first runs it
+(not before the rest of a composed process is built); a failed autostart ends
 the process with status 1.
 
 Parameters: :data:`usm_driver.driver.DRIVER_SCHEMA` (config/usm_driver.yaml) and
@@ -47,6 +48,7 @@ stays at 0 V until :meth:`UsmDriverNode.operator_rearm`.
 from __future__ import annotations
 
 import dataclasses
+import sys
 import threading
 import time
 from typing import Any
@@ -65,6 +67,7 @@ from ear_force_common.params import ParamError, Schema
 from ear_force_common.realtime import io_thread_priority
 from ear_force_ros.wiring import (
     Diagnostics,
+    Spinning,
     TopicPublishers,
     check_parameters,
     declare_realtime,
@@ -171,6 +174,12 @@ class UsmDriverNode(LifecycleNode):
         self.fault: str | None = None
         self.faults = 0
         self._fault_pending = threading.Event()
+        self.publish_from_ns = sys.maxsize
+        """Encoder samples stamped before this [ns, the node's clock] are not published (dropped_before_spin counts
+        them): it is set when an executor first runs this node (Spinning). A composed process spins once all its nodes
+        are built, and the loop's samples would wait in its other nodes' queues meanwhile."""
+        self.dropped_before_spin = 0
+        self.spinning = Spinning(self, self._first_spin)
         self._js = JointState(name=[itf.STAGE_JOINT], position=[0.0], velocity=[0.0])
         self.pub_joint = self.create_publisher(JointState, itf.JOINT_STATES.name, qos(itf.JOINT_STATES))
         self.pub_armed = self.create_publisher(Bool, itf.GUARD_ARMED.name, qos(itf.GUARD_ARMED))
@@ -189,11 +198,19 @@ class UsmDriverNode(LifecycleNode):
         self.diag = Diagnostics(self, hardware_id=f'PI C-867 ({self.p["backend"]})')
         self.create_timer(1.0, guarded(self, self.report))
         self.create_timer(0.02, guarded(self, self.watch_fault))
-        if self.p['autostart']:
-            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                raise ValueError(f'usm_driver: autostart: {self.fault}')
-            if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
-                raise ValueError(f'usm_driver: autostart: {self.fault}')
+        if self.p['autostart'] and self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            raise ValueError(f'usm_driver: autostart: {self.fault}')
+
+    def _first_spin(self) -> None:
+        """The node's first executor callback (Spinning): encoder samples go out from now on, and with ``autostart``
+        the driver activates now, arming the watchdogs. Activated in the constructor, a composed process's other
+        nodes, built after it, held the sample loop off the GIL for over 100 ms once in 12 starts on the fake NI rig
+        (2026-12-24, under load) and the AO watchdog faulted the driver before the graph was up."""
+        self.publish_from_ns = self.get_clock().now().nanoseconds
+        if not self.p['autostart'] or self._state_machine.current_state[1] != 'inactive':
+            return
+        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            raise RuntimeError(f'usm_driver: autostart: {self.fault}')      # guarded: logged, the process exits 1
 
     HARDWARE_IO = True
     """A hardware I/O thread runs in this node: run_nodes shortens the process's GIL switch interval for it."""
@@ -317,6 +334,9 @@ class UsmDriverNode(LifecycleNode):
     # -- topics and services ------------------------------------------------------------------
     def on_sample(self, sample: Sample) -> None:
         """From the I/O thread: publish one encoder sample (stamp = the node clock right after the read)."""
+        if sample.stamp_ns < self.publish_from_ns:
+            self.dropped_before_spin += 1
+            return
         js = self._js
         js.header.stamp.sec, js.header.stamp.nanosec = divmod(sample.stamp_ns, 1_000_000_000)
         js.position[0], js.velocity[0] = sample.position_m, sample.velocity_m_per_s
@@ -456,6 +476,7 @@ class UsmDriverNode(LifecycleNode):
     def report(self) -> None:
         driver = self.driver
         values: dict[str, Any] = {'backend': self.p['backend'], 'faults': self.faults,
+                                  'dropped_before_spin': self.dropped_before_spin,
                                   'supervisor_lost': self.supervisor_lost,
                                   'lifecycle': self._state_machine.current_state[1],
                                   **self.gate.counters(), **self.arm.values()}
