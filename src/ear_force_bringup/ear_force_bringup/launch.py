@@ -355,11 +355,20 @@ def _bring_up(r: _Run) -> None:
             if time.monotonic() > deadline:
                 raise RuntimeError(f'the stage guard did not arm within {args.startup_timeout_s:g} s (see '
                                    'membrane_sim/usm_driver diagnostics: arm_state)')
+        # Once enabled, the law acts on 0 N desired until the profile starts, so the reset and the start must follow
+        # the enable at once: their services are matched (and the graph ready) before the enable. Waited for after
+        # it, on the fake NI rig under load (2026-12-24), the reset came 1.4 s after the enable: the law meanwhile
+        # drove the stage 1.6 mm off the membrane and the run's e_rms was 54 times the offline one.
+        await_ready(executor, graph, lambda: (ready() and monitor.ctrl_reset_client.service_is_ready()
+                                              and monitor.start_client.service_is_ready()),
+                    'force_controller/reset and trajectory_server/start', args.startup_timeout_s)
+        t_enable = time.monotonic()
         operator_call(executor, monitor, operator.enable, graph)
         call_service(executor, monitor, monitor.ctrl_reset_client, 'force_controller/reset', args.startup_timeout_s,
                      ready, graph, took_effect=lambda: False)     # after enable: fresh, not a handover from 0 V
         call_service(executor, monitor, monitor.start_client, 'trajectory_server/start', args.startup_timeout_s,
                      ready, graph, took_effect=lambda: monitor.status == 'running')
+        print(f'[launch] enabled, reset and started in {(time.monotonic() - t_enable) * 1e3:.0f} ms', flush=True)
 
 
 def _follow(r: _Run) -> tuple[int, str]:
@@ -477,6 +486,20 @@ def _finish(r: _Run, status: int, reason: str) -> int:
     return status
 
 
+def await_ready(executor: Any, graph: Graph, ready: Any, what: str, timeout_s: float) -> None:
+    """Spin ``executor`` until ``ready()``; raise RuntimeError after ``timeout_s`` or when a node exited."""
+    idle = Future()
+    deadline = time.monotonic() + timeout_s
+    while not ready():
+        if STOP['requested']:
+            raise KeyboardInterrupt
+        executor.spin_until_future_complete(idle, timeout_sec=0.05)
+        if graph.failed():
+            raise RuntimeError(f'node exited during start-up: {graph.failure_report()}')
+        if time.monotonic() > deadline:
+            raise RuntimeError(f'{what}: the graph was not matched within {timeout_s:g} s')
+
+
 def call_service(executor: Any, monitor: Monitor, client: Any, what: str, timeout_s: float, ready: Any,
           graph: Graph, took_effect: Any, request: Any = None) -> None:
     """Wait for ``ready()`` and the service, call it (std_srvs/Trigger, or ``request``), and insist on success.
@@ -485,16 +508,8 @@ def call_service(executor: Any, monitor: Monitor, client: Any, what: str, timeou
     ("failed to send response (timeout)", seen once in 50 runs), so the call also counts as
     answered once ``took_effect()`` shows its effect (data flowing, a status change).
     """
+    await_ready(executor, graph, lambda: ready() and client.service_is_ready(), what, timeout_s)
     idle = Future()
-    deadline = time.monotonic() + timeout_s
-    while not (ready() and client.service_is_ready()):
-        if STOP['requested']:
-            raise KeyboardInterrupt
-        executor.spin_until_future_complete(idle, timeout_sec=0.05)
-        if graph.failed():
-            raise RuntimeError(f'node exited during start-up: {graph.failure_report()}')
-        if time.monotonic() > deadline:
-            raise RuntimeError(f'{what}: the graph was not matched within {timeout_s:g} s')
     future = client.call_async(request if request is not None else Trigger.Request())
     deadline = time.monotonic() + 10.0
     while not future.done() and not took_effect() and time.monotonic() < deadline:
