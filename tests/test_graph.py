@@ -89,6 +89,26 @@ def test_two_lockstep_runs_are_identical_and_composition_changes_nothing(lockste
         np.testing.assert_array_equal(first[key][:n], second[key][:n], err_msg=key)
 
 
+def test_a_group_of_nodes_shares_one_process_and_changes_nothing(lockstep_run, tmp_path: Path) -> None:
+    """--group: the named nodes in one process (a log named by them), the others one per process; lockstep still
+    gives the per-node run's trace to the bit."""
+    proc, summary = launch(tmp_path, '--mode', 'lockstep', '--law', 'aitsmfc', '--seed', str(SEED),
+                           '--group', 'force_controller,membrane_sim', *SHORT)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert 'processes membrane_sim+force_controller, the others one per node' in proc.stdout
+    assert summary['processes'] == {'membrane_sim+force_controller': ['membrane_sim', 'force_controller'],
+                                    'trajectory_server': ['trajectory_server'],
+                                    'safety_supervisor': ['safety_supervisor']}, summary['processes']
+    assert set(summary['exit_codes']) == set(summary['processes']) and not any(summary['exit_codes'].values())
+    assert (tmp_path / 'membrane_sim+force_controller.log').is_file()
+    assert not (tmp_path / 'force_controller.log').exists()
+    first, second = trace(lockstep_run[0]), trace(tmp_path)
+    n = min(first['t_s'].size, second['t_s'].size)
+    assert n > 1900
+    for key in ('measured_force_n', 'position_m', 'command_v'):
+        np.testing.assert_array_equal(first[key][:n], second[key][:n], err_msg=key)
+
+
 def test_invalid_parameters_are_rejected_with_a_reason_and_the_run_goes_on(tmp_path: Path) -> None:
     proc, summary = launch(tmp_path, '--mode', 'lockstep', '--law', 'aitsmfc', '--seed', '1', *SHORT,
                            '--at', '0.5:force_controller.aitsmfc.rho=1.5',

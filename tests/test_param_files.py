@@ -279,6 +279,15 @@ def test_launcher_refuses_set_for_a_node_it_does_not_run(tmp_path, capsys) -> No
     assert "did you mean 'force_controller'" in capsys.readouterr().err
     assert main(['--root', str(ROOT), '--run-dir', str(run_dir), '--set', 'recorder.compression=zstd']) == 2
     assert 'only with --record' in capsys.readouterr().err
+    # --group: nodes of the profile, two or more, none in two groups.
+    assert main(['--root', str(ROOT), '--run-dir', str(run_dir), '--group', 'membrane_sim,force_controler']) == 2
+    assert "--group membrane_sim,force_controler: graph sim has no node 'force_controler' (did you mean " \
+           "'force_controller'?)" in capsys.readouterr().err
+    assert main(['--root', str(ROOT), '--run-dir', str(run_dir), '--group', 'membrane_sim']) == 2
+    assert 'a group shares one process between two or more nodes' in capsys.readouterr().err
+    assert main(['--root', str(ROOT), '--run-dir', str(run_dir), '--group', 'membrane_sim,force_controller',
+                 '--group', 'force_controller,trajectory_server']) == 2
+    assert 'force_controller is in another group too' in capsys.readouterr().err
     assert not run_dir.exists()
 
 

@@ -5,7 +5,9 @@ composition, parameter files) and, per mode, the parameters that make them run
 together (lockstep or real time). :class:`Graph` turns that into processes:
 one per node (each found through the ament index under ``lib/<pkg>``, as
 ``ros2 run`` does, or as ``python -m <pkg>.node`` when the workspace is not
-built), or all nodes in one process (``compose``). Each process writes its own
+built), all nodes in one process (``compose``), or named groups of nodes each in
+one process (``groups``, like a component container per group; the nodes in no
+group one per process, or all in one with ``compose``). Each process writes its own
 log file in the run folder; each gets SIGTERM if the launcher dies
 (PR_SET_PDEATHSIG), so a killed launcher leaves no node behind.
 
@@ -140,6 +142,20 @@ class GraphSpec:
         return files
 
 
+def check_groups(spec: GraphSpec, groups: list[list[str]]) -> None:
+    """Raise ParamError unless every group names two or more nodes of the profile, none of them twice."""
+    seen: set[str] = set()
+    for g in groups:
+        what = f'--group {",".join(g)}'
+        if len(set(g)) < 2:
+            raise ParamError(f'{what}: a group shares one process between two or more nodes')
+        for node in g:
+            spec.check_node(node, what)
+            if node in seen:
+                raise ParamError(f'{what}: {node} is in another group too')
+            seen.add(node)
+
+
 def lockstep_readers(spec: GraphSpec, recorder: bool, monitor: bool = True) -> dict[str, int]:
     """Each lockstep writer's ``min_subscribers``: every reader its first sample must reach.
 
@@ -202,6 +218,11 @@ class Graph:
     logs: dict[str, Path] = field(default_factory=dict)
     origins: dict[tuple[str, str], str] = field(default_factory=dict)
     """(node, parameter) -> the option it came from (``--set force_controller.law=pi``), for messages."""
+    groups: list[list[str]] = field(default_factory=list)
+    """Nodes that share one process each (``--group usm_driver,force_sensor``): the process is named by its nodes
+    joined with '+', in the profile's order; checked by :func:`check_groups`."""
+    members: dict[str, list[str]] = field(default_factory=dict)
+    """Process name -> the nodes it runs."""
 
     @property
     def overrides_path(self) -> Path:
@@ -259,13 +280,25 @@ class Graph:
         groups: list[tuple[str, list[str], list[Path]]] = []
         for e in self.standalone:
             groups.append((e.node, _executable(e), self.spec.param_files(e)))
-        if self.compose:
-            files = [f for e in self.spec.nodes for f in self.spec.param_files(e)]
-            cmd = [sys.executable, '-m', 'ear_force_bringup.compose', *[e.cls for e in self.spec.nodes]]
-            groups.append(('composed', cmd, files))
+            self.members[e.node] = [e.node]
+
+        def composed(name: str, entries: list[NodeEntry]) -> None:
+            files = [f for e in entries for f in self.spec.param_files(e)]
+            groups.append((name, [sys.executable, '-m', 'ear_force_bringup.compose', *[e.cls for e in entries]], files))
+            self.members[name] = [e.node for e in entries]
+
+        check_groups(self.spec, self.groups)
+        grouped = {n for g in self.groups for n in g}
+        for g in self.groups:
+            entries = [e for e in self.spec.nodes if e.node in g]
+            composed('+'.join(e.node for e in entries), entries)
+        rest = [e for e in self.spec.nodes if e.node not in grouped]
+        if self.compose and rest:
+            composed('composed', rest)
         else:
-            for e in self.spec.nodes:
+            for e in rest:
                 groups.append((e.node, _executable(e), self.spec.param_files(e)))
+                self.members[e.node] = [e.node]
         for name, cmd, files in groups:
             ros_args = ['--ros-args']
             for f in [*files, over]:
@@ -352,7 +385,8 @@ class Graph:
         Each stop is SIGINT, then SIGTERM, then SIGKILL; returns every exit code.
         """
         last = {e.node for e in self.standalone}
-        first = {e.node for e in self.spec.nodes if e.stop_first}
+        stop_first = {e.node for e in self.spec.nodes if e.stop_first}
+        first = {n for n in self.procs if set(self.members.get(n, [n])) & stop_first}
         self._stop([p for n, p in self.procs.items() if n in first], timeout_s)
         for name in reversed([n for n in self.procs if n not in last and n not in first]):
             self._stop([self.procs[name]], timeout_s)

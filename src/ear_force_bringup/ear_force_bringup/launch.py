@@ -54,6 +54,7 @@ from .graph import (
     RECORDER,
     Graph,
     GraphSpec,
+    check_groups,
     lockstep_readers,
     lockstep_view_readers,
     recorder_outcome,
@@ -189,6 +190,14 @@ class _Run:
     cpu_wall0: float = 0.0
 
 
+def _layout(compose: bool, groups: list[list[str]]) -> str:
+    """The processes in words: 'composed in one process', 'one process per node', or the groups."""
+    if not groups:
+        return 'composed in one process' if compose else 'one process per node'
+    rest = 'the others composed in one' if compose else 'the others one per node'
+    return 'processes ' + ' | '.join('+'.join(g) for g in groups) + f', {rest}'
+
+
 def _overrides(spec: GraphSpec, args: argparse.Namespace) -> tuple[dict[str, dict[str, Any]],
                                                                    dict[tuple[str, str], str], list[Scheduled]]:
     """The parameter overrides of --set, --law, --seed (and the lockstep readers), where each came from, and the
@@ -268,6 +277,9 @@ def run(args: argparse.Namespace) -> int:
     graph_file, root = resolve_profile(args.graph, args.root)
     spec = GraphSpec.from_yaml(graph_file, root=root)
     overrides, origins, schedule = _overrides(spec, args)
+    groups = [[n.strip() for n in g.split(',') if n.strip()] for g in args.group or []]
+    check_groups(spec, groups)                        # before anything is written or started, as --set's nodes
+    groups = [[e.node for e in spec.nodes if e.node in g] for g in groups]     # the profile's order, as the process
     profile_params = _profile_params(spec, overrides)
     end_s = make_profile(profile_params).duration_s     # a profile the trajectory_server would refuse: refused here
     law = overrides.get('force_controller', {}).get('law') or _law_from_files(spec)
@@ -277,11 +289,11 @@ def run(args: argparse.Namespace) -> int:
     bag_path, standalone = _standalone(spec, root, args, run_name, overrides, profile_params, law)
     token_file = use_run_token(run_dir)
     graph = Graph(spec, args.mode, run_dir, compose=args.compose, executor=args.executor, overrides=overrides,
-                  standalone=standalone, origins=origins)
+                  standalone=standalone, origins=origins, groups=groups)
     print(f'[launch] operator token: {token_file} (reset, enable: python -m ear_force_safety.operator --help)',
           flush=True)
     print(f'[launch] {spec.profile} graph, {args.mode}, law {law}, '
-          f'{"composed in one process" if args.compose else "one process per node"}, '
+          f'{_layout(args.compose, groups)}, '
           f'{args.executor} executor; logs in {run_dir}', flush=True)
     rclpy.init()
     handle_sigterm()
@@ -478,7 +490,7 @@ def _finish(r: _Run, status: int, reason: str) -> int:
         wall_time_s=run_wall, total_wall_time_s=wall, end=reason, exit_codes=codes, topics=topics,
         bag=str(r.bag_path) if r.bag_path else None, pids=graph.pids(), cpu_percent=cpu_percent, timing=timing,
         profile_window=window, received=received, skipped=dict(monitor.skipped),
-        controller_off_after_trip_s=off_after_trip_s)
+        controller_off_after_trip_s=off_after_trip_s, processes=dict(graph.members))
     summary.print_summary(summary.write_summary(r.run_dir, observed))
     if r.bag_path:
         print(f'[launch] bag: {r.bag_path}', flush=True)
@@ -611,7 +623,9 @@ def run_metadata(spec: GraphSpec, root: Path, overrides: dict[str, dict[str, Any
         commit, dirty = 'unknown', False
     return {'law': law, 'law_params': law_params, 'profile': profile_params, 'plant': plant,
             'seed': sim.get('seed', 0), 'mode': args.mode, 'compose': args.compose, 'executor': args.executor,
-            'graph': spec.profile, 'git_commit': commit, 'git_dirty': dirty,
+            'groups': [[n.strip() for n in g.split(',') if n.strip()] for g in getattr(args, 'group', None) or []],
+            'graph': spec.profile,
+            'git_commit': commit, 'git_dirty': dirty,
             'start_time': time.strftime('%Y-%m-%dT%H:%M:%S%z'), 'hardware': hardware}
 
 
@@ -641,7 +655,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--set', action='append', metavar='NODE.PARAM=VALUE', help='a parameter override')
     ap.add_argument('--at', action='append', metavar='T:NODE.PARAM=VALUE',
                     help='change a parameter T seconds into the run (e.g. 2.0:force_controller.law=pi)')
-    ap.add_argument('--compose', action='store_true', help='all nodes in one process, one executor')
+    ap.add_argument('--compose', action='store_true', help='all nodes in one process, one executor (with --group: '
+                    'all nodes in no group)')
+    ap.add_argument('--group', action='append', metavar='NODE,NODE[,...]',
+                    help='these nodes in one process, one executor (repeatable; e.g. the drivers: '
+                    'usm_driver,force_sensor); the others one per process, or composed with --compose')
     ap.add_argument('--executor', choices=('events', 'single'), default='events')
     ap.add_argument('--run-dir', help='run folder (default log/graph/<date>_<law>_<profile>_<mode>)')
     ap.add_argument('--record', action='store_true', help='record every topic to an MCAP bag')

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -70,6 +70,8 @@ class Observed:
     skipped: dict[str, int]
     """Messages left out of the trace, by reason."""
     controller_off_after_trip_s: float | None = None
+    processes: dict[str, list[str]] = field(default_factory=dict)
+    """Each process of the graph -> the nodes it ran (Graph.members)."""
 
 
 def write_trace(path: Path, streams: Streams) -> None:
@@ -92,7 +94,8 @@ def summarise(trace: dict[str, np.ndarray], observed: Observed) -> dict[str, Any
     t = trace['t_s']
     out: dict[str, Any] = {'law': o.law, 'mode': o.mode, 'compose': o.compose, 'executor': o.executor,
                            'profile': o.profile, 'samples': int(t.size), 'wall_time_s': o.wall_time_s,
-                           'end': o.end, 'exit_codes': o.exit_codes, 'window': window_text}
+                           'end': o.end, 'exit_codes': o.exit_codes, 'window': window_text,
+                           'processes': o.processes}
     if t.size:
         out['steps_per_wall_s'] = t.size / max(o.wall_time_s, 1e-9)
         k = np.rint(t / (itf.SAMPLE_TIME_NS / 1e9)).astype(np.int64)
