@@ -10,14 +10,18 @@ CPU. The graph runs time-shared here, as in tests/test_hardware_profile.py, and 
 timeouts and the AO watchdog relaxed (bench values: config/safety.yaml, 10 ms watchdog). The watchdog's own
 reaction at 10 ms is tested in tests/test_fake_ni_rig.py.
 
-The nodes run composed in one process (``--compose``: the same node classes, one executor). One process per
-node, as ``ros2 run`` starts them, does not fit this 2-core machine: measured 2026-12-15 (top), the six 1 kHz
-processes, the rig, the recorder and the launcher's monitor take both cores (15-35 % each); the controller's
+The nodes run in two processes (LAYOUT): the drivers (usm_driver, force_sensor) in one, the supervisor, the
+trajectory server and the controller in the other, as a lab would put them in a component container each. One
+process per node, as ``ros2 run`` starts them, does not fit this 2-core machine: measured 2026-12-15 (top), the six
+1 kHz processes, the rig, the recorder and the launcher's monitor take both cores (15-35 % each); the controller's
 input queue then backs up to its depth, the sensor-to-command latency is 38-83 ms at p50 and about 100 ms at
 p99, the loop oscillates by +-0.1 N around the 0.2 N S-curve and trips force_limit in 3 runs out of 3, once
-with a peak of 0.338 N before the trip took (CI). Composed, the graph takes about 1.5 cores and the latency
-p50 is about 2 ms. At SCHED_FIFO, either layout stalls for 50-100 ms (RT throttling, and the GIL handed
-between FIFO threads of one process) and misses the 10 ms watchdog.
+with a peak of 0.338 N before the trip took (CI). All in one process (``--compose``, this test's layout until
+2026-12-24) the graph's one GIL was at about 0.9 of a core (its main thread 47 %, the drivers' I/O threads 23 % and
+15 %): a busy moment of the machine made it lag past the supervisor's 50 ms sample_late limit, and 8 of 12 runs
+finished (2026-12-24, 18:28-18:31). In two processes (40-45 % of a core each) 12 of 12 finished right after
+(18:37-18:40): e_rms 1.92-3.12 mN, latency p99 1.5-12 ms. At SCHED_FIFO, either layout stalls for 50-100 ms (RT
+throttling, and the GIL handed between FIFO threads of one process) and misses the 10 ms watchdog.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from graph_util import ROOT, WALL_CLOCK, OutputLines, clean_stale_fastdds_shm, ros_env
+from graph_util import HARDWARE_WALL_CLOCK, ROOT, OutputLines, clean_stale_fastdds_shm, ros_env
 
 from force_analysis.bags import read_run
 from force_analysis.metrics import error_stats
@@ -43,14 +47,20 @@ from trajectory_server.profiles import SCurve
 pytestmark = pytest.mark.ros
 
 DURATION_S = 5.0
-E_RMS_FACTOR = 40.0
-"""The daq graph's e_rms may be this many times the offline runner's (= lockstep's) for the same case.
+E_RMS_FACTOR = 6.0
+"""The daq graph's e_rms may be this many times the offline runner's (= lockstep's) for the same case (1.28 mN).
 
-Measured 2026-12-15 on the 2-core machine, composed and time-shared: at 10:10 five runs of five finished with
-2.85 to 12.1 mN against 1.28 mN offline (x2.2 to x9.5), at 11:30 three of twelve with 7.8 to 22.0 mN (x6 to x17);
-one process per node: 10.6 to 26.2 mN when it finished.
-The laws are not the cause: offline, a second sample of delay and the AI's 16-bit quantisation at the example
-calibration's gain (1.6 mN per LSB) give 1.77 mN. It is the latency of a time-shared graph on two cores."""
+Measured 2026-12-24, in LAYOUT: 1.92 to 3.12 mN in 12 runs of 12 (x1.5 to x2.4); all in one process, the 8 runs of 12
+that finished 2.45 to 4.20 mN. The laws are not the cause: offline, a second sample of delay and the AI's 16-bit
+quantisation at the example calibration's gain (1.6 mN per LSB) give 1.77 mN. It is the latency of a time-shared
+graph on two cores. (Before 2026-12-24 the bound was 40: runs whose law had driven the stage off the membrane before
+the profile started reached x54, see START_DRIFT_M.)"""
+LAYOUT = ('--compose', '--group', 'usm_driver,force_sensor')
+"""The drivers in one process, the rest in another (see the module's docstring)."""
+START_DRIFT_M = 1e-4
+"""How far the stage may be from where the rig started it (0 m) at the bag's first sample, right before the profile
+starts: 0.0 in the runs of 2026-12-24 since the enable-reset-start sequence waits for nothing; -0.2 to -1.6 mm in 9 of
+18 runs before."""
 STOP_S = 0.05
 """A tripped run's force peaks at most this long after its last command: the stage stops pushing once the trip
 acts (0 V at the board's next edge, #24 to the C-867), and the sim's stage and membrane settle within it."""
@@ -92,69 +102,52 @@ def _stop_rig(proc: subprocess.Popen) -> tuple[str, str]:
     return proc.communicate(timeout=10)
 
 
-@WALL_CLOCK
-def test_the_paper_wiring_tracks_the_s_curve_at_table_i_gains(tmp_path: Path) -> None:
-    """AITSMFC, Table I gains, 0.2 N S-curve, through both daq drivers: the run ends safely, and tracks if it finishes.
+def _assert_safe_end(run, end: str) -> None:  # noqa: ANN001 - a force_analysis.bags run
+    """A run that ended in a trip: the safety layer stopped the stage once it acted (the force peaks within STOP_S of
+    the last command and never rises again)."""
+    if not run.force.values.size or not run.command.values.size:
+        return                                         # tripped before the run: nothing was driven
+    t = (run.force.stamps - run.start_ns) * 1e-9
+    t_cmd = (run.command.stamps - run.start_ns) * 1e-9
+    i = int(np.argmax(run.force.values))
+    assert t[i] <= t_cmd[-1] + STOP_S, (end, t[i], t_cmd[-1])
+    assert run.force.values[t > t_cmd[-1] + STOP_S].max(initial=0.0) <= run.force.values[i], end
 
-    On a quiet run it finishes (exit 0), the force follows the S-curve and its e_rms is within E_RMS_FACTOR of
-    the offline runner's. On this loaded 2-core machine a stall of the time-shared graph can instead end the run
-    in a safety trip (seen one process per node, before it ran composed: force_limit at 0.3009 N after a late
-    command, the AO watchdog at 0.1 s during a start-up stall, command_stale during the rise; composed, 5 runs of
-    5 finished on 2026-12-15; a start-up stall that faulted the driver before anything was enabled, in CI):
-    that end is also correct
-    if the stage was left at 0 V, the force stopped rising once the trip acted (STOP_S) and nothing else went
-    wrong, as in tests/test_hardware_profile.py. Anything else (a hang, a node dying, the stage left driven, a
-    force still rising after the trip) fails. A graph that runs 60-100 ms behind on this machine checked the force
-    limit that late, and peaked at 0.318-0.527 N (8th session, docs/safety.md's "A late supervisor"); the
-    supervisor's sample_late trip (sample_age_limit_s, left at its 50 ms here) now stops such a graph first: the
-    next 3 runs tripped it before contact, the force at most 0.005 N.
+
+@HARDWARE_WALL_CLOCK
+def test_the_paper_wiring_tracks_the_s_curve_at_table_i_gains(tmp_path: Path) -> None:
+    """AITSMFC, Table I gains, 0.2 N S-curve, through both daq drivers: the run goes to its end without a trip, the
+    force follows the S-curve and its e_rms is within E_RMS_FACTOR of the offline runner's (= lockstep's).
+
+    Whatever the end, the board was left at 0 V and the C-867 stopped (#24); a run that tripped must also have
+    stopped the stage once the trip acted (STOP_S) before it fails the test. A busy moment of this shared 2-core
+    machine can still make the graph lag past the supervisor's 50 ms sample_late limit (left at its value: a graph
+    running 60-100 ms behind checked the force limit late and peaked at 0.318-0.527 N, docs/safety.md's "A late
+    supervisor"), or hold a driver's loop off its 100 ms watchdog at start-up: that attempt fails and is run again
+    (HARDWARE_WALL_CLOCK). Measured 2026-12-24 in LAYOUT: 12 of 12 runs finished (the module's docstring).
     """
     clean_stale_fastdds_shm()
     rig, sock, port = _start_rig(tmp_path)
     try:
-        proc = _launch(tmp_path, sock, port, '--compose')
+        proc = _launch(tmp_path, sock, port, *LAYOUT)
         out, err = proc.communicate(timeout=240)
     finally:
         rig_out, rig_err = _stop_rig(rig)
     summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
     end = summary.get('end', '')
-    finished = (proc.returncode, end) == (0, 'finished')
-    never_up = end.startswith('the graph did not come up')
-    assert finished or (proc.returncode == 1 and ('safety trip' in end or never_up)), \
-        out + err + rig_out + rig_err      # 'safety trip: ...', or 'enable refused: ... a safety trip is latched'
     assert "'#24': 1" in rig_err and 'last output 0 V' in rig_err, rig_err   # stopped, the stage left at 0 V
-    if never_up:
-        # A start-up stall (CI, 8th session: 0.69 s, position_stale, the AO watchdog at 100 ms, the driver
-        # faulted): nothing was enabled, the board holds 0 V and #24 went out (above). Nothing to track.
-        print(f'\ndaq path, AITSMFC: {end!r}, stopped at 0 V (a start-up stall accepted on this machine)')
-        return
-    run = read_run(summary['bag'])
-    assert run.meta['graph'] == 'hardware' and run.meta['law'] == 'aitsmfc'
-    if not finished and (not run.force.values.size or not run.command.values.size):
-        print(f'\ndaq path, AITSMFC: {end!r} before the run (a trip accepted on this machine), stopped at 0 V')
-        return
-    if not finished:
-        # The safety layer stopped the stage once it acted: the force peaks within STOP_S of the last command. How
-        # far over the limit it got before that depends on how far behind the graph ran, which is
-        # this machine's: up to 0.53 N in the 8th session before sample_late existed (docs/safety.md, "A late
-        # supervisor").
-        t = (run.force.stamps - run.start_ns) * 1e-9
-        t_cmd = (run.command.stamps - run.start_ns) * 1e-9
-        i = int(np.argmax(run.force.values))
-        assert t_cmd.size and t[i] <= t_cmd[-1] + STOP_S, (t[i], t_cmd[-1] if t_cmd.size else None)
-        assert run.force.values[t > t_cmd[-1] + STOP_S].max(initial=0.0) <= run.force.values[i]
-        # A trip: the safe end is what this run can show (above). Whether the loop closed is judged only on a run
-        # that finished: a stall can end the run before the force follows (seen in CI: a trip before t = 1 s; a
-        # command_stale trip during the rise, the force still at 1.5 mN). tests/test_fake_ni_rig.py closes the
-        # same loop through the board model, force_sensor's pipeline, the guard and the supervisor core
-        # deterministically, and tests/test_hardware_profile.py the graph on the GCS path.
-        print(f'\ndaq path, AITSMFC: ended in {end!r}, the force at most {run.force.values.max():.3f} N '
-              '(a trip accepted on this machine, see the docstring)')
-        return
+    run = read_run(summary['bag']) if summary.get('bag') and Path(summary['bag']).is_dir() else None
+    if run is not None and end != 'finished':
+        _assert_safe_end(run, end)
+    assert (proc.returncode, end) == (0, 'finished'), f'{end!r}\n{out[-3000:]}{err[-3000:]}'
+    assert run is not None and run.meta['graph'] == 'hardware' and run.meta['law'] == 'aitsmfc'
     t = (run.force.stamps - run.start_ns) * 1e-9
     assert run.force.values.max() < 0.3, run.force.values.max()     # no trip: the force limit never reached
     assert run.force.values[(t > 1.0) & (t < 1.6)].max() > 0.1, 'the loop never closed through the daq drivers'
     assert all(code == 0 for code in summary['exit_codes'].values()), summary['exit_codes']
+    # The stage had not moved when the profile started: the enable, the law's reset and the start follow one another
+    # at once (launch._bring_up). Waited for, the law drove it 1.6 mm off the membrane on 0 N desired (e_rms x54).
+    assert abs(run.position.values[0]) < START_DRIFT_M, run.position.values[0]
     from force_analysis.analyze import analyse_run
 
     row, _ = analyse_run(run)
