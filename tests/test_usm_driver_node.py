@@ -439,6 +439,57 @@ def test_usm_driver_autostart_activates_and_publishes_only_once_an_executor_runs
         rclpy.try_shutdown(context=ctx)
 
 
+def test_usm_driver_autostart_that_cannot_activate_ends_the_process_with_one_line(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """Activated at its first executor callback, a refused activation (here the board's enable fails) cannot raise in
+    the constructor any more: it ends the spin as a failure with one ``error: ...`` line, as a failed configure does."""
+    import rclpy
+    from graph_util import clean_stale_fastdds_shm, ros_env
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from ear_force_ros.wiring import FAILURE
+    from usm_driver.node import UsmDriverNode
+
+    clean_stale_fastdds_shm()
+    env = ros_env()
+    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
+        monkeypatch.setenv(key, env[key])
+    transport = TcpTransport(FakeC867()).start()
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
+    executor = SingleThreadedExecutor(context=ctx)
+    driver = None
+    try:
+        driver = UsmDriverNode(context=ctx, parameter_overrides=[
+            Parameter('backend', value='gcs'), Parameter('autostart', value=True),
+            Parameter('gcs.interface', value='tcp'), Parameter('gcs.tcp_port', value=transport.port),
+            Parameter('gcs.timeout_ms', value=2000), Parameter('gcs.poll_rate_hz', value=200.0)])
+
+        def refuse() -> None:
+            raise RuntimeError('servo refused (test)')
+
+        monkeypatch.setattr(driver.driver.backend, 'enable', refuse)
+        executor.add_node(driver)
+        end = time.monotonic() + WAIT_S
+        while not FAILURE.failed and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+        assert FAILURE.failed
+        out = capsys.readouterr().out
+        assert 'error: usm_driver: autostart: activate failed: servo refused (test)' in out, out
+        assert 'Traceback' not in out
+        assert driver._state_machine.current_state[1] != 'active'
+    finally:
+        FAILURE.failed, FAILURE.future = False, None
+        if driver is not None:
+            driver.close()
+            driver.destroy_node()
+        executor.shutdown()
+        transport.close()
+        rclpy.try_shutdown(context=ctx)
+
+
 def test_usm_driver_has_no_safety_limits_without_its_file(monkeypatch: pytest.MonkeyPatch) -> None:
     """No config/safety.yaml found: an error, not the schema's defaults (issue 11: they were taken silently)."""
     import usm_driver.node as node

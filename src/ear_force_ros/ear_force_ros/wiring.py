@@ -707,6 +707,15 @@ class NodeFailure:
 
     def fail(self, node: Node, where: str, exc: BaseException) -> None:
         node.get_logger().error(f'{where} failed: {exc!r}\n{traceback.format_exc()}')
+        self._end()
+
+    def end(self, message: str) -> None:
+        """End the spin with a failure and one line, ``error: <message>`` (run_nodes' form for a start that failed,
+        which the launcher reports): for a start-up step that runs in the executor, no traceback."""
+        print(f'error: {message}', flush=True)
+        self._end()
+
+    def _end(self) -> None:
         self.failed = True
         if self.future is not None and not self.future.done():
             self.future.set_result(False)
@@ -735,7 +744,7 @@ def guarded(node: Node, fn: Callable[..., Any]) -> Callable[..., Any]:
 
 
 class Spinning:
-    """Whether an executor runs ``node`` yet: set by the node's first timer callback, then its timer is gone.
+    """Whether an executor runs ``node`` yet: set by the node's first timer callback (the timer is then cancelled).
 
     A node that publishes from its own I/O thread (force_sensor's reader, usm_driver's loop) starts that thread at
     construction (autostart). In a composed process (``ear_force_bringup.compose``) the process's other nodes are

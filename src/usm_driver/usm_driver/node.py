@@ -66,6 +66,7 @@ from ear_force_common.daq import import_nidaqmx
 from ear_force_common.params import ParamError, Schema
 from ear_force_common.realtime import io_thread_priority
 from ear_force_ros.wiring import (
+    FAILURE,
     Diagnostics,
     Spinning,
     TopicPublishers,
@@ -210,7 +211,7 @@ class UsmDriverNode(LifecycleNode):
         if not self.p['autostart'] or self._state_machine.current_state[1] != 'inactive':
             return
         if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
-            raise RuntimeError(f'usm_driver: autostart: {self.fault}')      # guarded: logged, the process exits 1
+            FAILURE.end(f'usm_driver: autostart: {self.fault}')          # one line, and the process exits 1
 
     HARDWARE_IO = True
     """A hardware I/O thread runs in this node: run_nodes shortens the process's GIL switch interval for it."""
