@@ -13,9 +13,10 @@ Lifecycle transitions go through the node's own change_state service, as
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -383,21 +384,16 @@ def test_usm_driver_process_against_the_standalone_fake() -> None:
     assert "'#24': 1" in err and fake.returncode == 0, err
 
 
-def test_usm_driver_autostart_activates_and_publishes_only_once_an_executor_runs_it(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    """Composed (ear_force_bringup.compose), the executor spins only once every node of the process is built. The
-    driver configures in its constructor (its loop reads the encoder from then on) but activates (arms the
-    watchdogs) and publishes only at its first executor callback (ear_force_ros.wiring.Spinning): no sample read
-    before then reaches the process's own readers, and no watchdog runs while the rest is still being built."""
+@contextlib.contextmanager
+def _autostarted_driver(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[Any, Any, Any]]:
+    """A UsmDriverNode with autostart on the fake C-867 (GCS over TCP) in a private context, not spun yet:
+    (context, executor, driver); everything closed at the end."""
     import rclpy
     from graph_util import clean_stale_fastdds_shm, ros_env
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
-    from sensor_msgs.msg import JointState
 
-    from ear_force_common import interfaces as itf
-    from ear_force_ros.wiring import qos
     from usm_driver.node import UsmDriverNode
 
     clean_stale_fastdds_shm()
@@ -414,6 +410,29 @@ def test_usm_driver_autostart_activates_and_publishes_only_once_an_executor_runs
             Parameter('backend', value='gcs'), Parameter('autostart', value=True),
             Parameter('gcs.interface', value='tcp'), Parameter('gcs.tcp_port', value=transport.port),
             Parameter('gcs.timeout_ms', value=2000), Parameter('gcs.poll_rate_hz', value=200.0)])
+        yield ctx, executor, driver
+    finally:
+        if driver is not None:
+            driver.close()
+            driver.destroy_node()
+        executor.shutdown()
+        transport.close()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_usm_driver_autostart_activates_and_publishes_only_once_an_executor_runs_it(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Composed (ear_force_bringup.compose), the executor spins only once every node of the process is built. The
+    driver configures in its constructor (its loop reads the encoder from then on) but activates (arms the
+    watchdogs) and publishes only at its first executor callback (ear_force_ros.wiring.Spinning): no sample read
+    before then reaches the process's own readers, and no watchdog runs while the rest is still being built."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from ear_force_common import interfaces as itf
+    from ear_force_ros.wiring import qos
+
+    with _autostarted_driver(monkeypatch) as (ctx, executor, driver):
         node = rclpy.create_node('usm_driver_spin_test', context=ctx)
         stamps: list[int] = []
         node.create_subscription(JointState, itf.JOINT_STATES.name,
@@ -430,64 +449,31 @@ def test_usm_driver_autostart_activates_and_publishes_only_once_an_executor_runs
         assert len(stamps) >= 20, (len(stamps), driver.fault)
         assert driver._state_machine.current_state[1] == 'active', driver.fault
         assert t_spin <= driver.publish_from_ns <= min(stamps), (t_spin, driver.publish_from_ns, min(stamps))
-    finally:
-        if driver is not None:
-            driver.close()
-            driver.destroy_node()
-        executor.shutdown()
-        transport.close()
-        rclpy.try_shutdown(context=ctx)
 
 
 def test_usm_driver_autostart_that_cannot_activate_ends_the_process_with_one_line(
         monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     """Activated at its first executor callback, a refused activation (here the board's enable fails) cannot raise in
     the constructor any more: it ends the spin as a failure with one ``error: ...`` line, as a failed configure does."""
-    import rclpy
-    from graph_util import clean_stale_fastdds_shm, ros_env
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-
     from ear_force_ros.wiring import FAILURE
-    from usm_driver.node import UsmDriverNode
 
-    clean_stale_fastdds_shm()
-    env = ros_env()
-    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
-        monkeypatch.setenv(key, env[key])
-    transport = TcpTransport(FakeC867()).start()
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
-    executor = SingleThreadedExecutor(context=ctx)
-    driver = None
+    def refuse() -> None:
+        raise RuntimeError('servo refused (test)')
+
     try:
-        driver = UsmDriverNode(context=ctx, parameter_overrides=[
-            Parameter('backend', value='gcs'), Parameter('autostart', value=True),
-            Parameter('gcs.interface', value='tcp'), Parameter('gcs.tcp_port', value=transport.port),
-            Parameter('gcs.timeout_ms', value=2000), Parameter('gcs.poll_rate_hz', value=200.0)])
-
-        def refuse() -> None:
-            raise RuntimeError('servo refused (test)')
-
-        monkeypatch.setattr(driver.driver.backend, 'enable', refuse)
-        executor.add_node(driver)
-        end = time.monotonic() + WAIT_S
-        while not FAILURE.failed and time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.01)
-        assert FAILURE.failed
-        out = capsys.readouterr().out
-        assert 'error: usm_driver: autostart: activate failed: servo refused (test)' in out, out
-        assert 'Traceback' not in out
-        assert driver._state_machine.current_state[1] != 'active'
+        with _autostarted_driver(monkeypatch) as (_, executor, driver):
+            monkeypatch.setattr(driver.driver.backend, 'enable', refuse)
+            executor.add_node(driver)
+            end = time.monotonic() + WAIT_S
+            while not FAILURE.failed and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.01)
+            assert FAILURE.failed
+            out = capsys.readouterr().out
+            assert 'error: usm_driver: autostart: activate failed: servo refused (test)' in out, out
+            assert 'Traceback' not in out
+            assert driver._state_machine.current_state[1] != 'active'
     finally:
         FAILURE.failed, FAILURE.future = False, None
-        if driver is not None:
-            driver.close()
-            driver.destroy_node()
-        executor.shutdown()
-        transport.close()
-        rclpy.try_shutdown(context=ctx)
 
 
 def test_usm_driver_has_no_safety_limits_without_its_file(monkeypatch: pytest.MonkeyPatch) -> None:
