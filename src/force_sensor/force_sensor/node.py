@@ -98,12 +98,12 @@ class ForceSensorNode(LifecycleNode):
         self.create_timer(WATCHDOG_PERIOD_S, guarded(self, self.watchdog))
         self.create_timer(1.0, guarded(self, self.report))
         self.state = 'unconfigured'
-        self.publish_from_ns = 0
-        """Samples stamped before this [ns, ROS clock] are not published (set at activation)."""
+        self.publish_from_ns = sys.maxsize
+        """Samples stamped before this [ns, ROS clock] are not published (dropped_before_active counts them): the
+        later of the activation and the node's first executor callback (Spinning: a composed process spins once all
+        its nodes are built, and the reader's samples would wait in its other nodes' queues meanwhile)."""
         self.dropped_before_active = 0
         self.spinning = Spinning(self, self._publish_from_now)
-        """Samples go out only once an executor runs this node (a composed process spins once all its nodes are
-        built: the reader's samples would wait in its other nodes' queues meanwhile); counted as dropped."""
         self.params: dict[str, Any] = {}
         self.cal: Calibration | None = None
         self.backend: SerialBackend | DaqBackend | None = None
@@ -215,7 +215,8 @@ class ForceSensorNode(LifecycleNode):
         # Only samples taken from now on go out: what the reader buffered before (a tare's window, a board's backlog
         # right after configure: up to 0.5 s on the fake NI rig) is no current force, and a reader that steps on it
         # is a stale loop. Counted (dropped_before_active).
-        self._publish_from_now()
+        if self.spinning.started:
+            self._publish_from_now()      # else at the first executor callback
         self.active = True
         self.state = 'active'
         self.get_logger().info(f'active: publishing {itf.WRENCH.name}')
@@ -297,8 +298,7 @@ class ForceSensorNode(LifecycleNode):
             if len(out.force_n):
                 self.first_sample.set()
                 if self.active:
-                    # Not before the executor runs this node either (Spinning): counted as dropped.
-                    start = self.publish_from_ns if self.spinning.started else sys.maxsize
+                    start = self.publish_from_ns
                     for ns, f in zip(out.stamps_ns.tolist(), out.force_n.tolist(), strict=True):
                         if ns < start:
                             self.dropped_before_active += 1
