@@ -142,6 +142,14 @@ class GraphSpec:
         return files
 
 
+def parse_groups(spec: GraphSpec, values: list[str] | None) -> list[list[str]]:
+    """``--group`` values (``'a,b'``) as checked groups (:func:`check_groups`), each in the profile's order (the
+    order of its process name)."""
+    groups = [[n.strip() for n in v.split(',') if n.strip()] for v in values or []]
+    check_groups(spec, groups)
+    return [[e.node for e in spec.nodes if e.node in g] for g in groups]
+
+
 def check_groups(spec: GraphSpec, groups: list[list[str]]) -> None:
     """Raise ParamError unless every group names two or more nodes of the profile, none of them twice."""
     seen: set[str] = set()

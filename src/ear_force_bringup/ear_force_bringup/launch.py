@@ -54,9 +54,9 @@ from .graph import (
     RECORDER,
     Graph,
     GraphSpec,
-    check_groups,
     lockstep_readers,
     lockstep_view_readers,
+    parse_groups,
     recorder_outcome,
     resolve_profile,
 )
@@ -277,9 +277,7 @@ def run(args: argparse.Namespace) -> int:
     graph_file, root = resolve_profile(args.graph, args.root)
     spec = GraphSpec.from_yaml(graph_file, root=root)
     overrides, origins, schedule = _overrides(spec, args)
-    groups = [[n.strip() for n in g.split(',') if n.strip()] for g in args.group or []]
-    check_groups(spec, groups)                        # before anything is written or started, as --set's nodes
-    groups = [[e.node for e in spec.nodes if e.node in g] for g in groups]     # the profile's order, as the process
+    groups = parse_groups(spec, args.group)          # before anything is written or started, as --set's nodes
     profile_params = _profile_params(spec, overrides)
     end_s = make_profile(profile_params).duration_s     # a profile the trajectory_server would refuse: refused here
     law = overrides.get('force_controller', {}).get('law') or _law_from_files(spec)
@@ -623,8 +621,7 @@ def run_metadata(spec: GraphSpec, root: Path, overrides: dict[str, dict[str, Any
         commit, dirty = 'unknown', False
     return {'law': law, 'law_params': law_params, 'profile': profile_params, 'plant': plant,
             'seed': sim.get('seed', 0), 'mode': args.mode, 'compose': args.compose, 'executor': args.executor,
-            'groups': [[n.strip() for n in g.split(',') if n.strip()] for g in getattr(args, 'group', None) or []],
-            'graph': spec.profile,
+            'groups': parse_groups(spec, getattr(args, 'group', None)), 'graph': spec.profile,
             'git_commit': commit, 'git_dirty': dirty,
             'start_time': time.strftime('%Y-%m-%dT%H:%M:%S%z'), 'hardware': hardware}
 
