@@ -56,7 +56,9 @@ def test_the_stage_identified_through_the_graph(tmp_path: Path, capsys) -> None:
 
     The CLI's file (the default 40 s chirp from 0.05 Hz, for the rig) is written and checked; the graph plays a
     20 s one from 0.1 Hz, which halves this test (offline at 30 inner steps, seeds 0, 3, 5: b, k, T within
-    2.2 % of the sim's).
+    2.2 % of the sim's). The graph runs composed (one process; in lockstep 1200 steps/s against 700 per node
+    with the recorder on this 2-core machine): identification does not depend on the layout, which the lockstep
+    tests of test_graph.py show changes nothing.
     """
     default = tmp_path / 'chirp_default.txt'
     assert identify.main(['--write-excitation', str(default)]) == 0
@@ -70,13 +72,13 @@ def test_the_stage_identified_through_the_graph(tmp_path: Path, capsys) -> None:
                   '--set', 'membrane_sim.timing.substeps=30',
                   *[a for n_ in ('safety_supervisor', 'membrane_sim.safety')
                     for a in ('--set', f'{n_}.position_max_m=0.005', '--set', f'{n_}.velocity_limit_m_per_s=0.05')]]
-    proc, summary = launch(tmp_path / 'run', '--record', '--bag-dir', str(tmp_path / 'bags'),
+    proc, summary = launch(tmp_path / 'run', '--compose', '--record', '--bag-dir', str(tmp_path / 'bags'),
                            '--set', f'force_controller.excitation_file={exc}',
                            '--set', 'trajectory_server.profile=hold',
                            '--set', f'trajectory_server.hold.duration_s={n / 1000 + 1.0}', *free_stage,
                            timeout_s=300.0)
     assert (proc.returncode, summary.get('end')) == (0, 'finished'), proc.stdout[-3000:] + proc.stderr[-3000:]
-    log = (tmp_path / 'run' / 'force_controller.log').read_text()
+    log = (tmp_path / 'run' / 'composed.log').read_text()     # --compose: the graph's nodes in one process
     assert 'excitation: finished' in log
     out = tmp_path / 'stage.yaml'
     assert identify.main([summary['bag'], '--out', str(out)]) == 0, capsys.readouterr().err
