@@ -1,5 +1,11 @@
 #!/usr/bin/env bash
 # Set up (idempotent), then lint and run the tests. Extra arguments go to pytest.
+#
+# Without arguments the suite runs in two phases: the tests that need no DDS (marker `not ros`: the cores, the
+# offline pipeline, the bags) on $EAR_FORCE_TEST_WORKERS pytest-xdist workers (default 2, one a core here; a file's
+# tests stay on one worker, so a module fixture is built once), then the graph tests (marker `ros`) one at a time:
+# they time real processes on wall time and each owns its DDS domain, so nothing runs beside them.
+# EAR_FORCE_TEST_WORKERS=1 runs the whole suite in one serial pytest, as any run with arguments does.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup.sh
@@ -9,11 +15,30 @@ bash scripts/setup.sh
 echo "[test] ruff check src tests scripts"
 ruff check src tests scripts
 
-echo "[test] python -m pytest tests -q -rfER $*"
-rc=0
-python -m pytest tests -q -rfER "$@" || rc=$?
-if [ "$rc" -eq 5 ]; then
-    echo "[test] ERROR: pytest collected no tests" >&2
-    exit 1
+WORKERS=${EAR_FORCE_TEST_WORKERS:-2}
+[[ "$WORKERS" =~ ^[1-9][0-9]*$ ]] || { echo "[test] ERROR: EAR_FORCE_TEST_WORKERS=$WORKERS is not a whole number >= 1" >&2; exit 2; }
+
+# One pytest run; exit 5 (nothing collected) is an error here.
+run_pytest() {
+    echo "[test] python -m pytest tests -q -rfER $*"
+    local rc=0
+    python -m pytest tests -q -rfER "$@" || rc=$?
+    if [ "$rc" -eq 5 ]; then
+        echo "[test] ERROR: pytest collected no tests" >&2
+        return 1
+    fi
+    return "$rc"
+}
+
+if [ "$#" -gt 0 ] || [ "$WORKERS" -eq 1 ]; then
+    run_pytest "$@"
+    exit $?
 fi
+
+rc=0
+start=$SECONDS
+run_pytest -m "not ros" -n "$WORKERS" --dist loadfile || rc=$?
+cores_s=$((SECONDS - start))
+run_pytest -m ros || { r=$?; [ "$rc" -ne 0 ] || rc=$r; }
+echo "[test] the cores on $WORKERS workers in ${cores_s} s, the graph tests one at a time in $((SECONDS - start - cores_s)) s; exit $rc"
 exit "$rc"
