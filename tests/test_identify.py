@@ -148,6 +148,8 @@ def test_the_file_loads_in_the_laws_and_the_sim(sim_run, tmp_path: Path) -> None
     for law in ('pi', 'mb_itsmfc'):
         p = LAWS[law].schema.resolve(law_params_from_ros(flat, law))
         assert (p['b_n'], p['k_n'], p['T']) == (found['b_n'], found['k_n'], found['T'])
+    # PI+DOB's observer models the identified delay (a 1-sample model on a later stage oscillates: pi_dob).
+    assert LAWS['pi'].schema.resolve(law_params_from_ros(flat, 'pi'))['dob_delay_samples'] == found['delay_samples']
     assert LAWS['mf_itsmfc'].schema.resolve(law_params_from_ros(flat, 'mf_itsmfc'))['T'] == found['T']
     ait = LAWS['aitsmfc'].schema.resolve(law_params_from_ros(flat, 'aitsmfc'))
     assert ait['b_hat_min'] <= ait['b_hat0'] <= ait['b_hat_max'] and ait['k_hat0'] <= ait['k_hat_max']
@@ -210,6 +212,8 @@ def test_recovers_eq48_from_a_bag_of_another_tool(tmp_path: Path, capsys, excita
     found = _read_result(out)
     _assert_within(found, EQ48)
     assert found['delay_samples'] == EQ48_DELAY
+    flat = load_ros_params(out, 'force_controller')             # PI+DOB's observer gets the 2 samples, not its 1
+    assert LAWS['pi'].schema.resolve(law_params_from_ros(flat, 'pi'))['dob_delay_samples'] == EQ48_DELAY
     for name, true in EQ48.items():
         lo, hi = found[f'ci95.{name}']
         # An exact model class with white noise: the 95 % interval holds the truth (checked at 3x, the seed is fixed).

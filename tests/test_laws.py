@@ -129,6 +129,42 @@ def test_pi_first_step_by_hand() -> None:
     assert make_law('pi', {'dob_bandwidth_hz': 0.0}).step(M0) == pytest.approx(0.16, rel=1e-12)
 
 
+def _dob_on_its_model(delay: int, model_delay: int, n: int = 400, d0: float = 0.03) -> np.ndarray:
+    """PI+DOB's d_hat per step, driving the exact ZOH nominal model (48) with its own commands ``delay`` samples
+    late plus a constant input disturbance ``d0`` [V] (kp = ki = 0: the loop open, the command is -d_hat)."""
+    num, den = zoh_second_order(1.0, 248.4, 202.0, 4940.0, 0.001)
+    law = make_law('pi', {'kp': 0.0, 'ki': 0.0, 'dob_delay_samples': model_delay})
+    y, u_applied, d_hat = [0.0, 0.0], [0.0] * (delay + 3), []
+    for k in range(n):
+        u = law.step(Measurement(k * 0.001, y[-1] * 1e-3, 0.0, 0.0, 0.0))
+        d_hat.append(law.state()['d_hat_v'])
+        u_applied.append(u)
+        v = [u_applied[-1 - delay - i] + d0 for i in (0, 1)]     # the stage's input at k and k-1
+        y.append(-den[1] * y[-1] - den[2] * y[-2] + num[1] * v[0] + num[2] * v[1])   # y[k+1]
+    return np.array(d_hat)
+
+
+@pytest.mark.parametrize('delay', [0, 1, 3, 6])
+def test_the_dob_models_the_stages_delay(delay: int) -> None:
+    """d_hat = F(z)[D(z) y - z^-delta N(z) u] / N(1) (pi_dob): on its own nominal model with the delay it models,
+    the observer finds a constant input disturbance as its first-order low-pass step from the first sample the
+    disturbance reached the encoder, exactly (the loop open: the command is -d_hat). Modelling the paper's 1 sample
+    instead, it is off from 3 samples on (in the closed loop it trips the stage: test_no_spontaneous_trips.py)."""
+    d_hat = _dob_on_its_model(delay, delay)
+    alpha = math.exp(-2 * math.pi * 150.0 * 0.001)
+    np.testing.assert_allclose(d_hat, 0.03 * (1 - alpha ** np.arange(d_hat.size)), rtol=1e-9, atol=1e-15)
+    if delay > 1:              # the paper's 1-sample model on this stage: off by 19 mV (3 samples), 15 V (6)
+        wrong = _dob_on_its_model(delay, 1) - 0.03 * (1 - alpha ** np.arange(d_hat.size))
+        assert np.max(np.abs(wrong)) > 0.01
+
+
+def test_the_dob_delay_is_a_whole_number_in_its_range() -> None:
+    assert make_law('pi').params['dob_delay_samples'] == 1          # the paper's sampled loop
+    for bad, why in ((21, r'outside \[0, 20\]'), (-1, r'outside \[0, 20\]'), (1.5, 'must be a whole number')):
+        with pytest.raises(ParamError, match=f'dob_delay_samples = .*{why}'):
+            make_law('pi', {'dob_delay_samples': bad})
+
+
 def test_zoh_model_matches_scipy() -> None:
     num, den = zoh_second_order(1.0, 248.4, 202.0, 4940.0, 0.001)
     sn, sd, _ = signal.cont2discrete(([4940.0], [1.0, 248.4, 202.0]), 0.001, method='zoh')

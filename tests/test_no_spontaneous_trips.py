@@ -19,6 +19,7 @@ from force_analysis.safety_screen import (
     ScreenResult,
     default_law,
     profile_by_name,
+    screen,
     screen_matrix,
     screen_trace,
 )
@@ -64,13 +65,37 @@ def test_the_fifth_law_approaches_the_membrane_under_the_velocity_limit() -> Non
     """CS-ITSMFC's f_min was chosen so that its approach stays under the 10 mm/s limit (docs/fifth-law.md): at
     f_min = 0.005 N 13 of 200 S-curves tripped velocity_limit. Its defaults: none of 200, and the guard changes
     nothing; with f_min = 0.005 N the same screen does see the trips (so this test can fail)."""
-    from force_analysis.safety_screen import screen
-
     ours = screen('cs_itsmfc', 'scurve', SEEDS)
     assert not ours.tripped, [f'seed {r.seed}: {r.trip.describe()}' for r in ours.tripped]
     assert ours.transparent
     fast = screen('cs_itsmfc', 'scurve', SEEDS, law_params={'schedule_min_force_n': 0.005})
     assert fast.tripped and {r.trip.reason for r in fast.tripped} == {'velocity_limit'}
+
+
+def test_pi_dob_on_a_later_stage_trips_unless_its_observer_models_the_delay() -> None:
+    """PI+DOB tripped velocity_limit on every case through the daq drivers (docs/benchmarks.md): its 150 Hz DOB
+    models the paper's 1-sample actuator delay. On a sim stage 6 samples late, offline through the safety cores:
+    every S-curve trips velocity_limit with the default model, and none with ``dob_delay_samples`` = 6, which tracks
+    as well as at 1 sample on the paper's stage (e_rms 3.1 mN); AITSMFC needs no delay model there."""
+    from membrane_sim.plant import PlantParams
+
+    seeds = [0, 1, 2, 3]
+    late = PlantParams.from_file(overrides={'actuator.delay_samples': 6})
+    paper = screen('pi', 'scurve', seeds, plant=late)
+    assert len(paper.tripped) == len(seeds) and {r.trip.reason for r in paper.tripped} == {'velocity_limit'}
+    modelled = screen('pi', 'scurve', seeds, plant=late, law_params={'dob_delay_samples': 6})
+    assert not modelled.tripped and modelled.transparent, [r.trip.describe() for r in modelled.tripped]
+    assert 0.19 < modelled.peak_force_n < 0.21
+    assert not screen('aitsmfc', 'scurve', seeds, plant=late).tripped
+    from force_analysis.metrics import error_stats
+    from force_analysis.runner import run_batch
+
+    case = profile_by_name('scurve')
+    e_rms = {}
+    for label, plant, delay in (('paper', PlantParams.from_file(), 1), ('late', late, 6)):
+        b = run_batch('pi', case, plant, seeds, law_params={'dob_delay_samples': delay})
+        e_rms[label] = [error_stats(b.t_s, b.run(i).error_n, (1.6, case.duration_s)).e_rms for i in range(len(seeds))]
+    assert np.allclose(e_rms['late'], e_rms['paper'], rtol=0.02) and max(e_rms['late']) < 0.0035, e_rms
 
 
 IDLE_SEEDS = list(range(16))

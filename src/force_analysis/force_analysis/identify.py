@@ -633,7 +633,8 @@ def param_file_text(fit: StageFit, source: str = '') -> str:
 
     Sections: ``stage_identification`` (every result, with the intervals and fit quality;
     no node of the graph reads it), ``force_controller`` (each law's nominal model of eq.
-    (48) under its prefix: b_n, k_n, T; AITSMFC's initial estimates and projection bounds
+    (48) under its prefix: b_n, k_n, T; PI+DOB's observer the actuator delay too, which it
+    must model (force_controller.pi_dob); AITSMFC's initial estimates and projection bounds
     as its schema defines them from the identified values) and ``membrane_sim`` (its stage
     and actuator delay). Load it after the node's own file: ``--params-file
     config/force_controller.yaml --params-file FILE.yaml``; later files win.
@@ -651,7 +652,7 @@ def param_file_text(fit: StageFit, source: str = '') -> str:
             'residual_rms_mm': _g(fit.residual_rms_mm), 'n_samples': fit.n_samples,
             'condition': _g(fit.condition), 'source': source}},
         'force_controller': {'ros__parameters': {
-            'pi': {'b_n': b, 'k_n': k, 'T': T},
+            'pi': {'b_n': b, 'k_n': k, 'T': T, 'dob_delay_samples': fit.delay_samples},
             'mb_itsmfc': {'b_n': b, 'k_n': k, 'T': T},
             'mf_itsmfc': {'T': T},
             'aitsmfc': {'T': T, 'm_hat0': 1.0, 'b_hat0': b, 'k_hat0': k, 'b_hat_min': _g(0.5 * fit.b),

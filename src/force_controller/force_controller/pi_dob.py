@@ -9,17 +9,28 @@ PI "cannot achieve the target value" in steady state (e_rms 5.5 mN on the
 S-curve), which a weak integral explains.
 
 The DOB is built discretely on the sampled nominal model (48) *including* the
-one-sample actuator delay, instead of sampling a continuous Q(s) Pn(s)^-1 (that
-was seen to run to the +-10 V rail at 1 kHz: Pn's ZOH zero near -1 becomes an
-oscillating pole once inverted). With the ZOH model
+actuator delay of ``dob_delay_samples`` = delta whole samples (default 1, the
+paper's sampled loop writing its output at the next sample), instead of sampling
+a continuous Q(s) Pn(s)^-1 (that was seen to run to the +-10 V rail at 1 kHz:
+Pn's ZOH zero near -1 becomes an oscillating pole once inverted). With the ZOH
+model, N(z) = n_1 z^-1 + n_2 z^-2,
 
-    P_n(z) = z^-1 N(z) / D(z),   D(z) = 1 + a_1 z^-1 + a_2 z^-2,
-    y = P_n (u + d)  =>  D(z) y - z^-1 N(z) u = z^-1 N(z) d,
+    P_n(z) = z^-delta N(z) / D(z),   D(z) = 1 + a_1 z^-1 + a_2 z^-2,
+    y = P_n (u + d)  =>  D(z) y - z^-delta N(z) u = z^-delta N(z) d,
 
 the observer filters the left side with a unity-gain first-order low-pass F(z)
 at the DOB bandwidth and divides by the numerator's DC gain, N(1):
 
-    d_hat = F(z) [D(z) y - z^-1 N(z) u] / N(1),
+    d_hat = F(z) [D(z) y - z^-delta N(z) u] / N(1),
+
+The delay must be the stage's: a DOB that models 1 sample on a stage that
+answers later takes the late answer for a disturbance and cancels it with the
+next command, a loop that oscillates. Offline (force_analysis.safety_screen,
+the S-curve, 4 seeds, the plant's actuator delay raised) the 150 Hz DOB with a
+1-sample model tripped velocity_limit in every run from 5 samples on (50 Hz: from
+8), and PI alone (bandwidth 0) in none; the daq path's latency (docs/benchmarks.md)
+is such a delay. Set it to the identified ``delay_samples``
+(force_analysis.identify writes it).
 
 so d_hat = d for constant d, no model inversion is needed, and everything is
 causal. y is the stage position in mm, u the applied (clamped) command in V;
@@ -40,6 +51,9 @@ from ear_force_common.params import ParamSpec, Schema
 
 from .core import ForceLaw, common_specs, model_specs
 
+DOB_DELAY_MAX = 20
+"""The longest actuator delay the DOB models [samples] (force_analysis.identify searches up to 10)."""
+
 SCHEMA = Schema('pi', (
     *common_specs(),
     *model_specs(),
@@ -49,6 +63,9 @@ SCHEMA = Schema('pi', (
               lo=0.0, hi=1e4),
     ParamSpec('dob_bandwidth_hz', 150.0, 'Hz', 'disturbance-observer low-pass bandwidth (0 disables the DOB)',
               lo=0.0, hi=500.0, live=False, per_run=False),
+    ParamSpec('dob_delay_samples', 1, 'samples', 'the actuator delay in the DOB\'s nominal model (48), whole samples '
+              'from the law\'s output to the stage: 1 in the paper\'s sampled loop; the stage\'s identified '
+              'delay_samples on another path', lo=0, hi=DOB_DELAY_MAX, live=False, per_run=False),
 ))
 
 
@@ -100,7 +117,8 @@ class PiDob(ForceLaw):
         full = self.ops.full
         self.integral = full(self.batch, 0.0)
         num, den = zoh_second_order(p['m_n'], p['b_n'], p['k_n'], p['T'], self.ts)
-        # With the one-sample actuator delay, the model input delays are 2 and 3 samples.
+        # With an actuator delay of delta samples the model's input delays are delta + 1 and delta + 2 samples.
+        self._delay = int(p['dob_delay_samples'])
         self._n1, self._n2 = float(num[1]), float(num[2])
         self._a1, self._a2 = float(den[1]), float(den[2])
         self._n_dc = self._n1 + self._n2
@@ -108,7 +126,7 @@ class PiDob(ForceLaw):
         self._dob_on = bw > 0
         self._alpha = math.exp(-2.0 * math.pi * bw * self.ts) if self._dob_on else 0.0
         self._y1 = self._y2 = None          # y[k-1], y[k-2]
-        self._u1 = self._u2 = self._u3 = full(self.batch, 0.0)   # applied u[k-1..k-3]
+        self._u_past = [full(self.batch, 0.0)] * (self._delay + 2)   # applied u[k-1], u[k-2], ... u[k-2-delta]
         self.d_hat = full(self.batch, 0.0)
         self.e = full(self.batch, 0.0)
 
@@ -117,13 +135,16 @@ class PiDob(ForceLaw):
         ops = self.ops
         e = f_d - f_e
         self.e = e
-        # Shift the applied-command history (self.u is the last clamped output).
-        self._u3, self._u2, self._u1 = self._u2, self._u1, self.u
+        # Shift the applied-command history (self.u is the last clamped output, u[k-1]).
+        past = self._u_past
+        past.pop()
+        past.insert(0, self.u)
         if self._dob_on:
             if self._y1 is None:
                 self._y1 = self._y2 = x_mm
+            d = self._delay              # D(z) y - z^-delta N(z) u: u[k-1-delta] and u[k-2-delta]
             w = (x_mm + self._a1 * self._y1 + self._a2 * self._y2
-                 - self._n1 * self._u2 - self._n2 * self._u3)
+                 - self._n1 * past[d] - self._n2 * past[d + 1])
             self.d_hat = self._alpha * self.d_hat + (1.0 - self._alpha) * w / self._n_dc
             self._y2, self._y1 = self._y1, x_mm
         u_pi = p['kp'] * e + p['ki'] * self.integral
