@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import pytest
 
 from membrane_sim.plant import PlantParams
 from trajectory_server.profiles import RaisedCosineSine, SCurve
+
+# The test process's own participants (the attackers, the probes) use the graph's Fast DDS profile, as every node
+# and the launcher do (ear_force_ros.wiring.use_discovery_profile); the graphs it starts inherit it.
+if not any(os.environ.get(v) for v in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')):
+    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(Path(__file__).resolve().parents[1] / 'config' / 'fastdds'
+                                                       / 'discovery.xml')
 
 
 @pytest.fixture(scope='session')

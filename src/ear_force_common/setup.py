@@ -16,7 +16,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         *((str(Path('share', package_name, 'config', d.relative_to(CONFIG))),
-           sorted(glob(str(d / '*.yaml')) + glob(str(d / '*.json'))))      # *.json: the Foxglove layout
+           sorted(glob(str(d / '*.yaml')) + glob(str(d / '*.json')) + glob(str(d / '*.xml'))))   # the Foxglove
+          # layout (json) and the Fast DDS profile (xml)
           for d in sorted({CONFIG, *(p for p in CONFIG.rglob('*') if p.is_dir())})),
     ],
     install_requires=['setuptools'],

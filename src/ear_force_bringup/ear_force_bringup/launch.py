@@ -44,7 +44,7 @@ from std_srvs.srv import Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError, load_ros_params
 from ear_force_common.realtime import LOOP_PRIORITY, OPERATOR_PRIORITY
-from ear_force_ros.wiring import STOP, BackgroundExecutor, handle_sigterm
+from ear_force_ros.wiring import STOP, BackgroundExecutor, handle_sigterm, use_discovery_profile
 from ear_force_safety import operator
 from ear_force_safety.token import TOKEN_ENV, token_path
 
@@ -293,6 +293,7 @@ def run(args: argparse.Namespace) -> int:
     print(f'[launch] {spec.profile} graph, {args.mode}, law {law}, '
           f'{_layout(args.compose, groups)}, '
           f'{args.executor} executor; logs in {run_dir}', flush=True)
+    use_discovery_profile()           # before the first participant; the nodes inherit it
     rclpy.init()
     handle_sigterm()
     monitor = Monitor(use_sim_time=(args.mode == 'lockstep'))

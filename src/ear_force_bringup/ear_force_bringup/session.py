@@ -47,7 +47,7 @@ from std_srvs.srv import SetBool, Trigger
 from ear_force_common import interfaces as itf
 from ear_force_common.params import load_ros_params
 from ear_force_common.realtime import OPERATOR_PRIORITY
-from ear_force_ros.wiring import STOP, BackgroundExecutor, handle_sigterm
+from ear_force_ros.wiring import STOP, BackgroundExecutor, handle_sigterm, use_discovery_profile
 from ear_force_safety import operator
 
 from .graph import LIVE, RECORDER, Graph, GraphSpec, lockstep_readers, lockstep_view_readers, recorder_outcome
@@ -103,6 +103,7 @@ class Session:
         """Start the graph and wait until every node is there (lockstep: not stepping yet)."""
         from rclpy.experimental import EventsExecutor
 
+        use_discovery_profile()       # before the first participant; the nodes inherit it
         rclpy.init()
         handle_sigterm()
         # Lockstep: the controller's state only, raw (Monitor steps_stamps; no writer waits for it). Real time: the

@@ -34,8 +34,9 @@ def main(argv: list[str] | None = None) -> int:
     from sensor_msgs.msg import JointState
 
     from ear_force_common import interfaces as itf
-    from ear_force_ros.wiring import qos
+    from ear_force_ros.wiring import qos, use_discovery_profile
 
+    use_discovery_profile()
     rclpy.init()
     node = rclpy.create_node('load_publisher')
     topics = [(itf.WRENCH, WrenchStamped), (itf.JOINT_STATES, JointState), (itf.DESIRED, JointState),

@@ -61,7 +61,16 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from ear_force_common import interfaces as itf
 from ear_force_common.interfaces import QosSpec
 from ear_force_common.params import ParamError
-from ear_force_ros.wiring import guarded, handle_sigterm, message_class, qos, spin, start_checks, to_stamp
+from ear_force_ros.wiring import (
+    guarded,
+    handle_sigterm,
+    message_class,
+    qos,
+    spin,
+    start_checks,
+    to_stamp,
+    use_discovery_profile,
+)
 
 CLOCK = itf.CLOCK_TOPIC.recorded
 _KNOWN = {t.recorded: t for t in itf.TOPICS}
@@ -343,6 +352,7 @@ def main(args: list[str] | None = None) -> int:
     except PlayerError as exc:
         print(f'player: {exc}', file=sys.stderr)
         return 2
+    use_discovery_profile()
     rclpy.init(args=argv)
     handle_sigterm()
     node = None

@@ -51,7 +51,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.task import Future
 
 from ear_force_common.interfaces import DIAGNOSTICS_TOPIC, QosSpec, Topic
-from ear_force_common.params import ParamError, Schema, read_param_file
+from ear_force_common.params import ParamError, Schema, find_config, read_param_file
 from ear_force_common.realtime import (
     IO_SWITCH_INTERVAL_S,
     LOOP_PRIORITY,
@@ -520,6 +520,33 @@ def _init_error(exc: Exception) -> str:
     return f'cannot start: {re.sub(r", at /[^,]+", "", text)}'
 
 
+DISCOVERY_PROFILE = 'fastdds/discovery.xml'
+"""config/fastdds/discovery.xml: the Fast DDS participant profile of every process of the graph (its comment says
+what it changes and why)."""
+PROFILE_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+"""Where Fast DDS 2.x (Jazzy) and 3.x look for an XML profile file."""
+
+
+def use_discovery_profile() -> str | None:
+    """Point Fast DDS at config/fastdds/discovery.xml, before this process creates its first participant.
+
+    Only for rmw_fastrtps_cpp (RMW_IMPLEMENTATION unset or that), and only if no profile file is set already (a
+    lab's own wins; its children inherit the choice through the environment). Returns the file it set, or None.
+    A missing file costs only discovery time: one warning on stderr, and the process goes on.
+    """
+    if os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') != 'rmw_fastrtps_cpp':
+        return None
+    if any(os.environ.get(v) for v in PROFILE_VARS):
+        return None
+    try:
+        path = str(find_config(DISCOVERY_PROFILE))
+    except ParamError as exc:
+        print(f'warning: Fast DDS keeps its default discovery (slower start-up): {exc}', file=sys.stderr)
+        return None
+    os.environ[PROFILE_VARS[0]] = path
+    return path
+
+
 def init_checked(args: Sequence[str] | None = None) -> str:
     """``rclpy.init(args)``, with its parameter files read first; '' or a one-line reason it failed.
 
@@ -538,6 +565,7 @@ def init_checked(args: Sequence[str] | None = None) -> str:
                 read_param_file(path)
             except ParamError as exc:
                 return str(exc)
+    use_discovery_profile()
     muted = not any('rcl' in a for flag, a in zip(argv, argv[1:], strict=False) if flag == '--log-level')
     level = get_logger_level('rcl')
     if muted:

@@ -165,6 +165,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--driver', default='usm_driver', help='the driver node to re-arm (rearm)')
     ap.add_argument('--timeout', type=float, default=10.0, help='seconds to wait for an answer')
     args = ap.parse_args(argv)
+    from ear_force_ros.wiring import use_discovery_profile
+
+    use_discovery_profile()
     rclpy.init()
     node = rclpy.create_node('operator_console')
     executor = SingleThreadedExecutor()
