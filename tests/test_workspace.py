@@ -180,10 +180,12 @@ def test_a_plain_colcon_build_runs_a_lockstep_graph_from_its_install(plain_insta
     # foreign_supervisor, 2026-12-23; whose, not found), and the operator token of an in-process launcher call.
     env = dict(env, ROS_DOMAIN_ID=ros_env()['ROS_DOMAIN_ID'])
     env.pop('EAR_FORCE_OPERATOR_TOKEN', None)
+    env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)         # the tests' own (conftest): the install's is found
     run = tmp_path / 'elsewhere'
     run.mkdir()
     probe = ('import ear_force_common.params as p, force_controller.node as n; print(p.__file__); '
-             "print(n.__file__); print(p.find_config('safety.yaml'))")
+             "print(n.__file__); print(p.find_config('safety.yaml')); "
+             'from ear_force_ros.wiring import use_discovery_profile as u; print(u())')
     where = subprocess.run(['bash', '-c', f'. {install}/local_setup.sh && python -c "{probe}"'],
                            cwd=run, env=env, capture_output=True, text=True, timeout=60)
     assert where.returncode == 0, where.stderr
