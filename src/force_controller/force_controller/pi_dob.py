@@ -23,18 +23,20 @@ at the DOB bandwidth and divides by the numerator's DC gain, N(1):
 
     d_hat = F(z) [D(z) y - z^-delta N(z) u] / N(1),
 
+so d_hat = d for constant d, no model inversion is needed, and everything is
+causal. y is the stage position in mm, u the applied (clamped) command in V;
+d_hat is an input-equivalent disturbance in V.
+
 The delay must be the stage's: a DOB that models 1 sample on a stage that
 answers later takes the late answer for a disturbance and cancels it with the
 next command, a loop that oscillates. Offline (force_analysis.safety_screen,
 the S-curve, 4 seeds, the plant's actuator delay raised) the 150 Hz DOB with a
 1-sample model tripped velocity_limit in every run from 5 samples on (50 Hz: from
-8), and PI alone (bandwidth 0) in none; the daq path's latency (docs/benchmarks.md)
-is such a delay. Set it to the identified ``delay_samples``
-(force_analysis.identify writes it).
-
-so d_hat = d for constant d, no model inversion is needed, and everything is
-causal. y is the stage position in mm, u the applied (clamped) command in V;
-d_hat is an input-equivalent disturbance in V.
+8), and PI alone (bandwidth 0) in none; modelled, none, at the paper's e_rms.
+Set it to the identified ``delay_samples`` (force_analysis.identify writes it).
+A delay that varies is another matter: on the daq path, whose encoder samples
+come with gaps of up to 12 ms, PI+DOB still trips with 3 or 5 samples modelled
+(docs/benchmarks.md, "Separated offline").
 
 Anti-windup: the integrator is frozen while the output is clamped and the
 error would drive it further into the clamp.
