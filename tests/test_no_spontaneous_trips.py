@@ -77,6 +77,8 @@ def test_pi_dob_on_a_later_stage_trips_unless_its_observer_models_the_delay() ->
     models the paper's 1-sample actuator delay. On a sim stage 6 samples late, offline through the safety cores:
     every S-curve trips velocity_limit with the default model, and none with ``dob_delay_samples`` = 6, which tracks
     as well as at 1 sample on the paper's stage (e_rms 3.1 mN); AITSMFC needs no delay model there."""
+    from force_analysis.metrics import error_stats
+    from force_analysis.runner import run_batch
     from membrane_sim.plant import PlantParams
 
     seeds = [0, 1, 2, 3]
@@ -87,9 +89,6 @@ def test_pi_dob_on_a_later_stage_trips_unless_its_observer_models_the_delay() ->
     assert not modelled.tripped and modelled.transparent, [r.trip.describe() for r in modelled.tripped]
     assert 0.19 < modelled.peak_force_n < 0.21
     assert not screen('aitsmfc', 'scurve', seeds, plant=late).tripped
-    from force_analysis.metrics import error_stats
-    from force_analysis.runner import run_batch
-
     case = profile_by_name('scurve')
     e_rms = {}
     for label, plant, delay in (('paper', PlantParams.from_file(), 1), ('late', late, 6)):
