@@ -523,7 +523,9 @@ def call_service(executor: Any, monitor: Monitor, client: Any, what: str, timeou
     idle = Future()
     future = client.call_async(request if request is not None else Trigger.Request())
     deadline = time.monotonic() + 10.0
-    while not future.done() and not took_effect() and time.monotonic() < deadline:
+    # A node that exits meanwhile (its start checks refused a parameter after its services were up) ends the wait:
+    # its own one-line error is the answer, at once rather than after the 10 s.
+    while not future.done() and not took_effect() and not graph.failed() and time.monotonic() < deadline:
         executor.spin_until_future_complete(future, timeout_sec=0.05)
     failed = ''
     if future.done() and not future.result().success:
