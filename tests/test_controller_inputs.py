@@ -461,6 +461,49 @@ def test_node_refuses_malformed_samples_holds_never_wedges_and_disables(monkeypa
 
 
 @pytest.mark.ros
+def test_the_launchers_trace_is_drained_to_the_end_on_every_stream(monkeypatch) -> None:
+    """The launcher keeps reading after 'finished' until every trace stream it has heard reached the profile's end
+    (Monitor.drained_to): the commands alone were once in to the end while the force stopped 0.3 s short."""
+    import rclpy
+    from geometry_msgs.msg import WrenchStamped
+    from graph_util import ros_env
+    from sensor_msgs.msg import JointState
+
+    from ear_force_bringup.monitor import Monitor
+
+    env = ros_env()
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    monkeypatch.setenv('ROS_DOMAIN_ID', env['ROS_DOMAIN_ID'])
+    rclpy.init()
+    try:
+        mon = Monitor(use_sim_time=True)
+        try:
+            def at(msg, ns):
+                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+                return msg
+
+            end = 2000 * MS
+            assert mon.drained_to(end)                           # nothing heard: nothing to wait for
+            for k in range(0, 2001, 100):
+                mon.on_command(at(JointState(name=[itf.COMMAND_CHANNEL], position=[0.1]), k * MS))
+            for k in range(0, 1701, 100):
+                w = at(WrenchStamped(), k * MS)
+                w.header.frame_id, w.wrench.force.z = itf.TOOL_FRAME, 0.1
+                mon.on_force(w)
+            assert mon.latest_command_ns == end and not mon.drained_to(end)     # the force is 0.3 s short
+            w = at(WrenchStamped(), end)
+            w.header.frame_id, w.wrench.force.z = itf.TOOL_FRAME, 0.1
+            mon.on_force(w)
+            assert mon.drained_to(end) and not mon.drained_to(end + MS)
+            mon.clear_trace()
+            assert mon.latest_trace_ns == dict.fromkeys(('force', 'desired', 'position', 'command'), -1)
+        finally:
+            mon.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+
+
+@pytest.mark.ros
 def test_launcher_monitor_skips_and_counts_malformed_messages(monkeypatch) -> None:
     """The launcher's Monitor callbacks, fed directly: nothing raises, nothing malformed is recorded."""
     import rclpy

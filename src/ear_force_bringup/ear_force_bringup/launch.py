@@ -567,13 +567,15 @@ def _await_controller_off(executor: Any, monitor: Monitor, limit_s: float = TRIP
 
 
 def _drain_to(executor: Any, monitor: Monitor, first_ns: int | None, end_s: float, limit_s: float = 2.0) -> None:
-    """After 'finished', keep reading until the command for the profile's last sample is in."""
+    """After 'finished', keep reading until the command for the profile's last sample is in, and every other trace
+    stream has come as far (Monitor.drained_to); at most ``limit_s``."""
     if first_ns is None:
         return
     end_ns = first_ns + int(round(end_s * 1e9))
     deadline = time.monotonic() + limit_s
     idle = Future()
-    while time.monotonic() < deadline and rclpy.ok() and monitor.latest_command_ns < end_ns:
+    while (time.monotonic() < deadline and rclpy.ok()
+           and (monitor.latest_command_ns < end_ns or not monitor.drained_to(end_ns))):
         executor.spin_until_future_complete(idle, timeout_sec=0.02)
 
 

@@ -36,6 +36,8 @@ PERIOD_I = itf.STATE_CHANNELS.index('period_s')
 LATENESS_I = itf.STATE_CHANNELS.index('lateness_s')
 U_I = itf.STATE_CHANNELS.index('u_v')
 FORCE_I, DESIRED_I, POSITION_I = (itf.STATE_CHANNELS.index(c) for c in itf.STEP_INPUTS)
+TRACE_STREAMS = ('force', 'desired', 'position', 'command')
+"""The streams of a run's trace (Monitor.raw_streams), each with its newest stamp in Monitor.latest_trace_ns."""
 MONITOR_DEPTH = 100_000
 """The launcher's own readers keep a deep queue: they must not lose samples while busy."""
 
@@ -180,6 +182,8 @@ class Monitor(Node):
         executor's thread fills the dicts (BackgroundExecutor)."""
         self.steps_heard = 0
         """``steps_stamps``: the controller's steps heard since :meth:`clear_trace`."""
+        self.latest_trace_ns = dict.fromkeys(TRACE_STREAMS, -1)
+        """The newest stamp [ns] each trace stream has brought (-1: none yet); see :meth:`drained_to`."""
         self.newest: dict[str, int] = {}
         """The newest stamp [ns] of the controller's steps (``steps_stamps``) and of the commands (the light
         monitor), by recorded topic name: a session closes its cell's bag once the recorder has these
@@ -230,6 +234,7 @@ class Monitor(Node):
             self.first_wall = time.monotonic()
         self.force[ns] = f_n
         self.latest_ns = max(self.latest_ns, ns)
+        self._newest('force', ns)
         if self.first_force_ns is None or ns < self.first_force_ns:
             self.first_force_ns = ns
         if self.status == 'running':
@@ -242,7 +247,9 @@ class Monitor(Node):
         if value is None:
             self._skip('desired')
             return
-        self.desired[stamp_ns(msg.header.stamp)] = value
+        ns = stamp_ns(msg.header.stamp)
+        self.desired[ns] = value
+        self._newest('desired', ns)
 
     def on_joint(self, msg: JointState) -> None:
         if self.frozen:
@@ -251,7 +258,9 @@ class Monitor(Node):
         if value is None:
             self._skip('joint')
             return
-        self.position[stamp_ns(msg.header.stamp)] = value
+        ns = stamp_ns(msg.header.stamp)
+        self.position[ns] = value
+        self._newest('position', ns)
 
     def on_step(self, msg: JointState) -> None:
         """force_controller/state (real time): the step's force, desired force, position and command, and its
@@ -272,6 +281,8 @@ class Monitor(Node):
         self.force[ns], self.position[ns], self.command[ns] = float(p[FORCE_I]), float(p[POSITION_I]), float(p[U_I])
         if math.isfinite(p[DESIRED_I]):
             self.desired[ns] = float(p[DESIRED_I])
+        for stream in TRACE_STREAMS:
+            self._newest(stream, ns)
         self.latest_ns = max(self.latest_ns, ns)
         self.latest_command_ns = max(self.latest_command_ns, ns)
         if self.first_force_ns is None or ns < self.first_force_ns:
@@ -293,6 +304,7 @@ class Monitor(Node):
             return
         ns = stamp_ns(msg.header.stamp)
         self.command[ns] = value
+        self._newest('command', ns)
         self._heard(itf.COMMAND, ns)
         self.latest_command_ns = max(self.latest_command_ns, ns)
         if self.status == 'running':
@@ -326,6 +338,17 @@ class Monitor(Node):
     def on_recorder(self, msg: String) -> None:
         self.recorder_status = msg.data
         self.recorder = msg.data.split(':', 1)[0]
+
+    def _newest(self, stream: str, ns: int) -> None:
+        if ns > self.latest_trace_ns[stream]:
+            self.latest_trace_ns[stream] = ns
+
+    def drained_to(self, end_ns: int) -> bool:
+        """Every trace stream that has brought a sample has one stamped at ``end_ns`` or later: the trace is whole to
+        there. The streams come on separate readers, so one can lag another: a lockstep run with the sim and the
+        controller in one process (``--group``) had its commands in to the end while the force stopped 0.3 s short
+        (CI, 2026-12-24)."""
+        return all(ns >= end_ns for ns in self.latest_trace_ns.values() if ns >= 0)
 
     def _heard(self, topic: itf.Topic, ns: int) -> None:
         name = topic.recorded
@@ -385,6 +408,7 @@ class Monitor(Node):
         self.status, self.start_ns, self.first_force_ns, self.latest_command_ns = '', -1, None, -1
         self.window_k = None
         self.newest, self.steps_heard = {}, 0
+        self.latest_trace_ns = dict.fromkeys(TRACE_STREAMS, -1)
 
     def raw_streams(self) -> Streams:
         """The raw streams received so far, as force_analysis.traces.align takes them (no copies)."""
