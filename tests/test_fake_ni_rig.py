@@ -28,6 +28,8 @@ from membrane_sim.plant import Plant, PlantParams
 from usm_driver.daq import DaqBackend as StageDaq
 from usm_driver.driver import Driver
 
+pytestmark = pytest.mark.serial     # fake devices timed on wall time: not beside another worker
+
 CAL = Calibration.from_file(find_config('calibration/fs1500ns_example.yaml'))
 RES_M = 1e-7
 NOT_THE_WATCHDOG_S = 5.0

@@ -22,6 +22,8 @@ from force_sensor.daq_backend import OVERRUN_ERROR, TIMEOUT_ERROR, DaqBackend
 from force_sensor.pipeline import SCHEMA, Batch, ForcePipeline, LowPass, PipelineConfig, StampMapper
 from force_sensor.serial_backend import BackendError, SerialBackend
 
+pytestmark = pytest.mark.serial     # fake devices timed on wall time: not beside another worker
+
 EXAMPLE = find_config('calibration/fs1500ns_example.yaml')
 # The DS1104-style chain of the simulation: datasheet sensor, amplifier gain 100, 16-bit +-10 V ADC.
 DS1104 = Calibration('DATASHEET', '2026-12-14', amplifier_gain=100.0, adc_volts_per_count=20.0 / 65536,

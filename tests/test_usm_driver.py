@@ -35,6 +35,8 @@ from usm_driver.gcs import (
     close_device,
 )
 
+pytestmark = pytest.mark.serial     # fake devices timed on wall time: not beside another worker
+
 TIMEOUT_MS = 1000
 """pipython answer timeout in these tests (2 shared cores under load: cycles of 0.4 s were seen)."""
 
