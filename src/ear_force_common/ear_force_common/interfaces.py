@@ -17,6 +17,7 @@ All values are SI: m, m/s, N, N/s, V, s.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -53,6 +54,17 @@ history is where a stalled recorder loses samples: a 1 s stall of a SingleThread
 messages kept 2553-2601 at depth 1000 and all 3000 at 10 000 or 30 000, the writer at 1000 and no more memory
 (maxrss 67.1 vs 67.3 MB; Fast DDS allocates on demand). The lockstep graph runs faster than real time and does
 not wait for the recorder."""
+SIM_TIME_WRITER_HISTORY_S = 30.0
+"""On sim time (lockstep) the writers of the sample streams keep this many seconds of samples at the topic's rate
+(:meth:`Topic.writer_depth`; 30 000 at 1 kHz, the recorder's reader depth). Lockstep runs as fast as the machine
+allows and waits only for the controller's answer, so a reader process that gets no CPU for a while (its DDS threads
+acknowledge nothing) falls behind by whole seconds; a reliable KEEP_LAST writer drops what a reader has not
+acknowledged once its history is full. Measured 2026-12-25 (2 cores), a reader process SIGSTOPped while a writer sent
+JointStates at ~2 kHz: for 2 s, history 1000 lost 3346-3355 of 12 000, 5000 and 30 000 none; for 10 s, 1000 lost
+14 950 of 30 000, 30 000 none, the writer's maxrss 70.7 -> 77.0 MB (Fast DDS allocates on demand). In a lockstep
+graph with the supervisor and the recorder stopped 3 s the bag lacked 1000-1300 of 2200-2400 force samples, and the
+run still ended "finished" (tests/test_lockstep_stall.py). Real time keeps the topic's depth: a deep history there
+made publish() wait once for 1 s when a reader stopped, and the loop must never wait for an observer."""
 SAFETY_READER_DEPTH = 10
 """The reader history of the safety state (safety/tripped, safety/status, force_controller/enabled): every change
 kept, see :attr:`Topic.reader_depth`."""
@@ -73,6 +85,14 @@ class Topic:
     QoS depth. The safety state's readers keep every change: with the latched depth 1 a reader whose executor was
     behind took a trip and a Bool(false) another process sent right after it in one go, and saw only the false
     (the controller stayed enabled, 2026-12-24; the stage guards had the same reader)."""
+
+    def writer_depth(self, sim_time: bool) -> int:
+        """The history of this topic's writer: on sim time (lockstep) :data:`SIM_TIME_WRITER_HISTORY_S` of samples at
+        the topic's rate where that is deeper than its QoS depth; in real time (or for a topic without a rate) the
+        QoS depth."""
+        if not sim_time or not self.rate_hz:
+            return self.qos.depth
+        return max(self.qos.depth, math.ceil(SIM_TIME_WRITER_HISTORY_S * self.rate_hz))
 
     @property
     def publishers(self) -> tuple[str, ...]:

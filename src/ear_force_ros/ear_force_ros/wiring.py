@@ -65,13 +65,14 @@ from ear_force_common.realtime import apply as realtime_apply
 EXECUTORS = ('events', 'single')
 
 
-def qos(spec: QosSpec | Topic, reader: bool = False, min_depth: int = 0) -> QoSProfile:
+def qos(spec: QosSpec | Topic, reader: bool = False, min_depth: int = 0, sim_time: bool = False) -> QoSProfile:
     """The rclpy QoS profile of a topic (or of a :class:`QosSpec`); ``reader``: a subscription's, with the topic's
     :attr:`~ear_force_common.interfaces.Topic.reader_depth` where it has one; ``min_depth``: a history at least
-    that deep (the recorder's readers, :data:`~ear_force_common.interfaces.RECORDER_READER_DEPTH`)."""
+    that deep (the recorder's readers, :data:`~ear_force_common.interfaces.RECORDER_READER_DEPTH`); ``sim_time``: a
+    writer's on sim time (lockstep), with :meth:`~ear_force_common.interfaces.Topic.writer_depth`."""
     depth = None
     if isinstance(spec, Topic):
-        depth = spec.reader_depth if reader else None
+        depth = spec.reader_depth if reader else (spec.writer_depth(sim_time) if sim_time else None)
         spec = spec.qos
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,

@@ -168,10 +168,13 @@ class ForceControllerNode(Node):
 
         self.cmd_msg = JointState(name=[itf.COMMAND_CHANNEL], position=[0.0])
         self.state_msg = JointState(name=list(itf.STATE_CHANNELS), position=[0.0] * len(itf.STATE_CHANNELS))
-        self.pub_cmd = self.create_publisher(JointState, itf.COMMAND.name, qos(itf.COMMAND))
-        self.pub_state = self.create_publisher(JointState, itf.CONTROLLER_STATE.name, qos(itf.CONTROLLER_STATE))
+        sim_time = bool(self.get_parameter('use_sim_time').value)         # lockstep: deep histories (writer_depth)
+        self.pub_cmd = self.create_publisher(JointState, itf.COMMAND.name, qos(itf.COMMAND, sim_time=sim_time))
+        self.pub_state = self.create_publisher(JointState, itf.CONTROLLER_STATE.name,
+                                               qos(itf.CONTROLLER_STATE, sim_time=sim_time))
         self.view_msg = JointState(name=list(itf.VIEW_CHANNELS), position=[0.0] * len(itf.VIEW_CHANNELS))
-        self.pub_view = (self.create_publisher(JointState, itf.CONTROLLER_VIEW.name, qos(itf.CONTROLLER_VIEW))
+        self.pub_view = (self.create_publisher(JointState, itf.CONTROLLER_VIEW.name,
+                                               qos(itf.CONTROLLER_VIEW, sim_time=sim_time))
                          if self.view is not None else None)
         self.pub_law = self.create_publisher(String, itf.CONTROLLER_LAW.name, qos(itf.CONTROLLER_LAW))
         self.pub_enabled = self.create_publisher(Bool, itf.CONTROLLER_ENABLED.name, qos(itf.CONTROLLER_ENABLED))

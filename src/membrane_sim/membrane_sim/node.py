@@ -157,13 +157,16 @@ class MembraneSimNode(Node):
         w.header.frame_id = itf.TOOL_FRAME
         self._sample: tuple[Clock, JointState, WrenchStamped] = (Clock(), js, w)
 
-        self.pub_joint = self.create_publisher(JointState, itf.JOINT_STATES.name, qos(itf.JOINT_STATES))
+        # Lockstep: 30 s of history per writer, so a reader stopped for seconds loses nothing (Topic.writer_depth).
+        lockstep = self.mode == 'lockstep'
+        self.pub_joint = self.create_publisher(JointState, itf.JOINT_STATES.name,
+                                               qos(itf.JOINT_STATES, sim_time=lockstep))
         self.pub_armed = self.create_publisher(Bool, itf.GUARD_ARMED.name, qos(itf.GUARD_ARMED))
         self._armed_published = False
         self.pub_armed.publish(Bool(data=False))
-        self.pub_wrench = self.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
-        self.pub_clock = (self.create_publisher(Clock, itf.CLOCK_TOPIC.name, qos(itf.CLOCK_TOPIC))
-                          if self.mode == 'lockstep' else None)
+        self.pub_wrench = self.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH, sim_time=lockstep))
+        self.pub_clock = (self.create_publisher(Clock, itf.CLOCK_TOPIC.name, qos(itf.CLOCK_TOPIC, sim_time=True))
+                          if lockstep else None)
         # The guard's parameters: SAFETY_SCHEMA under 'safety.', config/safety.yaml's values the defaults (the lab's
         # limits, as usm_driver reads them), read once. The launcher adds the supervisor's own (guard_overrides).
         safety_schema = lab_safety_schema('membrane_sim')

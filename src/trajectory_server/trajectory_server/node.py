@@ -97,7 +97,8 @@ class TrajectoryServerNode(Node):
         self.clock_jumps = 0
         """/clock messages not answered: more than CLOCK_JUMP_LIMIT_NS ahead of the last sample."""
         self.rate = RateMeter(1.0 / rate_hz)
-        self.pub = self.create_publisher(JointState, itf.DESIRED.name, qos(itf.DESIRED))
+        sim_time = bool(self.get_parameter('use_sim_time').value)         # lockstep: a deep history (writer_depth)
+        self.pub = self.create_publisher(JointState, itf.DESIRED.name, qos(itf.DESIRED, sim_time=sim_time))
         self.pub_status = self.create_publisher(String, itf.TRAJECTORY_STATUS.name, qos(itf.TRAJECTORY_STATUS))
         self.create_service(Trigger, itf.SRV_TRAJ_START, guarded(self, self.on_start))
         self.create_service(Trigger, itf.SRV_TRAJ_STOP, guarded(self, self.on_stop))

@@ -1,0 +1,130 @@
+"""Lockstep on a loaded machine: a reader process stopped for seconds loses nothing from the 1 kHz writers.
+
+Lockstep runs as fast as the machine allows and waits only for the controller's answer; the other readers (the
+launcher's monitor, a recorder, the safety supervisor) keep up or fall behind. A reader process that gets no CPU
+for a while (here SIGSTOP: its DDS threads stop too, so it acknowledges nothing) lost what the writers' histories no
+longer held, 1000 samples, and the run still ended "finished" with exit 0 (CI 2026-12-25: 2096 of 22 971 samples
+missing from the monitor's trace, the bag identified nothing; a lockstep graph with its supervisor and recorder
+stopped 3 s: 1009-1298 of 2200-2400 force samples in the bag). Now the writers of the 1 kHz streams keep 30 s of
+samples on sim time (:meth:`ear_force_common.interfaces.Topic.writer_depth`), the supervisor reads /clock itself in
+order with its streams (tests/test_safety.py), a stopped recorder writes what its readers still hold
+(tests/test_recorder_stall.py), and a lockstep run that lost samples all the same fails (tests/test_summary.py).
+What a whole graph does with stopped readers: docs/benchmarks.md, "Lockstep with stopped readers".
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from graph_util import ROOT, private_rclpy, ros_env, spin_until
+
+from ear_force_common import interfaces as itf
+
+pytestmark = pytest.mark.ros
+
+STREAMS = (itf.JOINT_STATES, itf.WRENCH, itf.DESIRED, itf.COMMAND, itf.CONTROLLER_STATE)
+
+
+def test_the_sample_stream_writers_keep_30_s_on_sim_time_and_their_qos_depth_in_real_time(monkeypatch) -> None:
+    from rclpy.parameter import Parameter
+
+    from force_controller.node import ForceControllerNode
+    from membrane_sim.node import MembraneSimNode
+    from trajectory_server.node import TrajectoryServerNode
+
+    assert all(t.writer_depth(True) == 30_000 and t.writer_depth(False) == itf.STREAM.depth == 1000 for t in STREAMS)
+    assert itf.CLOCK_TOPIC.writer_depth(True) == 30_000 and itf.CONTROLLER_VIEW.writer_depth(True) == 1500
+    assert itf.SAFETY_TRIPPED.writer_depth(True) == itf.SAFETY_TRIPPED.qos.depth       # no rate: its own depth
+    for lockstep in (True, False):
+        sim_time = [Parameter('use_sim_time', value=lockstep)]
+        with private_rclpy(monkeypatch) as (ctx, _):
+            nodes = [MembraneSimNode(context=ctx, parameter_overrides=[
+                         Parameter('mode', value='lockstep' if lockstep else 'realtime')]),
+                     TrajectoryServerNode(context=ctx, parameter_overrides=sim_time),
+                     ForceControllerNode(context=ctx, parameter_overrides=sim_time)]
+            try:
+                depth = {p.topic_name: p.qos_profile.depth for n in nodes for p in n.publishers}
+            finally:
+                for n in nodes:
+                    n.destroy_node()
+        want = 30_000 if lockstep else 1000
+        for t in STREAMS:
+            assert depth['/' + t.name] == want, (lockstep, t.name, depth)
+        assert depth.get(itf.CLOCK_TOPIC.name) == (30_000 if lockstep else None)
+
+
+READER = '''
+import sys, time
+import rclpy
+from sensor_msgs.msg import JointState
+from ear_force_common import interfaces as itf
+from ear_force_ros.wiring import qos
+rclpy.init()
+node = rclpy.create_node('stopped_reader')
+seen = set()
+node.create_subscription(JointState, itf.JOINT_STATES.name, lambda m: seen.add(m.header.stamp.nanosec),
+                         qos(itf.JOINT_STATES, min_depth=100_000))
+print('ready', flush=True)
+n = int(sys.argv[1])
+deadline = time.monotonic() + 60.0
+while len(seen) < n and time.monotonic() < deadline:
+    rclpy.spin_once(node, timeout_sec=0.05)
+    if sys.stdin in __import__('select').select([sys.stdin], [], [], 0)[0] and sys.stdin.readline():
+        break
+print('received', len(seen), flush=True)
+'''
+
+
+@pytest.mark.parametrize('sim_time', [True, False], ids=['sim_time', 'real_time'])
+def test_a_reader_process_stopped_while_the_writer_sends_three_histories(monkeypatch, sim_time: bool) -> None:
+    """3000 samples (three of the real-time history) while the reader's process is stopped: the sim-time writer
+    keeps them all for it; the real-time one (its QoS depth, the loop never waits for an observer) loses them, which
+    shows the stop is long enough to matter."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from ear_force_ros.wiring import qos
+
+    n = 3 * itf.STREAM.depth
+    with private_rclpy(monkeypatch) as (ctx, executor):
+        env = dict(ros_env(), ROS_DOMAIN_ID=str(ctx.get_domain_id()))          # the reader on this context's domain
+        reader = subprocess.Popen([sys.executable, '-c', READER, str(n)], stdin=subprocess.PIPE,
+                                  stdout=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+        try:
+            assert reader.stdout is not None and reader.stdout.readline().strip() == 'ready'
+            node = rclpy.create_node('membrane_sim', context=ctx)
+            executor.add_node(node)
+            pub = node.create_publisher(JointState, itf.JOINT_STATES.name, qos(itf.JOINT_STATES, sim_time=sim_time))
+            spin_until(executor, lambda: pub.get_subscription_count() >= 1, 'the reader matched')
+            os.kill(reader.pid, signal.SIGSTOP)
+            try:
+                msg = JointState(name=[itf.STAGE_JOINT], position=[0.0], velocity=[0.0])
+                for k in range(n):
+                    msg.header.stamp.nanosec = k
+                    pub.publish(msg)
+                    if k % 100 == 99:
+                        time.sleep(0.02)          # about 4 kHz: lockstep's pace, and the stop lasts 0.6 s or more
+            finally:
+                os.kill(reader.pid, signal.SIGCONT)
+            if not sim_time:                       # the reader would wait for samples that will not come
+                spin_until(executor, lambda: pub.wait_for_all_acked(rclpy.duration.Duration(seconds=0.1)),
+                           "the writer's history acknowledged", timeout_s=30.0)
+                reader.stdin.write('stop\n')
+                reader.stdin.flush()
+            out, _ = reader.communicate(timeout=60)
+            node.destroy_node()
+        finally:
+            if reader.poll() is None:
+                os.kill(reader.pid, signal.SIGCONT)
+                reader.kill()
+                reader.wait()
+    got = int(out.split()[-1])
+    if sim_time:
+        assert got == n, f'{got} of {n}'
+    else:
+        assert got < n - itf.STREAM.depth, f'{got} of {n}: the stop did not outlast the history'
