@@ -221,7 +221,10 @@ class StallableSpinner:
             self.entered.set()
             self._release.wait(60.0)
 
-        timer = self.node.create_timer(0.01, stuck)
+        from rclpy.clock import Clock, ClockType
+
+        # on the steady clock: a node on sim time gets no timer of its own clock while /clock stands still
+        timer = self.node.create_timer(0.01, stuck, clock=Clock(clock_type=ClockType.STEADY_TIME))
         assert self.entered.wait(timeout_s), f'{self.node.get_name()}: the executor did not take the stalling timer'
 
     def release(self) -> None:

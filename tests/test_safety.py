@@ -576,7 +576,8 @@ def test_supervisor_node_trips_latches_refuses_then_accepts_reset(monkeypatch, t
 
 @pytest.mark.ros
 def test_supervisor_watchdog_runs_on_sim_time(monkeypatch) -> None:
-    """Lockstep: with use_sim_time the watchdog counts /clock time; a stopped clock is no trip."""
+    """Lockstep: with use_sim_time the watchdog counts /clock time (the supervisor's own reader's); a stopped clock
+    is no trip."""
     import rclpy
     from graph_util import private_rclpy
     from rclpy.parameter import Parameter
@@ -598,7 +599,7 @@ def test_supervisor_watchdog_runs_on_sim_time(monkeypatch) -> None:
             msg = Clock()
             msg.clock.sec, msg.clock.nanosec = divmod(ns, 1_000_000_000)
             pub.publish(msg)
-            _wait(executor, lambda: sup_node.get_clock().now().nanoseconds == ns, 5.0, f'sim time {ns} ns')
+            _wait(executor, lambda: sup_node.clock_ns == ns, 5.0, f'sim time {ns} ns')     # read, and checked
 
         advance_to(1_000_000_000)
         sup_node.sup.on_force(0.1, sup_node.now_s())       # the force stream's last sample at t = 1 s
@@ -619,6 +620,89 @@ def test_supervisor_watchdog_runs_on_sim_time(monkeypatch) -> None:
         sup_node.destroy_node()
         clock_node.destroy_node()
 
+
+
+@pytest.mark.ros
+def test_a_sim_time_supervisor_seconds_behind_its_readers_judges_each_sample_at_its_own_clock(monkeypatch) -> None:
+    """Lockstep on a loaded machine: the supervisor's executor falls 1.5 s of samples behind (more than the streams'
+    1000-sample QoS depth). It used to take rclpy's newest /clock against force samples still queued and trip
+    force_stale (age 0.501 s, CI 2026-12-25); it reads /clock itself, in order with its streams, and keeps every
+    sample. A force stream that stops while /clock goes on still trips, at its timeout of that clock."""
+    import rclpy
+    from geometry_msgs.msg import WrenchStamped
+    from graph_util import StallableSpinner, private_rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    from ear_force_common import interfaces as itf
+    from ear_force_ros.wiring import qos
+    from ear_force_safety.node import SafetySupervisorNode
+
+    timeout_s = 0.5                                    # config/graph_sim.yaml's lockstep timeouts
+    with private_rclpy(monkeypatch) as (ctx, executor):
+        sup_node = SafetySupervisorNode(context=ctx, parameter_overrides=[
+            Parameter('use_sim_time', value=True), Parameter('force_timeout_s', value=timeout_s),
+            Parameter('position_timeout_s', value=timeout_s), Parameter('command_trip_timeout_s', value=timeout_s)])
+        executor.add_node(sup_node)
+        sim = rclpy.create_node('membrane_sim', context=ctx)            # /clock's and the sensors' one owner
+        ctl = rclpy.create_node('force_controller', context=ctx)
+        mine = SingleThreadedExecutor(context=ctx)
+        for n in (sim, ctl):
+            mine.add_node(n)
+        p_clock = sim.create_publisher(Clock, itf.CLOCK_TOPIC.name, qos(itf.CLOCK_TOPIC, sim_time=True))
+        p_joint = sim.create_publisher(JointState, itf.JOINT_STATES.name, qos(itf.JOINT_STATES, sim_time=True))
+        p_force = sim.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH, sim_time=True))
+        p_cmd = ctl.create_publisher(JointState, itf.COMMAND.name, qos(itf.COMMAND, sim_time=True))
+        clock, force = Clock(), WrenchStamped()
+        force.header.frame_id = itf.TOOL_FRAME
+        joint = JointState(name=[itf.STAGE_JOINT], position=[0.0], velocity=[0.0])
+        cmd = JointState(name=[itf.COMMAND_CHANNEL], position=[0.0])
+        sent = {'force': 0}
+
+        def sample(k: int, with_force: bool = True) -> None:
+            sec, nsec = divmod(k * itf.SAMPLE_TIME_NS, 1_000_000_000)
+            for stamp in (clock.clock, joint.header.stamp, force.header.stamp, cmd.header.stamp):
+                stamp.sec, stamp.nanosec = sec, nsec
+            p_clock.publish(clock)
+            p_joint.publish(joint)
+            if with_force:
+                force.wrench.force.z = 0.05
+                p_force.publish(force)
+                sent['force'] += 1
+            p_cmd.publish(cmd)
+
+        def processed() -> bool:
+            return sup_node.sup.counters['force_samples'] >= sent['force'] or sup_node.sup.tripped is not None
+
+        try:
+            with StallableSpinner(executor, sup_node) as spinner:
+                _wait(mine, lambda: all(p.get_subscription_count() >= 1 for p in (p_clock, p_joint, p_force, p_cmd))
+                      and sup_node.count_publishers(itf.WRENCH.name) == 1, 20.0, "the supervisor's readers")
+                for k in range(100):                     # 0.1 s in step
+                    sample(k)
+                _wait(mine, processed, 20.0, 'the first 100 samples read')
+                spinner.stall()                          # then it falls behind by 1.5 s of samples
+                for k in range(100, 1600):
+                    sample(k)
+                _wait(mine, lambda: all(p.wait_for_all_acked(rclpy.duration.Duration(seconds=0.1))
+                                        for p in (p_clock, p_joint, p_force, p_cmd)), 20.0, 'the backlog delivered')
+                spinner.release()
+                _wait(mine, processed, 30.0, 'the backlog read')
+                assert sup_node.sup.tripped is None, sup_node.sup.tripped.describe()
+                assert sup_node.sup.counters['force_samples'] == 1600            # none lost from its readers
+                assert sup_node.clock_ns == 1599 * itf.SAMPLE_TIME_NS
+                for k in range(1600, 2300):             # the force stream stops; /clock and the rest go on
+                    sample(k, with_force=False)
+                _wait(mine, lambda: sup_node.sup.tripped is not None, 30.0, 'force_stale')
+        finally:
+            for n in (sim, ctl):
+                n.destroy_node()
+        trip = sup_node.sup.tripped
+        assert trip.reason == 'force_stale', trip.describe()
+        assert 1.599 + timeout_s - 1e-9 <= trip.time_s <= 1.599 + timeout_s + 0.001 + 1e-9, trip.time_s   # at 0.5 s
+        sup_node.destroy_node()
 
 def test_no_topic_or_service_string_is_repeated() -> None:
     """The node takes every name from ear_force_common.interfaces."""

@@ -4,10 +4,15 @@ Subscribes ``force/wrench``, ``stage/joint_states`` and ``stage/command``; the t
 sensor streams must have one publisher each, a node their :mod:`interfaces` entry names
 (membrane_sim, force_sensor, usm_driver): any other writer trips ``foreign_sensor``
 and its samples are not used;
-runs the watchdogs on a timer every ``check_period_s`` of the node clock (sim
-time with ``use_sim_time`` in lockstep, where the timer fires as /clock
-advances; the wall clock in real time, where the supervisor's own times come
-from the monotonic clock). A trip is logged as an error and published latched
+runs the watchdogs every ``check_period_s``: in real time on a timer, its
+times from the monotonic clock; on sim time (``use_sim_time``, lockstep) on
+the /clock messages it reads itself, in order with its streams (all its
+readers as deep as the writers' sim-time histories), and its times are theirs.
+Not the node clock: rclpy's /clock reader keeps only the newest message, so a
+supervisor behind its queues judged force samples half a second old against
+the newest /clock and tripped force_stale (CI 2026-12-25). The lockstep
+supervisor is not in the loop; it judges the world as its readers deliver it,
+and a stream that stops while /clock goes on still trips. A trip is logged as an error and published latched
 on ``safety/tripped`` (Bool, false at start) and ``safety/status``
 (DiagnosticStatus: reason and values). ``safety/estop`` (std_srvs/Trigger)
 trips at once, for anyone; it is served by a node of its own
@@ -39,6 +44,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
@@ -142,18 +148,31 @@ class SafetySupervisorNode(Node):
         self.sources = {topic.name: (stream, PublisherWatch(topic.publishers, self.get_namespace(), NAMES_PERIOD_S))
                         for topic, stream in watched}
         self._pubs = {name: TopicPublishers(self, name) for name in self.sources}
+        # On sim time the readers keep what the writers keep (Topic.writer_depth: 30 s), /clock's too, so that a
+        # supervisor seconds behind loses nothing and judges every sample against the /clock of its moment.
+        def depth(topic: itf.Topic) -> int:
+            return topic.writer_depth(self.sim_time)
+
         subscribe(self, itf.WRENCH, guarded(self, self.locked(self.on_force)),
-                                 qos(itf.WRENCH))
+                  qos(itf.WRENCH, min_depth=depth(itf.WRENCH)))
         subscribe(self, itf.JOINT_STATES, guarded(self, self.locked(self.on_joint)),
-                                 qos(itf.JOINT_STATES))
+                  qos(itf.JOINT_STATES, min_depth=depth(itf.JOINT_STATES)))
         subscribe(self, itf.COMMAND, guarded(self, self.locked(self.on_command)),
-                                 qos(itf.COMMAND))
+                  qos(itf.COMMAND, min_depth=depth(itf.COMMAND)))
+        self.clock_ns: int | None = None
+        """On sim time: the newest /clock read in order with the streams (None: none yet, the node clock's)."""
+        self._next_check_ns: int | None = None
+        if self.sim_time:
+            # The watchdogs run on that /clock (every check_period_s of it), not on a timer of the node clock.
+            self.create_subscription(Clock, itf.CLOCK_TOPIC.name, guarded(self, self.locked(self.on_clock)),
+                                     qos(itf.CLOCK_TOPIC, min_depth=depth(itf.CLOCK_TOPIC)))
+        else:
+            self.create_timer(self.check_period_s, guarded(self, self.locked(self.on_check)))
         self.controller_enabled: bool | None = None
         """The controller's latched force_controller/enabled (None: not heard yet); a reset needs it false."""
         self.create_subscription(Bool, itf.CONTROLLER_ENABLED.name, guarded(self, self.on_controller_enabled),
                                  qos(itf.CONTROLLER_ENABLED, reader=True))
         self.create_service(Trigger, itf.SRV_SAFETY_RESET, guarded(self, self.locked(self.on_reset)))
-        self.create_timer(self.check_period_s, guarded(self, self.locked(self.on_check)))
         self.diag = Diagnostics(self, hardware_id='safety_supervisor')
         self.create_timer(1.0, guarded(self, self.locked(self.report)))
         self.publish_state('ok: not tripped')
@@ -182,10 +201,22 @@ class SafetySupervisorNode(Node):
         super().destroy_node()
 
     def now_s(self) -> float:
-        """The supervisor's clock: sim time with use_sim_time, else the monotonic clock [s]."""
+        """The supervisor's clock [s]: with use_sim_time the newest /clock its own reader has delivered (in order with
+        the streams; before the first, the node clock), else the monotonic clock."""
         if self.sim_time:
-            return self.get_clock().now().nanoseconds * 1e-9
+            return (self.get_clock().now().nanoseconds if self.clock_ns is None else self.clock_ns) * 1e-9
         return time.monotonic()
+
+    def on_clock(self, msg: Clock) -> None:
+        """A /clock message (sim time), in the order its reader delivers them: the supervisor's time (never back: an
+        older one is ignored), and the watchdogs every ``check_period_s`` of it."""
+        ns = stamp_ns(msg.clock)
+        if self.clock_ns is not None and ns <= self.clock_ns:
+            return
+        self.clock_ns = ns
+        if self._next_check_ns is None or ns >= self._next_check_ns:
+            self._next_check_ns = ns + round(self.check_period_s * 1e9)
+            self.on_check()
 
     # -- inputs -------------------------------------------------------------------------------------
     def source(self, topic: str) -> str:
