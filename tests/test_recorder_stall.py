@@ -66,3 +66,46 @@ def test_a_recorder_stalled_behind_three_histories_of_samples_records_them_all(m
     run = read_run(bag)
     assert len(run.force) == SENT, f'{len(run.force)} of {SENT} samples in the bag'
     assert run.received.get('/force/wrench') == SENT
+
+
+def test_a_recorder_stopped_while_behind_writes_what_its_readers_still_hold(monkeypatch, tmp_path: Path) -> None:
+    """The stop of a recorder whose executor is behind (close() while samples wait in its readers): it writes them
+    before it closes the bag (RecorderNode.drain); before, the bag ended where the executor was."""
+    import rclpy
+    from geometry_msgs.msg import WrenchStamped
+    from graph_util import private_rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from ear_force_recorder.node import RecorderNode
+    from ear_force_ros.wiring import qos
+    from force_analysis.bags import read_run
+
+    bag = tmp_path / 'stopped_behind'
+    with private_rclpy(monkeypatch) as (ctx, rec_executor):
+        rec = RecorderNode(context=ctx, parameter_overrides=[Parameter('bag_path', value=str(bag)),
+                                                             Parameter('topics', value=[itf.WRENCH.name])])
+        rec_executor.add_node(rec)
+        src = rclpy.create_node('stream_source', context=ctx)
+        mine = SingleThreadedExecutor(context=ctx)
+        mine.add_node(src)
+        pub = src.create_publisher(WrenchStamped, itf.WRENCH.name, qos(itf.WRENCH))
+        try:
+            with StallableSpinner(rec_executor, rec) as spinner:
+                _wait(mine, lambda: pub.get_subscription_count() >= 1, "the recorder's reader matched")
+                spinner.stall()
+                msg = WrenchStamped()
+                msg.header.frame_id = 'tool'
+                for k in range(SENT):
+                    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * itf.SAMPLE_TIME_NS, 1_000_000_000)
+                    pub.publish(msg)
+                _wait(mine, lambda: pub.wait_for_all_acked(rclpy.duration.Duration(seconds=0.1)),
+                      'every sample acknowledged by the stalled reader')
+                assert rec.bag.received['/force/wrench'] == 0
+                assert rec.drain() == SENT and rec.drain() == 0     # what the stop does first (close)
+                rec.close()
+        finally:
+            rec.destroy_node()
+            src.destroy_node()
+    run = read_run(bag)
+    assert len(run.force) == SENT and run.received.get('/force/wrench') == SENT

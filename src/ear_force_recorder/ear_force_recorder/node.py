@@ -12,8 +12,8 @@ Each subscription uses the QoS of its publisher as ``interfaces`` records it
 recorder that stalls that long behind a lockstep graph loses nothing. The latched
 ``recorder/status`` says ``recording`` once every subscription has found its
 publisher (the launcher starts a lockstep run only then), and ``closed`` at
-the end. On SIGINT or SIGTERM the bag is closed with its metadata; after a
-SIGKILL see ``python -m ear_force_recorder.recover``.
+the end. On SIGINT or SIGTERM it writes what its readers still hold (up to ``DRAIN_S``), then closes the bag
+with its metadata; after a SIGKILL see ``python -m ear_force_recorder.recover``.
 
 ``switchable: true`` (read-only; the experiment session's recorder, one for all its cells): ``bag_path`` may
 be empty at start and the operator opens and closes bags on the running node, each a complete bag of its own:
@@ -76,6 +76,9 @@ OPTIONAL = (itf.CLOCK_TOPIC.recorded, itf.DIAGNOSTICS_TOPIC.recorded, itf.SAFETY
 safety topics are latched, so they are recorded even when their publisher joins later)."""
 DEFAULT_CLOSE_TIMEOUT_S = 10.0
 """How long a closing bag of a switchable recorder waits with no message at all before it closes incomplete."""
+DRAIN_S = 5.0
+"""How long a stopped recorder goes on writing what its readers still hold (:meth:`RecorderNode.drain`): half the
+launcher's wait for a node to end after SIGINT (ear_force_bringup.graph.Graph.stop)."""
 
 
 class RecorderNode(Node):
@@ -276,8 +279,36 @@ class RecorderNode(Node):
             parts = f' in {len(self.bag.part_files)} files' if self.bag.split else ''
             self.get_logger().info(f'closed {self.bag.path}{parts}: {self.bag.received}')
 
+    def drain(self, timeout_s: float = DRAIN_S) -> int:
+        """Write what the readers still hold when the recorder is stopped (one behind its streams: a lockstep graph
+        runs ahead of it and the writers keep 30 s, interfaces.SIM_TIME_WRITER_HISTORY_S), taking one message of each
+        reader in turn, as the executor would, until all are empty or ``timeout_s`` has passed; returns how many.
+        Before it, a stop lost the backlog: 19 of 2100 force samples in a bag whose recorder had been stopped 3 s
+        (tests/test_lockstep_stall.py)."""
+        n = 0
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            took = 0
+            for sub in self.subs:
+                try:
+                    with sub.handle:
+                        got = sub.handle.take_message(sub.msg_type, True)
+                except Exception:  # noqa: BLE001 - a reader already destroyed, a context gone: nothing to take
+                    got = None
+                if got is not None:
+                    sub.callback(got[0])
+                    took += 1
+            if not took:
+                break
+            n += took
+        if n:
+            self.get_logger().info(f'wrote {n} messages still queued at the stop')
+        return n
+
     def close(self) -> None:
-        """Close the open bag with its metadata and receive counts (called on shutdown)."""
+        """Write what the readers still hold (:meth:`drain`), close the open bag with its metadata and receive counts
+        (called on shutdown)."""
+        self.drain()
         self._close_bag()
         if self.between_bags:
             self.get_logger().info(f'{self.between_bags} messages arrived while no bag was open (not recorded)')
