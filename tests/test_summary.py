@@ -77,3 +77,17 @@ def test_no_samples_no_statistics(tmp_path: Path, capsys) -> None:
     assert s['samples'] == 0 and 'stats_error' in s and 'missing_samples' not in s
     summary.print_summary(s)
     assert capsys.readouterr().out.startswith('[launch] no statistics: ')
+
+
+def test_a_lockstep_trace_with_a_gap_fails_the_run_and_a_real_time_one_reports_it(tmp_path: Path) -> None:
+    raw = _streams()
+    whole = summary.write_trace(tmp_path / summary.TRACE_FILE, raw)
+    assert summary.missing_samples(whole) == 0 and summary.lost_in_lockstep('lockstep', 0) is None
+    gone = sorted(raw.force)[1000:1003]                  # three force samples the monitor never heard
+    holed = SimpleNamespace(**{**vars(raw), 'force': {k: v for k, v in raw.force.items() if k not in gone}})
+    trace = summary.write_trace(tmp_path / summary.TRACE_FILE, holed)
+    assert summary.missing_samples(trace) == 3 == summary.write_summary(tmp_path, _observed())['missing_samples']
+    why = summary.lost_in_lockstep('lockstep', 3)
+    assert why is not None and why.startswith('lockstep lost 3 samples from the trace')
+    assert summary.lost_in_lockstep('realtime', 3) is None
+    assert summary.missing_samples({'t_s': np.zeros(0)}) == 0

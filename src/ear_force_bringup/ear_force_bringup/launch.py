@@ -479,7 +479,12 @@ def _finish(r: _Run, status: int, reason: str) -> int:
     # The analysis only now, with the graph stopped, and through the trace file (summary's docstring).
     from . import summary
 
-    summary.write_trace(r.run_dir / summary.TRACE_FILE, streams)
+    lost = summary.lost_in_lockstep(r.args.mode, summary.missing_samples(
+        summary.write_trace(r.run_dir / summary.TRACE_FILE, streams)))
+    if lost:
+        print(f'[launch] error: {lost}', file=sys.stderr, flush=True)
+        if status == 0:
+            status, reason = 1, lost
     span = max(time.monotonic() - r.cpu_wall0, 1e-9) if r.cpu_start else 0.0
     cpu_percent = ({n: 100.0 * (cpu_end.get(n, 0.0) - r.cpu_start.get(n, 0.0)) / span for n in r.cpu_start}
                    if r.cpu_start and span else None)

@@ -74,11 +74,33 @@ class Observed:
     """Each process of the graph -> the nodes it ran (Graph.members)."""
 
 
-def write_trace(path: Path, streams: Streams) -> None:
-    """Align the monitor's raw streams (force_analysis.traces.align) and write the trace to ``path`` (npz)."""
+def write_trace(path: Path, streams: Streams) -> dict[str, np.ndarray]:
+    """Align the monitor's raw streams (force_analysis.traces.align), write the trace to ``path`` (npz), return it."""
     trace = align(streams.force, streams.desired, streams.position, streams.command, streams.start_ns,
                   streams.lockstep)
     np.savez(path, **trace)
+    return trace
+
+
+def missing_samples(trace: dict[str, np.ndarray]) -> int:
+    """The samples missing between the trace's first and last row (one row per sample period; 0 for an empty
+    trace): a force sample the monitor never heard, or one no command answered."""
+    t = trace['t_s']
+    if not t.size:
+        return 0
+    k = np.rint(t / (itf.SAMPLE_TIME_NS / 1e9)).astype(np.int64)
+    return int(k[-1] - k[0] + 1 - k.size)
+
+
+def lost_in_lockstep(mode: str, missing: int) -> str | None:
+    """Why a run that lost samples fails, or None: in lockstep every sample is answered and every reader keeps them
+    all (the writers' 30 s histories, :meth:`ear_force_common.interfaces.Topic.writer_depth`), so a missing one is a
+    lost sample or a lockstep timeout, and the run is not the offline one. Real time only reports them (a late tick
+    is measured there, not a failure)."""
+    if mode != 'lockstep' or missing <= 0:
+        return None
+    return (f'lockstep lost {missing} samples from the trace (a reader fell more than 30 s behind, or the controller '
+            "missed lockstep's timeout: membrane_sim's log says which)")
 
 
 def read_trace(path: Path) -> dict[str, np.ndarray]:
@@ -98,8 +120,7 @@ def summarise(trace: dict[str, np.ndarray], observed: Observed) -> dict[str, Any
                            'processes': o.processes}
     if t.size:
         out['steps_per_wall_s'] = t.size / max(o.wall_time_s, 1e-9)
-        k = np.rint(t / (itf.SAMPLE_TIME_NS / 1e9)).astype(np.int64)
-        out['missing_samples'] = int(k[-1] - k[0] + 1 - k.size)
+        out['missing_samples'] = missing_samples(trace)
     try:
         st = error_stats(t, trace['desired_force_n'] - trace['measured_force_n'], (lo, hi))
         out['stats'] = st.as_dict()
