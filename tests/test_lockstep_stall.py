@@ -9,21 +9,27 @@ stopped 3 s: 1009-1298 of 2200-2400 force samples in the bag). Now the writers o
 samples on sim time (:meth:`ear_force_common.interfaces.Topic.writer_depth`), the supervisor reads /clock itself in
 order with its streams (tests/test_safety.py), a stopped recorder writes what its readers still hold
 (tests/test_recorder_stall.py), and a lockstep run that lost samples all the same fails (tests/test_summary.py).
-What a whole graph does with stopped readers: docs/benchmarks.md, "Lockstep with stopped readers".
+A stopped reader is repaired on the writers' next heartbeat (0.1 s, config/fastdds/discovery.xml) and a node
+that stops first waits for its readers' acknowledgements (ear_force_ros.wiring.flush). Numbers and what is still
+open (a launcher stopped too: once in 9 runs its monitor got 4 of 4000 force samples, Fast DDS's shared memory
+gave up on it, and the run now fails for it): docs/benchmarks.md, "Lockstep with stopped readers".
 """
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
-from graph_util import ROOT, private_rclpy, ros_env, spin_until
+from graph_util import ROOT, clean_stale_fastdds_shm, private_rclpy, ros_env, spin_until
 
 from ear_force_common import interfaces as itf
+from force_analysis.bags import read_run
 
 pytestmark = pytest.mark.ros
 
@@ -128,3 +134,73 @@ def test_a_reader_process_stopped_while_the_writer_sends_three_histories(monkeyp
         assert got == n, f'{got} of {n}'
     else:
         assert got < n - itf.STREAM.depth, f'{got} of {n}: the stop did not outlast the history'
+
+
+STALL_S = 3.0
+"""How long the readers are stopped: at lockstep's 1200-1900 steps per wall second here, 3.6-5.7 times the old
+writer history (1000 samples)."""
+
+
+def _pid_of(executable: str, domain: str) -> int:
+    """The process running ``executable`` (a graph node's entry point) in DDS domain ``domain``."""
+    for proc in Path('/proc').iterdir():
+        if not proc.name.isdigit() or int(proc.name) == os.getpid():
+            continue
+        try:
+            cmd = (proc / 'cmdline').read_bytes().replace(b'\0', b' ').decode(errors='replace')
+            env = (proc / 'environ').read_bytes().split(b'\0')
+        except OSError:
+            continue
+        if executable in cmd and f'ROS_DOMAIN_ID={domain}'.encode() in env:
+            return int(proc.name)
+    raise AssertionError(f'no {executable} process in domain {domain}')
+
+
+def test_a_lockstep_graph_whose_supervisor_and_recorder_stop_for_seconds_loses_nothing_and_trips_nothing(
+        tmp_path: Path) -> None:
+    """The supervisor and the recorder SIGSTOPped 3 s from the profile's start while lockstep runs on: the run
+    finishes, no trip, the monitor's trace and the bag hold every sample. Before: the bag lacked 1000-1300 of
+    2100-2400 force samples (the writers' 1000-sample histories), then, with 30 s histories, all but 7-24 (the
+    writers ended before the recorder had asked for the rest again, Fast DDS's 3 s heartbeat)."""
+    clean_stale_fastdds_shm()
+    env = ros_env()
+    run_dir, bag_dir = tmp_path / 'run', tmp_path / 'bags'
+    cmd = [sys.executable, '-m', 'ear_force_bringup.launch', '--root', str(ROOT), '--run-dir', str(run_dir),
+           '--mode', 'lockstep', '--law', 'aitsmfc', '--seed', '3', '--record', '--bag-dir', str(bag_dir),
+           '--name', 'stalled', '--set', 'trajectory_server.scurve.duration_s=2.0', '--timeout-s', '120']
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=ROOT)
+    out: list[str] = []
+    stopped: list[int] = []
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:                          # to the profile's start, as the launcher hears it
+            out.append(line)
+            if 'trajectory_server: running' in line:
+                break
+        else:
+            raise AssertionError('the launcher ended before the profile started:\n' + ''.join(out))
+        for name in ('safety_supervisor', 'recorder'):
+            pid = _pid_of(name, env['ROS_DOMAIN_ID'])
+            os.kill(pid, signal.SIGSTOP)
+            stopped.append(pid)
+        time.sleep(STALL_S)                               # the stimulus: lockstep runs on without them
+    finally:
+        for pid in stopped:
+            os.kill(pid, signal.SIGCONT)
+    try:
+        rest, _ = proc.communicate(timeout=180)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        rest, _ = proc.communicate()
+    text = ''.join(out) + rest
+    assert proc.returncode == 0, text
+    summary = json.loads((run_dir / 'summary.json').read_text())
+    assert summary['end'] == 'finished' and summary['missing_samples'] == 0, text
+    assert 'SAFETY TRIP' not in (run_dir / 'safety_supervisor.log').read_text()
+    n = summary['samples']
+    assert n >= 2001
+    run = read_run(bag_dir / 'stalled')
+    for name in ('force', 'position', 'desired', 'command'):
+        stamps = getattr(run, name).stamps
+        assert stamps.size >= n and stamps.size == (stamps[-1] - stamps[0]) // 1_000_000 + 1, \
+            f'{name}: {stamps.size} samples in the bag over {(stamps[-1] - stamps[0]) * 1e-9:.3f} s'

@@ -83,6 +83,36 @@ def qos(spec: QosSpec | Topic, reader: bool = False, min_depth: int = 0, sim_tim
     )
 
 
+FLUSH_S = 3.0
+"""How long a stopping node waits for its stream readers to acknowledge what it sent (:func:`flush`), in all."""
+
+
+def flush(node: Node, publishers: Iterable[Any], timeout_s: float = FLUSH_S) -> list[str]:
+    """Before a writer goes: wait until every reliable reader has acknowledged what ``publishers`` sent
+    (``Publisher.wait_for_all_acked``), at most ``timeout_s`` in all; returns the topics still not acknowledged, with
+    one warning naming them. A node that ends while a reader is behind (a recorder that got no CPU for a while,
+    lockstep's 30 s histories) takes the samples that reader has not yet been sent with it: a bag lacked 2100 of
+    2120 force samples so, 2026-12-25. With config/fastdds/discovery.xml's 0.1 s heartbeat a reader that keeps up
+    acknowledges within one period; None entries are skipped."""
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout_s
+    behind = []
+    for pub in publishers:
+        if pub is None:
+            continue
+        try:
+            ok = pub.wait_for_all_acked(Duration(nanoseconds=max(int((deadline - time.monotonic()) * 1e9), 0)))
+        except Exception:  # noqa: BLE001 - a publisher already destroyed, a context gone: nothing to wait for
+            ok = True
+        if not ok:
+            behind.append(pub.topic_name)
+    if behind:
+        node.get_logger().warning(f'stopping with {", ".join(behind)} not acknowledged by every reader within '
+                                  f'{timeout_s:g} s: a reader behind may lack the last samples')
+    return behind
+
+
 def publisher_count(node: Node, resolved_name: str) -> int:
     """``node.count_publishers(resolved_name)`` for a name already resolved (``node.resolve_topic_name``) at a
     quarter of the cost: rclpy expands and validates the name on every call (17-21 us against 4.7-4.9 us on

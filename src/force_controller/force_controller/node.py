@@ -66,6 +66,7 @@ from ear_force_ros.wiring import (
     check_parameters,
     declare_realtime,
     declare_schema,
+    flush,
     guarded,
     qos,
     read_schema,
@@ -192,6 +193,11 @@ class ForceControllerNode(Node):
         self.pub_law.publish(String(data=self.law.name))
         self.pub_enabled.publish(Bool(data=self.enabled))
         self.get_logger().info(f'law {self.law.name}, sync {self.sync}, {"enabled" if self.enabled else "disabled"}')
+
+    def close(self) -> None:
+        """Let the readers acknowledge the last commands, states and views (wiring.flush; called by run_nodes before
+        the node is destroyed)."""
+        flush(self, (self.pub_cmd, self.pub_state, self.pub_view))
 
     # -- parameters ---------------------------------------------------------------------------------
     def validate_parameters(self, params: list[Parameter]) -> SetParametersResult:

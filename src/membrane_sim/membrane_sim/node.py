@@ -73,6 +73,7 @@ from ear_force_ros.wiring import (
     TopicPublishers,
     declare_realtime,
     declare_schema,
+    flush,
     guarded,
     qos,
     read_schema,
@@ -418,11 +419,13 @@ class MembraneSimNode(Node):
             self.tick_realtime()
 
     def close(self) -> None:
-        """Stop the real-time thread (called by run_nodes before the node is destroyed)."""
+        """Stop the real-time thread, then let the readers acknowledge the last samples (wiring.flush; called by
+        run_nodes before the node is destroyed)."""
         stop = getattr(self, '_stop', None)
         if stop is not None:
             stop.set()
             self._thread.join(timeout=1.0)
+        flush(self, (self.pub_clock, self.pub_joint, self.pub_wrench))
 
     def tick_realtime(self) -> None:
         now_ns = self.get_clock().now().nanoseconds

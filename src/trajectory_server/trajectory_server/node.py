@@ -45,6 +45,7 @@ from ear_force_ros.wiring import (
     check_parameters,
     declare_realtime,
     declare_schema,
+    flush,
     guarded,
     qos,
     read_schema,
@@ -109,6 +110,11 @@ class TrajectoryServerNode(Node):
         self.diag = Diagnostics(self)
         self.create_timer(1.0, guarded(self, self.report))
         self._set_status('idle')
+
+    def close(self) -> None:
+        """Let the readers acknowledge the last desired samples (wiring.flush; called by run_nodes before the node
+        is destroyed)."""
+        flush(self, (self.pub,))
 
     def validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Each value in its schema range; then the profile built from the new values within the limits."""
