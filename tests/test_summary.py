@@ -88,6 +88,12 @@ def test_a_lockstep_trace_with_a_gap_fails_the_run_and_a_real_time_one_reports_i
     trace = summary.write_trace(tmp_path / summary.TRACE_FILE, holed)
     assert summary.missing_samples(trace) == 3 == summary.write_summary(tmp_path, _observed())['missing_samples']
     why = summary.lost_in_lockstep('lockstep', 3)
-    assert why is not None and why.startswith('lockstep lost 3 samples from the trace')
+    assert why is not None and why.startswith('lockstep lost 3 samples from the trace (3 inside it, 0 before')
     assert summary.lost_in_lockstep('realtime', 3) is None
     assert summary.missing_samples({'t_s': np.zeros(0)}) == 0
+    # A trace that stops before the profile's end (to 4.999 s against a profile of 5.001 s here) lacks its last samples.
+    assert summary.short_of_end(whole, 4.999) == 0 and summary.short_of_end(whole, 5.001) == 2
+    assert summary.short_of_end({'t_s': np.zeros(0)}, 2.0) == 2001
+    why = summary.lost_in_lockstep('lockstep', 0, 2)
+    assert why is not None and why.startswith('lockstep lost 2 samples from the trace (0 inside it, 2 before')
+    assert summary.lost_in_lockstep('lockstep', 0, 0) is None

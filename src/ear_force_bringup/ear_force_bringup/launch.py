@@ -479,8 +479,10 @@ def _finish(r: _Run, status: int, reason: str) -> int:
     # The analysis only now, with the graph stopped, and through the trace file (summary's docstring).
     from . import summary
 
-    lost = summary.lost_in_lockstep(r.args.mode, summary.missing_samples(
-        summary.write_trace(r.run_dir / summary.TRACE_FILE, streams)))
+    trace = summary.write_trace(r.run_dir / summary.TRACE_FILE, streams)
+    # A finished profile's trace runs to its end: short of it, the monitor lost the last samples (_drain_to gave up).
+    short = summary.short_of_end(trace, r.end_s) if reason == 'finished' else 0
+    lost = summary.lost_in_lockstep(r.args.mode, summary.missing_samples(trace), short)
     if lost:
         print(f'[launch] error: {lost}', file=sys.stderr, flush=True)
         if status == 0:

@@ -92,15 +92,26 @@ def missing_samples(trace: dict[str, np.ndarray]) -> int:
     return int(k[-1] - k[0] + 1 - k.size)
 
 
-def lost_in_lockstep(mode: str, missing: int) -> str | None:
-    """Why a run that lost samples fails, or None: in lockstep every sample is answered and every reader keeps them
-    all (the writers' 30 s histories, :meth:`ear_force_common.interfaces.Topic.writer_depth`), so a missing one is a
-    lost sample or a lockstep timeout, and the run is not the offline one. Real time only reports them (a late tick
-    is measured there, not a failure)."""
-    if mode != 'lockstep' or missing <= 0:
+def short_of_end(trace: dict[str, np.ndarray], end_s: float) -> int:
+    """The samples a trace lacks at its end: the rows after its last one up to ``end_s`` (the profile's end, on the
+    trace's time: the profile's start is 0); the whole profile for an empty trace."""
+    t = trace['t_s']
+    ts = itf.SAMPLE_TIME_NS / 1e9
+    last = int(np.rint(t[-1] / ts)) if t.size else -1
+    return max(0, int(round(end_s / ts)) - last)
+
+
+def lost_in_lockstep(mode: str, missing: int, short: int = 0) -> str | None:
+    """Why a lockstep run that lost samples fails, or None: in lockstep every sample is answered and every reader
+    keeps them all (the writers' 30 s histories, :meth:`ear_force_common.interfaces.Topic.writer_depth`), so a sample
+    missing inside the trace (``missing``) or at its end, before the profile's (``short``), was lost, or the
+    controller missed lockstep's timeout, and the run is not the offline one. Real time only reports them (a late
+    tick is measured there, not a failure)."""
+    if mode != 'lockstep' or missing + short <= 0:
         return None
-    return (f'lockstep lost {missing} samples from the trace (a reader fell more than 30 s behind, or the controller '
-            "missed lockstep's timeout: membrane_sim's log says which)")
+    return (f'lockstep lost {missing + short} samples from the trace ({missing} inside it, {short} before the '
+            "profile's end): a reader fell behind and lost them, or the controller missed lockstep's timeout "
+            "(membrane_sim's log says which)")
 
 
 def read_trace(path: Path) -> dict[str, np.ndarray]:
