@@ -99,8 +99,9 @@ SAFETY_SCHEMA = Schema('safety', (
 """Every safety parameter, once: default, range, unit, description (config/safety.yaml mirrors the defaults)."""
 
 NODE_SCHEMA = Schema('safety_supervisor', (
-    ParamSpec('check_period_s', 0.001, 's', 'safety_supervisor: period of the watchdog timer on the node clock '
-              '(sim time in lockstep)', lo=0.0, hi=1.0, lo_open=True, live=False),
+    ParamSpec('check_period_s', 0.001, 's', 'safety_supervisor: period of the watchdogs (real time: a timer on the '
+              'monotonic clock; sim time: every period of the /clock it reads itself)', lo=0.0, hi=1.0, lo_open=True,
+              live=False),
 ))
 """The supervisor node's own parameters (not used by the guard)."""
 

@@ -6,7 +6,7 @@ sensor streams must have one publisher each, a node their :mod:`interfaces` entr
 and its samples are not used;
 runs the watchdogs every ``check_period_s``: in real time on a timer, its
 times from the monotonic clock; on sim time (``use_sim_time``, lockstep) on
-the /clock messages it reads itself, in order with its streams (all its
+the /clock messages it reads itself, in order with its streams to within a sample (all its
 readers as deep as the writers' sim-time histories), and its times are theirs.
 Not the node clock: rclpy's /clock reader keeps only the newest message, so a
 supervisor behind its queues judged force samples half a second old against
