@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # Set up (idempotent), then lint and run the tests. Extra arguments go to pytest.
 #
-# Without arguments the suite runs in two phases: the tests that need no DDS and time no fake device (markers `not ros
-# and not serial`: the cores, the offline pipeline, the bags) on $EAR_FORCE_TEST_WORKERS pytest-xdist workers
-# (default 2, one a core here; a file's tests stay on one worker, so a module fixture is built once), then the graph
-# tests (marker `ros`) and the fake-device tests (marker `serial`) one at a time: they time real processes and threads
-# on wall time (the fake NI rig lost 6 AI samples of 428 beside another worker, CI 2026-12-24), so nothing runs
-# beside them.
+# Without arguments the suite runs in two phases. First, on $EAR_FORCE_TEST_WORKERS pytest-xdist workers (default 2,
+# one a core here; a file's tests stay on one worker, so a module fixture is built once): the tests that need no DDS
+# and time no fake device (not `ros`, not `serial`: the cores, the offline pipeline, the bags) and the graph tests
+# that time nothing on the wall clock (marker `parallel_safe`: lockstep runs, the workspace build; each worker takes
+# its own block of DDS domains, tests/graph_util.py). Then the other graph tests (marker `ros`) and the fake-device
+# tests (marker `serial`) one at a time: they time real processes and threads on wall time (the fake NI rig lost 6
+# AI samples of 428 beside another worker, CI 2026-12-24), so nothing runs beside them.
 # EAR_FORCE_TEST_WORKERS=1 runs the whole suite in one serial pytest, as any run with arguments does.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
@@ -39,8 +40,8 @@ fi
 
 rc=0
 start=$SECONDS
-run_pytest -m "not ros and not serial" -n "$WORKERS" --dist loadfile || rc=$?
+run_pytest -m "parallel_safe or not (ros or serial)" -n "$WORKERS" --dist loadfile || rc=$?
 cores_s=$((SECONDS - start))
-run_pytest -m "ros or serial" || { r=$?; [ "$rc" -ne 0 ] || rc=$r; }
-echo "[test] the cores on $WORKERS workers in ${cores_s} s, the graph and fake-device tests one at a time in $((SECONDS - start - cores_s)) s; exit $rc"
+run_pytest -m "(ros or serial) and not parallel_safe" || { r=$?; [ "$rc" -ne 0 ] || rc=$r; }
+echo "[test] the cores and the untimed graph tests on $WORKERS workers in ${cores_s} s, the timed graph and fake-device tests one at a time in $((SECONDS - start - cores_s)) s; exit $rc"
 exit "$rc"

@@ -43,3 +43,11 @@ def scurve() -> SCurve:
 def sine_1hz() -> RaisedCosineSine:
     """Eq. (53) at 1 Hz, 3 s."""
     return RaisedCosineSine(amplitude_n=0.2, frequency_hz=1.0, duration_s=3.0)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """A test is timed on the wall clock (`serial`: scripts/test.sh runs it alone) or safe beside another worker
+    (`parallel_safe`), never both: the two markers choose the phase it runs in."""
+    both = [i.nodeid for i in items if i.get_closest_marker('serial') and i.get_closest_marker('parallel_safe')]
+    if both:
+        raise pytest.UsageError(f'marked both serial and parallel_safe: {", ".join(both)}')

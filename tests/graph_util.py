@@ -49,16 +49,35 @@ def domain_in_use(domain: int, ports: set[int] | None = None) -> bool:
     return any(base <= port < base + 250 for port in (udp_ports_in_use() if ports is None else ports))
 
 
+def _xdist_worker() -> tuple[int, int]:
+    """(this worker's index, the number of workers) under pytest-xdist; (0, 1) in a plain pytest run."""
+    worker = os.environ.get('PYTEST_XDIST_WORKER', '')          # gw0, gw1, ...
+    workers = int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1') or 1)
+    if not worker.startswith('gw') or workers <= 1:
+        return 0, 1
+    return int(worker[2:]) % workers, workers
+
+
+def _domain_block() -> tuple[int, int]:
+    """(first, count) of the DDS domains this test process takes: 110..209, split evenly between pytest-xdist
+    workers (scripts/test.sh runs the graph tests marked `parallel_safe` on two), so that two workers never pick
+    the same free domain in the moment before either binds it."""
+    index, workers = _xdist_worker()
+    size = max(1, 100 // workers)
+    return 110 + (index * size) % 100, size
+
+
 def ros_env() -> dict[str, str]:
     """The environment of one graph run: its own DDS domain, discovery on localhost only.
 
-    The domains cycle through 110..209 (away from env.sh's 1..101), skipping any with a live participant: a test
-    suite asks for far more than 100, and a node left over from an earlier test (a process still shutting down, a
-    context not shut down) on a reused domain is a foreign publisher to the next (a late joiner of the latched
-    safety/tripped heard a stray `false`, 2026-12-23)."""
+    The domains cycle through 110..209 (away from env.sh's 1..101; a block of them per xdist worker), skipping any
+    with a live participant: a test suite asks for far more than 100, and a node left over from an earlier test (a
+    process still shutting down, a context not shut down) on a reused domain is a foreign publisher to the next (a
+    late joiner of the latched safety/tripped heard a stray `false`, 2026-12-23)."""
     ports = udp_ports_in_use()
-    for _ in range(100):
-        domain = 110 + (os.getpid() * 7 + next(_domains)) % 100
+    first, count = _domain_block()
+    for _ in range(count):
+        domain = first + (os.getpid() * 7 + next(_domains)) % count
         if not domain_in_use(domain, ports):
             break
     return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
@@ -68,11 +87,15 @@ def ros_env() -> dict[str, str]:
 def clean_stale_fastdds_shm() -> list[str]:
     """Remove Fast DDS shared-memory files in /dev/shm that no living process has open or mapped.
 
-    A SIGKILLed participant leaves them behind; they are harmless but pile up.
+    A SIGKILLed participant leaves them behind; they are harmless but pile up. Beside another pytest-xdist worker
+    nothing is removed: a stale port file of the other worker's domain may be reopened by its next participant
+    between the scan below and the unlink, and two participants of one port would then part. The serial phase
+    cleans up after the parallel one.
     """
     shm = Path('/dev/shm')
-    if not shm.is_dir():
+    if not shm.is_dir() or _xdist_worker()[1] > 1:
         return []
+    candidates = [f for f in shm.iterdir() if 'fastrtps' in f.name]      # listed before the processes are read
     in_use: set[str] = set()
     for proc in Path('/proc').iterdir():
         if not proc.name.isdigit():
@@ -88,8 +111,8 @@ def clean_stale_fastdds_shm() -> list[str]:
         except OSError:
             continue
     removed = []
-    for f in shm.iterdir():
-        if 'fastrtps' in f.name and str(f) not in in_use:
+    for f in candidates:
+        if str(f) not in in_use:
             try:
                 f.unlink()
                 removed.append(f.name)

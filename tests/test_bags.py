@@ -21,6 +21,11 @@ from force_analysis.runner import run_one
 from membrane_sim.plant import PlantParams
 from trajectory_server.profiles import SCurve
 
+# scripts/test.sh runs this file in its parallel phase, beside another worker: its graph tests record lockstep runs;
+# nothing here times the wall clock (marker parallel_safe).
+pytestmark = pytest.mark.parallel_safe
+
+
 SEED = 7
 
 

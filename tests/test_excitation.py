@@ -20,6 +20,10 @@ from force_analysis import identify
 from force_controller.excitation import EXCITATION_LIMIT_V, ExcitationPlayer, load_excitation, write_excitation
 from membrane_sim.plant import PlantParams
 
+# scripts/test.sh runs this file in its parallel phase, beside another worker: its graph test runs in lockstep;
+# nothing here times the wall clock (marker parallel_safe).
+pytestmark = pytest.mark.parallel_safe
+
 
 def test_an_excitation_file_round_trips_and_the_player_ends_at_zero(tmp_path: Path) -> None:
     u = np.sin(np.arange(1500) * 0.01) * 0.5

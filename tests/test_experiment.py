@@ -14,6 +14,10 @@ from graph_util import ROOT, ros_env
 from ear_force_bringup.experiment import load_matrix
 from ear_force_common.params import ParamError
 
+# scripts/test.sh runs this file in its parallel phase, beside another worker: its graph tests run lockstep sessions;
+# nothing here times the wall clock (marker parallel_safe).
+pytestmark = pytest.mark.parallel_safe
+
 
 def test_the_paper_matrix_loads() -> None:
     name, mode, cells = load_matrix(ROOT / 'config' / 'experiments' / 'paper.yaml')

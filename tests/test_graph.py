@@ -26,6 +26,9 @@ pytestmark = pytest.mark.ros
 
 SHORT = ('--set', 'trajectory_server.scurve.duration_s=2.0')
 SEED = 5
+LOCKSTEP = pytest.mark.parallel_safe
+"""A lockstep run that times nothing on the wall clock: scripts/test.sh runs it in its parallel phase (the real-time
+tests and the start-up failure, timed, in the serial one)."""
 
 
 @pytest.fixture(scope='module', autouse=True)
@@ -40,6 +43,7 @@ def lockstep_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subpro
     return run_dir, proc, summary
 
 
+@LOCKSTEP
 def test_lockstep_run_finishes_cleanly(lockstep_run) -> None:
     run_dir, proc, summary = lockstep_run
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -51,6 +55,7 @@ def test_lockstep_run_finishes_cleanly(lockstep_run) -> None:
         assert (run_dir / f'{name}.log').stat().st_size > 0
 
 
+@LOCKSTEP
 def test_lockstep_reproduces_the_offline_runner_bit_for_bit(lockstep_run) -> None:
     run_dir, _, _ = lockstep_run
     got = trace(run_dir)
@@ -62,6 +67,7 @@ def test_lockstep_reproduces_the_offline_runner_bit_for_bit(lockstep_run) -> Non
         np.testing.assert_array_equal(got[key][:n], getattr(ref, key), err_msg=key)
 
 
+@LOCKSTEP
 def test_topics_types_and_lockstep_rates(lockstep_run) -> None:
     _, _, summary = lockstep_run
     topics = summary['topics']
@@ -78,6 +84,7 @@ def test_topics_types_and_lockstep_rates(lockstep_run) -> None:
         assert span >= 2.0
 
 
+@LOCKSTEP
 def test_two_lockstep_runs_are_identical_and_composition_changes_nothing(lockstep_run, tmp_path: Path) -> None:
     first = trace(lockstep_run[0])
     proc, _ = launch(tmp_path, '--mode', 'lockstep', '--law', 'aitsmfc', '--seed', str(SEED), '--compose', *SHORT)
@@ -89,6 +96,7 @@ def test_two_lockstep_runs_are_identical_and_composition_changes_nothing(lockste
         np.testing.assert_array_equal(first[key][:n], second[key][:n], err_msg=key)
 
 
+@LOCKSTEP          # its supervisor tripped force_stale beside a worker before it read /clock itself (2026-12-25)
 def test_a_group_of_nodes_shares_one_process_and_changes_nothing(lockstep_run, tmp_path: Path) -> None:
     """--group: the named nodes in one process (a log named by them), the others one per process; lockstep still
     gives the per-node run's trace to the bit."""
@@ -109,6 +117,7 @@ def test_a_group_of_nodes_shares_one_process_and_changes_nothing(lockstep_run, t
         np.testing.assert_array_equal(first[key][:n], second[key][:n], err_msg=key)
 
 
+@LOCKSTEP
 def test_invalid_parameters_are_rejected_with_a_reason_and_the_run_goes_on(tmp_path: Path) -> None:
     proc, summary = launch(tmp_path, '--mode', 'lockstep', '--law', 'aitsmfc', '--seed', '1', *SHORT,
                            '--at', '0.5:force_controller.aitsmfc.rho=1.5',
@@ -122,6 +131,7 @@ def test_invalid_parameters_are_rejected_with_a_reason_and_the_run_goes_on(tmp_p
     assert summary['missing_samples'] == 0 and summary['samples'] >= 2001
 
 
+@LOCKSTEP
 def test_law_switch_mid_run_keeps_the_voltage_continuous(tmp_path: Path) -> None:
     proc, _ = launch(tmp_path, '--mode', 'lockstep', '--law', 'aitsmfc', '--seed', '2', *SHORT,
                      '--at', '1.0:force_controller.law=mb_itsmfc')

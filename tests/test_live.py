@@ -15,6 +15,11 @@ from ear_force_common import interfaces as itf
 from ear_force_live import channels as ch
 from ear_force_live.client import FoxgloveClient, free_port
 
+# scripts/test.sh runs this file in its parallel phase, beside another worker: its graph tests serve a lockstep graph,
+# the view on a free port; nothing here times the wall clock (marker parallel_safe).
+pytestmark = pytest.mark.parallel_safe
+
+
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = ROOT / 'config' / 'foxglove' / 'ear_force_live.json'
 

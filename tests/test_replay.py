@@ -183,6 +183,7 @@ def test_samples_missing_from_a_bag_are_reported(run_bag) -> None:
 
 
 @pytest.mark.ros
+@pytest.mark.parallel_safe                   # a lockstep run: scripts/test.sh's parallel phase
 def test_a_lockstep_graph_bag_replays_exactly(tmp_path: Path) -> None:
     """A bag recorded from the real node graph: the same law and gains give back its commands to 1e-9 V."""
     clean_stale_fastdds_shm()

@@ -10,7 +10,8 @@ from graph_util import clean_stale_fastdds_shm, launch
 
 from force_analysis.bags import read_run
 
-pytestmark = pytest.mark.ros
+# A lockstep run, nothing timed on the wall clock: scripts/test.sh runs it in its parallel phase.
+pytestmark = [pytest.mark.ros, pytest.mark.parallel_safe]
 
 
 def test_a_force_over_the_limit_trips_retracts_and_fails_the_run(tmp_path: Path) -> None:

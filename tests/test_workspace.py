@@ -10,6 +10,11 @@ from pathlib import Path
 
 import pytest
 
+# scripts/test.sh runs this file in its parallel phase, beside another worker: its graph tests build a workspace and
+# start its executables, and one lockstep run; nothing here times the wall clock (marker parallel_safe).
+pytestmark = pytest.mark.parallel_safe
+
+
 ROOT = Path(__file__).resolve().parents[1]
 INSTALL = ROOT / 'install'
 PACKAGES = sorted(p.parent.name for p in ROOT.glob('src/*/package.xml'))
