@@ -97,3 +97,16 @@ def test_a_lockstep_trace_with_a_gap_fails_the_run_and_a_real_time_one_reports_i
     why = summary.lost_in_lockstep('lockstep', 0, 2)
     assert why is not None and why.startswith('lockstep lost 2 samples from the trace (0 inside it, 2 before')
     assert summary.lost_in_lockstep('lockstep', 0, 0) is None
+
+
+def test_a_lockstep_window_counts_the_profiles_samples_by_their_stamps(tmp_path: Path) -> None:
+    """A monitor behind its streams heard 'finished' before most samples and counted 7 steps in the window; by the
+    trace's stamps the 4 s profile's samples were all stepped (the first, at t = 0, is not answered in _streams)."""
+    summary.write_trace(tmp_path / summary.TRACE_FILE, _streams())
+    arrived = {'profile_wall_s': 2.0, 'ticks': 6, 'steps': 7, 'ticks_stepped_fraction': 7 / 6, 'steps_per_wall_s': 3.5}
+    s = summary.write_summary(tmp_path, _observed(profile_window=arrived, timing={}, profile_end_s=4.0))
+    w = s['profile_window']
+    assert (w['ticks'], w['steps'], w['counted_by']) == (4001, 4000, 'stamps')
+    assert s['steps_per_wall_s'] == w['steps_per_wall_s'] == 2000.0 and w['ticks_stepped_fraction'] == 4000 / 4001
+    real = summary.write_summary(tmp_path, _observed(mode='realtime', profile_window=arrived, profile_end_s=4.0))
+    assert real['steps_per_wall_s'] == 3.5 and 'counted_by' not in real['profile_window']   # real time: as heard

@@ -496,7 +496,7 @@ def _finish(r: _Run, status: int, reason: str) -> int:
         wall_time_s=run_wall, total_wall_time_s=wall, end=reason, exit_codes=codes, topics=topics,
         bag=str(r.bag_path) if r.bag_path else None, pids=graph.pids(), cpu_percent=cpu_percent, timing=timing,
         profile_window=window, received=received, skipped=dict(monitor.skipped),
-        controller_off_after_trip_s=off_after_trip_s, processes=dict(graph.members))
+        controller_off_after_trip_s=off_after_trip_s, processes=dict(graph.members), profile_end_s=r.end_s)
     summary.print_summary(summary.write_summary(r.run_dir, observed))
     if r.bag_path:
         print(f'[launch] bag: {r.bag_path}', flush=True)

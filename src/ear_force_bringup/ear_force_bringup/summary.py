@@ -72,6 +72,8 @@ class Observed:
     controller_off_after_trip_s: float | None = None
     processes: dict[str, list[str]] = field(default_factory=dict)
     """Each process of the graph -> the nodes it ran (Graph.members)."""
+    profile_end_s: float | None = None
+    """The profile's duration [s] (its last sample's time; None: not known)."""
 
 
 def write_trace(path: Path, streams: Streams) -> dict[str, np.ndarray]:
@@ -150,6 +152,15 @@ def summarise(trace: dict[str, np.ndarray], observed: Observed) -> dict[str, Any
     timing = dict(o.timing)
     out['timing'] = timing
     window = o.profile_window
+    if window and o.mode == 'lockstep' and o.profile_end_s is not None and window.get('profile_wall_s'):
+        # Lockstep: the profile's samples stepped, counted by their stamps in the trace, over the wall time between
+        # the 'running' and 'finished' statuses. The monitor counts samples as they arrive, and a monitor behind its
+        # streams (a loaded machine) heard 'finished' before most of them: 2-5 steps per wall second reported for a
+        # graph that ran at 500 (2026-12-25).
+        ticks = int(round(o.profile_end_s / (itf.SAMPLE_TIME_NS / 1e9))) + 1
+        steps = int(np.count_nonzero((t >= -1e-9) & (t <= o.profile_end_s + 1e-9)))
+        window = {**window, 'ticks': ticks, 'steps': steps, 'ticks_stepped_fraction': steps / ticks,
+                  'steps_per_wall_s': steps / window['profile_wall_s'], 'counted_by': 'stamps'}
     if window:
         # Counted over the profile's window (running -> end), not from the first sample: the idle time
         # before the start is no part of the loop's speed. samples_per_wall_s keeps the old measure.
