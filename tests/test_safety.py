@@ -693,6 +693,11 @@ def test_a_sim_time_supervisor_seconds_behind_its_readers_judges_each_sample_at_
                 assert sup_node.sup.tripped is None, sup_node.sup.tripped.describe()
                 assert sup_node.sup.counters['force_samples'] == 1600            # none lost from its readers
                 assert sup_node.clock_ns == 1599 * itf.SAMPLE_TIME_NS
+                back = Clock()
+                back.clock.nanosec = 100 * itf.SAMPLE_TIME_NS         # a /clock from the past: time does not go back
+                p_clock.publish(back)
+                _wait(mine, lambda: sup_node.clocks_behind == 1, 20.0, 'the old /clock read')
+                assert sup_node.clock_ns == 1599 * itf.SAMPLE_TIME_NS and sup_node.sup.tripped is None
                 for k in range(1600, 2300):             # the force stream stops; /clock and the rest go on
                     sample(k, with_force=False)
                 _wait(mine, lambda: sup_node.sup.tripped is not None, 30.0, 'force_stale')

@@ -162,6 +162,8 @@ class SafetySupervisorNode(Node):
         self.clock_ns: int | None = None
         """On sim time: the newest /clock read in order with the streams (None: none yet, the node clock's)."""
         self._next_check_ns: int | None = None
+        self.clocks_behind = 0
+        """/clock messages older than the newest one read, ignored (in /diagnostics as ``clocks_behind``)."""
         if self.sim_time:
             # The watchdogs run on that /clock (every check_period_s of it), not on a timer of the node clock.
             self.create_subscription(Clock, itf.CLOCK_TOPIC.name, guarded(self, self.locked(self.on_clock)),
@@ -212,6 +214,7 @@ class SafetySupervisorNode(Node):
         older one is ignored), and the watchdogs every ``check_period_s`` of it."""
         ns = stamp_ns(msg.clock)
         if self.clock_ns is not None and ns <= self.clock_ns:
+            self.clocks_behind += ns < self.clock_ns
             return
         self.clock_ns = ns
         if self._next_check_ns is None or ns >= self._next_check_ns:
@@ -331,6 +334,8 @@ class SafetySupervisorNode(Node):
         values: dict[str, Any] = {'tripped': trip is not None, 'reason': trip.reason if trip else ''}
         values.update(self.sup.counters)
         values.update({f'max_gap_{k}_s': v for k, v in self.sup.max_gap_s.items()})
+        if self.sim_time:
+            values['clocks_behind'] = self.clocks_behind
         values['foreign_sensors'] = ', '.join(sorted(set().union(*(w.foreign for _, w in self.sources.values())))) \
             or 'none'
         self.diag.publish(level, 'ok' if trip is None else f'tripped: {trip.describe()}', values)
