@@ -84,13 +84,18 @@ def write_trace(path: Path, streams: Streams) -> dict[str, np.ndarray]:
     return trace
 
 
+def _sample_numbers(t_s: np.ndarray | float) -> np.ndarray:
+    """Trace times [s] as sample numbers (the nearest whole sample period)."""
+    return np.rint(np.asarray(t_s) / (itf.SAMPLE_TIME_NS / 1e9)).astype(np.int64)
+
+
 def missing_samples(trace: dict[str, np.ndarray]) -> int:
     """The samples missing between the trace's first and last row (one row per sample period; 0 for an empty
     trace): a force sample the monitor never heard, or one no command answered."""
     t = trace['t_s']
     if not t.size:
         return 0
-    k = np.rint(t / (itf.SAMPLE_TIME_NS / 1e9)).astype(np.int64)
+    k = _sample_numbers(t)
     return int(k[-1] - k[0] + 1 - k.size)
 
 
@@ -98,9 +103,8 @@ def short_of_end(trace: dict[str, np.ndarray], end_s: float) -> int:
     """The samples a trace lacks at its end: the rows after its last one up to ``end_s`` (the profile's end, on the
     trace's time: the profile's start is 0); the whole profile for an empty trace."""
     t = trace['t_s']
-    ts = itf.SAMPLE_TIME_NS / 1e9
-    last = int(np.rint(t[-1] / ts)) if t.size else -1
-    return max(0, int(round(end_s / ts)) - last)
+    last = int(_sample_numbers(t[-1])) if t.size else -1
+    return max(0, int(_sample_numbers(end_s)) - last)
 
 
 def lost_in_lockstep(mode: str, missing: int, short: int = 0) -> str | None:
@@ -157,7 +161,7 @@ def summarise(trace: dict[str, np.ndarray], observed: Observed) -> dict[str, Any
         # the 'running' and 'finished' statuses. The monitor counts samples as they arrive, and a monitor behind its
         # streams (a loaded machine) heard 'finished' before most of them: 2-5 steps per wall second reported for a
         # graph that ran at 500 (2026-12-25).
-        ticks = int(round(o.profile_end_s / (itf.SAMPLE_TIME_NS / 1e9))) + 1
+        ticks = int(_sample_numbers(o.profile_end_s)) + 1
         steps = int(np.count_nonzero((t >= -1e-9) & (t <= o.profile_end_s + 1e-9)))
         window = {**window, 'ticks': ticks, 'steps': steps, 'ticks_stepped_fraction': steps / ticks,
                   'steps_per_wall_s': steps / window['profile_wall_s'], 'counted_by': 'stamps'}

@@ -283,8 +283,8 @@ class RecorderNode(Node):
         """Write what the readers still hold when the recorder is stopped (one behind its streams: a lockstep graph
         runs ahead of it and the writers keep 30 s, interfaces.SIM_TIME_WRITER_HISTORY_S), taking one message of each
         reader in turn, as the executor would, until all are empty or ``timeout_s`` has passed; returns how many.
-        Before it, a stop lost the backlog: 19 of 2100 force samples in a bag whose recorder had been stopped 3 s
-        (tests/test_lockstep_stall.py)."""
+        Before it, a stop while the executor was behind ended the bag where the executor was, the rest still in the
+        readers (tests/test_recorder_stall.py)."""
         n = 0
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:

@@ -91,8 +91,8 @@ def flush(node: Node, publishers: Iterable[Any], timeout_s: float = FLUSH_S) -> 
     """Before a writer goes: wait until every reliable reader has acknowledged what ``publishers`` sent
     (``Publisher.wait_for_all_acked``), at most ``timeout_s`` in all; returns the topics still not acknowledged, with
     one warning naming them. A node that ends while a reader is behind (a recorder that got no CPU for a while,
-    lockstep's 30 s histories) takes the samples that reader has not yet been sent with it: a bag lacked 2100 of
-    2120 force samples so, 2026-12-25. With config/fastdds/discovery.xml's 0.1 s heartbeat a reader that keeps up
+    lockstep's 30 s histories) takes the samples that reader has not yet been sent with it: bags of 7-24 of about
+    2100-2300 force samples so, 2026-12-25. With config/fastdds/discovery.xml's 0.1 s heartbeat a reader that keeps up
     acknowledges within one period; None entries are skipped."""
     from rclpy.duration import Duration
 
