@@ -110,3 +110,64 @@ def test_a_lockstep_window_counts_the_profiles_samples_by_their_stamps(tmp_path:
     assert s['steps_per_wall_s'] == w['steps_per_wall_s'] == 2000.0 and w['ticks_stepped_fraction'] == 4000 / 4001
     real = summary.write_summary(tmp_path, _observed(mode='realtime', profile_window=arrived, profile_end_s=4.0))
     assert real['steps_per_wall_s'] == 3.5 and 'counted_by' not in real['profile_window']   # real time: as heard
+
+
+def _lockstep_bag(bag: Path, stamps: list[int], drop: dict[str, set[int]]) -> None:
+    """A lockstep bag of the five 1 kHz streams at ``stamps``, without the samples ``drop`` names per topic."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from ear_force_common import interfaces as itf
+    from ear_force_recorder.bag import BagWriter
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    T = ts.types
+    with BagWriter(bag, run_metadata={'mode': 'lockstep'}) as w:
+        for topic in summary.BAG_STREAMS.values():
+            w.add_topic(topic.recorded, topic.type, topic.qos)
+        for s in stamps:
+            header = T['std_msgs/msg/Header'](T['builtin_interfaces/msg/Time'](s // 10**9, s % 10**9), 'tool')
+            for topic in summary.BAG_STREAMS.values():
+                if s in drop.get(topic.recorded, ()):
+                    continue
+                if topic.type == itf.WRENCH.type:
+                    vec = T['geometry_msgs/msg/Vector3']
+                    msg = T[topic.type](header, T['geometry_msgs/msg/Wrench'](vec(0, 0, 0.1), vec(0, 0, 0)))
+                else:
+                    msg = T[topic.type](header, ['x'], np.array([0.1]), np.array([0.0]), np.zeros(0))
+                w.write(topic.recorded, s, ts.serialize_cdr(msg, topic.type))
+
+
+def test_a_lockstep_bag_short_of_its_trace_fails_the_run_naming_the_streams(tmp_path: Path) -> None:
+    """The bag is checked against the trace: every 1 kHz stream must hold every sample of the trace's span. The
+    shape seen in the stall test (tests/test_lockstep_stall.py): one writer's stream stops early for the recorder,
+    the others are whole."""
+    raw = _streams(n=2000)
+    trace = summary.write_trace(tmp_path / summary.TRACE_FILE, raw)
+    stamps = sorted(raw.force)
+    extra = [stamps[0] - k * MS for k in range(50, 0, -1)] + stamps + [stamps[-1] + k * MS for k in range(1, 20)]
+    whole, short = tmp_path / 'whole', tmp_path / 'short'
+    _lockstep_bag(whole, extra, {})
+    _lockstep_bag(short, extra, {'/force/desired': set(stamps[19:]) | {stamps[-1] + MS}, '/force/wrench': {stamps[7]}})
+    counts, why = summary.bag_lost_in_lockstep('lockstep', whole, trace)
+    assert why is None and counts == {'/force/wrench': 0, '/stage/joint_states': 0, '/force/desired': 0,
+                                      '/stage/command': 0, '/force_controller/state': 0}
+    counts, why = summary.bag_lost_in_lockstep('lockstep', short, trace)
+    assert counts is not None and counts['/force/desired'] == 2000 - 19 and counts['/force/wrench'] == 1
+    assert counts['/stage/joint_states'] == counts['/stage/command'] == counts['/force_controller/state'] == 0
+    # The trace spans 1999 samples (the first one had no command yet, _streams), all of stamps[19:] inside it.
+    assert why == (f"the bag {short} lacks samples of the trace's 1999: /force/wrench 1, /force/desired 1981 "
+                   '(the recorder never got them)')
+    s = summary.write_summary(tmp_path, _observed(bag_missing=counts))
+    assert s['bag_missing_samples'] == counts
+    assert 'bag_missing_samples' not in summary.write_summary(tmp_path, _observed())
+    # Not checked: real time (its stamps are the clock's, on no grid), no bag, a bag never closed (no metadata.yaml).
+    assert summary.bag_lost_in_lockstep('realtime', short, trace) == (None, None)
+    assert summary.bag_lost_in_lockstep('lockstep', None, trace) == (None, None)
+    (tmp_path / 'open').mkdir()
+    assert summary.bag_lost_in_lockstep('lockstep', tmp_path / 'open', trace) == (None, None)
+    # A closed bag that cannot be read fails the run too.
+    broken = tmp_path / 'broken'
+    broken.mkdir()
+    (broken / 'metadata.yaml').write_text('rosbag2_bagfile_information: {version: 9}\n')
+    counts, why = summary.bag_lost_in_lockstep('lockstep', broken, trace)
+    assert counts is None and why is not None and why.startswith(f'the bag cannot be read: {broken}')

@@ -483,10 +483,12 @@ def _finish(r: _Run, status: int, reason: str) -> int:
     # A finished profile's trace runs to its end: short of it, the monitor lost the last samples (_drain_to gave up).
     short = summary.short_of_end(trace, r.end_s) if reason == 'finished' else 0
     lost = summary.lost_in_lockstep(r.args.mode, summary.missing_samples(trace), short)
-    if lost:
-        print(f'[launch] error: {lost}', file=sys.stderr, flush=True)
-        if status == 0:
-            status, reason = 1, lost
+    bag_missing, bag_lost = summary.bag_lost_in_lockstep(r.args.mode, r.bag_path, trace)
+    for why in (lost, bag_lost):
+        if why:
+            print(f'[launch] error: {why}', file=sys.stderr, flush=True)
+            if status == 0:
+                status, reason = 1, why
     span = max(time.monotonic() - r.cpu_wall0, 1e-9) if r.cpu_start else 0.0
     cpu_percent = ({n: 100.0 * (cpu_end.get(n, 0.0) - r.cpu_start.get(n, 0.0)) / span for n in r.cpu_start}
                    if r.cpu_start and span else None)
@@ -496,7 +498,8 @@ def _finish(r: _Run, status: int, reason: str) -> int:
         wall_time_s=run_wall, total_wall_time_s=wall, end=reason, exit_codes=codes, topics=topics,
         bag=str(r.bag_path) if r.bag_path else None, pids=graph.pids(), cpu_percent=cpu_percent, timing=timing,
         profile_window=window, received=received, skipped=dict(monitor.skipped),
-        controller_off_after_trip_s=off_after_trip_s, processes=dict(graph.members), profile_end_s=r.end_s)
+        controller_off_after_trip_s=off_after_trip_s, processes=dict(graph.members), profile_end_s=r.end_s,
+        bag_missing=bag_missing)
     summary.print_summary(summary.write_summary(r.run_dir, observed))
     if r.bag_path:
         print(f'[launch] bag: {r.bag_path}', flush=True)

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ear_force_common import interfaces as itf
+from force_analysis.bags import BagReadError, read_run
 from force_analysis.metrics import error_stats
 from force_analysis.paper import PAPER
 from force_analysis.traces import align, paper_case, stats_window
@@ -74,6 +75,9 @@ class Observed:
     """Each process of the graph -> the nodes it ran (Graph.members)."""
     profile_end_s: float | None = None
     """The profile's duration [s] (its last sample's time; None: not known)."""
+    bag_missing: dict[str, int] | None = None
+    """Lockstep with a bag: per 1 kHz topic, the trace's samples the bag lacks (:func:`missing_in_bag`; None: not
+    checked)."""
 
 
 def write_trace(path: Path, streams: Streams) -> dict[str, np.ndarray]:
@@ -118,6 +122,55 @@ def lost_in_lockstep(mode: str, missing: int, short: int = 0) -> str | None:
     return (f'lockstep lost {missing + short} samples from the trace ({missing} inside it, {short} before the '
             "profile's end): a reader fell behind and lost them, or the controller missed lockstep's timeout "
             "(membrane_sim's log says which)")
+
+
+BAG_STREAMS = {'force': itf.WRENCH, 'position': itf.JOINT_STATES, 'desired': itf.DESIRED, 'command': itf.COMMAND,
+               'state_stamps': itf.CONTROLLER_STATE}
+"""The 1 kHz streams a lockstep bag holds once per sample: :class:`force_analysis.bags.RunData` field -> topic."""
+
+
+def missing_in_bag(bag: Path, trace: dict[str, np.ndarray]) -> dict[str, int]:
+    """Per 1 kHz stream of a bag (:data:`BAG_STREAMS`, by topic): the samples of the trace's span (its first row to
+    its last, one per sample period) whose stamp the bag lacks; {} for an empty trace.
+
+    In lockstep every stream carries every sample's stamp, so a count above 0 is a sample the recorder never got.
+    Raises :class:`force_analysis.bags.BagReadError` for a bag that cannot be read."""
+    stamps = trace['stamp_ns']
+    if not stamps.size:
+        return {}
+    want = np.arange(int(stamps[0]), int(stamps[-1]) + 1, itf.SAMPLE_TIME_NS, dtype=np.int64)
+    run = read_run(bag)
+    out = {}
+    for field_name, topic in BAG_STREAMS.items():
+        have = getattr(run, field_name)
+        have = have if isinstance(have, np.ndarray) else have.stamps
+        out[topic.recorded] = int(want.size - np.count_nonzero(np.isin(want, have)))
+    return out
+
+
+def bag_lost_in_lockstep(mode: str, bag: Path | None, trace: dict[str, np.ndarray]) -> tuple[dict[str, int] | None,
+                                                                                           str | None]:
+    """A lockstep run's bag checked against its trace (:func:`missing_in_bag`): the counts (None: not checked, in
+    real time or without a closed bag) and why the run fails, or None.
+
+    The recorder is no part of the lockstep loop, and a reader process frozen for more than a second can lose a
+    writer's stream for good: Fast DDS's shared-memory transport then declares the reader's port dead and replaces it,
+    and with several writer processes racing to replace it one may go on writing into a port nobody reads
+    (tests/test_lockstep_stall.py, docs/graph.md). Nothing but the bag shows it; the run fails, naming the streams."""
+    if mode != 'lockstep' or bag is None or not (bag / 'metadata.yaml').is_file():
+        return None, None
+    try:
+        missing = missing_in_bag(bag, trace)
+    except BagReadError as exc:
+        return None, f'the bag cannot be read: {exc}'
+    short = {topic: n for topic, n in missing.items() if n}
+    if not short:
+        return missing, None
+    lost = ', '.join(f'{topic} {n}' for topic, n in short.items())
+    stamps = trace['stamp_ns']
+    span = int(stamps[-1] - stamps[0]) // itf.SAMPLE_TIME_NS + 1
+    return missing, f'the bag {bag} lacks samples of the trace\'s {span}: {lost} (the recorder never got them)'
+
 
 
 def read_trace(path: Path) -> dict[str, np.ndarray]:
@@ -173,6 +226,8 @@ def summarise(trace: dict[str, np.ndarray], observed: Observed) -> dict[str, Any
         out['profile_window'] = window
         if timing:
             timing['ticks_stepped_fraction'] = window['ticks_stepped_fraction']
+    if o.bag_missing is not None:
+        out['bag_missing_samples'] = o.bag_missing
     out['received'] = o.received
     out['skipped'] = o.skipped
     if o.controller_off_after_trip_s is not None:
