@@ -56,3 +56,13 @@ def test_the_streams_ends_do_not_count_as_gaps() -> None:
     """The recorder stops after the last command; the desired force runs one sample ahead: no gap there."""
     row, _ = analyse_run(_run({'command': [N - 1], 'position': [N - 1]}))
     assert row['missing_samples'] == 0, row['missing_by_stream']
+
+
+def test_a_stream_that_stops_early_is_counted_to_the_others_end() -> None:
+    """One writer's stream lost for good after sample 19 (the recorder's shared-memory port, test_lockstep_stall):
+    the samples after it are missing, not a shorter run."""
+    row, _ = analyse_run(_run({'desired': list(range(20, N + 1))}))
+    # Counted to two samples before the newest stamp: the force's last, N - 1 (samples 20 .. N - 3).
+    assert row['missing_by_stream'] == {'force': 0, 'position': 0, 'desired': N - 22, 'command': 0}
+    assert row['missing_samples'] == N - 22
+    assert any('missing from the bag' in n and f'desired {N - 22}' in n for n in row['notes']), row['notes']

@@ -74,17 +74,22 @@ def _profile(run: RunData, options: RunOptions, t_last: float | None) -> tuple[d
 
 
 def missing_by_stream(run: RunData) -> dict[str, int]:
-    """Lockstep: per sample stream, the sample stamps it lacks over the span every recorded stream covers.
+    """Lockstep: per sample stream, the sample stamps it lacks from the first sample every stream holds to the
+    second-last before the newest any stream reached.
 
     In lockstep every sample has its force, encoder, desired-force and command message, so a gap in any
     of them is a message the recorder never received (a stall longer than the stream history). A missing
     force or encoder sample or command drops the sample from the trace (the statistics then differ
     from the offline run's without any NaN to show it): it must be reported per stream, not only for force.
+    The span ends at the newest stamp of any stream less two (the desired force runs a sample ahead, and
+    the last sample may have no command yet), not at the stream that ends first: a stream that stopped
+    early for the recorder (a writer's shared-memory port lost after a reader froze for a second,
+    tests/test_lockstep_stall.py) is a loss, and the span every stream covers would have hidden it.
     """
     streams = {role: getattr(run, role) for role in ('force', 'position', 'desired', 'command')}
     ks = {role: np.unique(itf.sample_index(np.asarray(s.stamps))) for role, s in streams.items() if len(s)}
     lo = max(int(k[0]) for k in ks.values())
-    hi = min(int(k[-1]) for k in ks.values())
+    hi = max(int(k[-1]) for k in ks.values()) - 2
     if hi < lo:
         return {role: 0 for role in ks}
     return {role: int(hi - lo + 1 - np.count_nonzero((k >= lo) & (k <= hi))) for role, k in ks.items()}
