@@ -140,7 +140,7 @@ STALL_S = 0.8
 """How long the readers are stopped: 900-1900 samples at lockstep's 1100-2400 steps per wall second here, and under
 the 1 s after which Fast DDS's shared-memory transport declares a silent reader's port dead
 (``healthy_check_timeout_ms``, which rmw_fastrtps fixes at its default under ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
-Stopped 3 s, both stopped processes' port segments were replaced in /dev/shm every time, and in 2 of 9 runs
+Stopped 3 s, two port segments were replaced in /dev/shm (both runs where they were listed), and in 2 of 8 runs
 (2026-12-25) the recorder never again got one writer's stream (desired: 19 of 2338) or any (17 of 2101): the
 writer processes race to replace the port and one writes on into a segment nobody reads. Such a run now fails,
 naming the streams (:func:`ear_force_bringup.summary.bag_lost_in_lockstep`); a stop of 0.8 s replaced no port.
