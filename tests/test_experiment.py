@@ -11,7 +11,7 @@ import pytest
 import yaml
 from graph_util import ROOT, ros_env
 
-from ear_force_bringup.experiment import load_matrix
+from ear_force_bringup.experiment import load_matrix, lockstep_bags_short
 from ear_force_common.params import ParamError
 
 # scripts/test.sh runs this file in its parallel phase, beside another worker: its graph tests run lockstep sessions;
@@ -24,6 +24,20 @@ def test_the_paper_matrix_loads() -> None:
     assert name == 'paper' and mode == 'lockstep'
     assert len(cells) == 20 and {c.case for c in cells} == {'scurve', 'sine_0.2hz', 'sine_0.5hz', 'sine_1hz'}
     assert {c.law for c in cells} == {'pi', 'mb_itsmfc', 'mf_itsmfc', 'aitsmfc', 'cs_itsmfc'}   # the paper's four, ours
+
+
+def test_a_lockstep_bag_that_lacks_samples_fails_the_experiment_and_a_real_time_one_does_not(tmp_path: Path) -> None:
+    """The experiment's verdict over analyze's rows: a lockstep bag with a gap on any stream is a failed run."""
+    f = tmp_path / 'analysis.json'
+    assert lockstep_bags_short(f) == []                             # no analysis written: nothing to say
+    f.write_text(json.dumps([
+        {'bag': 'bags/a', 'mode': 'lockstep', 'missing_by_stream': {'force': 0, 'desired': 3445, 'command': 2}},
+        {'bag': 'bags/b', 'mode': 'lockstep', 'missing_by_stream': {'force': 0, 'desired': 0}},
+        {'bag': 'bags/c', 'mode': 'realtime', 'missing_by_stream': {'force': 7}},
+        {'bag': 'bags/d', 'mode': 'lockstep'},                     # too short to count
+    ]))
+    assert lockstep_bags_short(f) == ['bags/a: the bag lacks samples (desired 3445, command 2): the recorder never '
+                                      'got them']
 
 
 @pytest.mark.parametrize('text, match', [

@@ -22,6 +22,7 @@ at the end every bag is analysed (``force_analysis.analyze``) into
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 import time
@@ -140,8 +141,28 @@ def main(argv: list[str] | None = None) -> int:
     if bags:
         from force_analysis import analyze
 
-        analyze.main([*map(str, bags), '--out', str(Path(args.out) / f'{stamp}_{name}')])
+        out = Path(args.out) / f'{stamp}_{name}'
+        analyze.main([*map(str, bags), '--out', str(out)])
+        short = lockstep_bags_short(out / 'analysis.json')
+        for f in short:
+            print(f'FAILED {f}', file=sys.stderr)
+        failed += short
     return 0 if not failed else 1
+
+
+def lockstep_bags_short(analysis_json: Path) -> list[str]:
+    """The lockstep runs whose bag lacks samples on a 1 kHz stream (analyze's ``missing_by_stream``), one line each:
+    in lockstep every stream holds every sample, so those are samples the recorder never got and the run is not the
+    offline one (as the launcher fails such a run, ear_force_bringup.summary.bag_lost_in_lockstep)."""
+    if not analysis_json.is_file():
+        return []
+    out = []
+    for row in json.loads(analysis_json.read_text()):
+        gaps = {k: n for k, n in (row.get('missing_by_stream') or {}).items() if n}
+        if row.get('mode') == 'lockstep' and gaps:
+            out.append(f'{row["bag"]}: the bag lacks samples ({", ".join(f"{k} {n}" for k, n in gaps.items())}): '
+                       'the recorder never got them')
+    return out
 
 
 def _session_sets(args: argparse.Namespace) -> tuple[GraphSpec, dict[str, dict[str, object]]]:
