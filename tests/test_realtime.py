@@ -211,3 +211,28 @@ print(json.dumps({'got': got, 'threads': {k: sorted(v) for k, v in threads.items
     assert res['got']['time_shared_threads'] == len(asyn)
     others = {k: v for k, v in threads.items() if not k.startswith('dds.asyn')}
     assert len(others) >= 3 and all(v == [os.SCHED_FIFO] for v in others.values()), threads
+
+
+def test_the_lockstep_clock_owner_asks_for_no_real_time_settings(monkeypatch) -> None:
+    """membrane_sim in lockstep publishes /clock on the wall clock (use_sim_time false) but steps on sim time: like
+    every lockstep node it asks for nothing (it ran at SCHED_FIFO 50 in lockstep until 2026-12-25, against
+    docs/graph.md "Real-time settings"); in real time it asks for its settings."""
+    from graph_util import private_rclpy
+    from rclpy.parameter import Parameter
+
+    from ear_force_ros.wiring import apply_realtime, on_sim_time
+    from force_controller.node import ForceControllerNode
+    from membrane_sim.node import MembraneSimNode
+
+    with private_rclpy(monkeypatch) as (ctx, _):
+        nodes = [MembraneSimNode(context=ctx, parameter_overrides=[Parameter('mode', value=mode)])
+                 for mode in ('lockstep', 'realtime')]
+        nodes += [ForceControllerNode(context=ctx, parameter_overrides=[Parameter('use_sim_time', value=sim)])
+                  for sim in (True, False)]
+        try:
+            assert [on_sim_time(n) for n in nodes] == [True, False, True, False]
+            assert apply_realtime([nodes[0], nodes[2]]) == {}        # nothing asked: the OS is not touched
+            assert not hasattr(nodes[0], 'realtime')
+        finally:
+            for n in nodes:
+                n.destroy_node()

@@ -993,16 +993,24 @@ def declare_realtime(node: Node, priority: int = LOOP_PRIORITY) -> None:
     declare_schema(node, realtime_schema(priority))
 
 
+def on_sim_time(node: Node) -> bool:
+    """Whether ``node`` runs on lockstep's sim time: it reads ``/clock`` (``use_sim_time``), or it is the clock
+    (membrane_sim in lockstep: ``mode: lockstep``, on the wall clock itself since it publishes ``/clock``)."""
+    if node.get_parameter('use_sim_time').value:
+        return True
+    return node.has_parameter('mode') and node.get_parameter('mode').value == 'lockstep'
+
+
 def apply_realtime(nodes: Sequence[Node], executor_kind: str = 'events') -> dict[str, Any]:
     """Apply the ``realtime.*`` settings of the real-time nodes among ``nodes`` to this process.
 
-    Nodes on sim time (lockstep) and nodes without the parameters ask for nothing. Several nodes in
-    one process (composed) get the strongest request of them. What was applied is kept on every
+    Nodes on sim time (lockstep, :func:`on_sim_time`) and nodes without the parameters ask for nothing. Several
+    nodes in one process (composed) get the strongest request of them. What was applied is kept on every
     node as ``node.realtime`` (for its /diagnostics) and logged once; a refusal is one warning.
     """
     want = RealtimeSettings()
     for node in nodes:
-        if node.has_parameter(REALTIME_SCHEMA.names()[0]) and not node.get_parameter('use_sim_time').value:
+        if node.has_parameter(REALTIME_SCHEMA.names()[0]) and not on_sim_time(node):
             want = want.merge(RealtimeSettings.from_params(read_schema(node, REALTIME_SCHEMA)))
     if not want.any or not nodes:
         return {}
