@@ -211,8 +211,9 @@ CLI_TOOLS = {'launch_graph', 'compose', 'experiment', 'player', 'operator', 'rep
 REFUSE_BARE = {'recorder': 'bag_path', 'usm_driver': 'cannot connect'}
 """Nodes that cannot run without arguments or hardware: exit 1, a last line naming what is missing (usm_driver logs
 the failed configure first)."""
-RUNNING = {'live': 'live view: ws://127.0.0.1:8765'}
-"""What a node says once it runs, where it is not the real-time line (the live view asks for no real-time settings)."""
+RUNNING = {'live': 'live view: ws://127.0.0.1:8765', 'membrane_sim': 'lockstep, seed 0'}
+"""What a node says once it runs, where it is not the real-time line (the live view asks for no real-time settings,
+nor does membrane_sim, which starts in lockstep: ear_force_ros.wiring.on_sim_time)."""
 
 
 def _start_and_stop(exe: Path, env: dict[str, str], cwd: Path, running: str = 'real time:') -> tuple[int, list[str]]:
