@@ -156,7 +156,8 @@ def bag_lost_in_lockstep(mode: str, bag: Path | None, trace: dict[str, np.ndarra
     The recorder is no part of the lockstep loop, and a reader process frozen for more than a second can lose a
     writer's stream for good: Fast DDS's shared-memory transport then declares the reader's port dead and replaces it,
     and with several writer processes racing to replace it one may go on writing into a port nobody reads
-    (tests/test_lockstep_stall.py, docs/graph.md). Nothing but the bag shows it; the run fails, naming the streams."""
+    (tests/test_lockstep_stall.py; docs/benchmarks.md, "A reader frozen for more than a second"). Nothing but the
+    bag shows it; the run fails, naming the streams."""
     if mode != 'lockstep' or bag is None or not (bag / 'metadata.yaml').is_file():
         return None, None
     try:
@@ -170,7 +171,6 @@ def bag_lost_in_lockstep(mode: str, bag: Path | None, trace: dict[str, np.ndarra
     stamps = trace['stamp_ns']
     span = int(stamps[-1] - stamps[0]) // itf.SAMPLE_TIME_NS + 1
     return missing, f'the bag {bag} lacks samples of the trace\'s {span}: {lost} (the recorder never got them)'
-
 
 
 def read_trace(path: Path) -> dict[str, np.ndarray]:

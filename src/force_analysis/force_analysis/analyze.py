@@ -74,8 +74,8 @@ def _profile(run: RunData, options: RunOptions, t_last: float | None) -> tuple[d
 
 
 def missing_by_stream(run: RunData) -> dict[str, int]:
-    """Lockstep: per sample stream, the sample stamps it lacks from the first sample every stream holds to the
-    second-last before the newest any stream reached.
+    """Lockstep: per sample stream, the sample stamps it lacks from the first sample every stream holds to two
+    samples before the newest any stream reached.
 
     In lockstep every sample has its force, encoder, desired-force and command message, so a gap in any
     of them is a message the recorder never received (a stall longer than the stream history). A missing
