@@ -162,7 +162,7 @@ def _pid_of(executable: str, domain: str) -> int:
     raise AssertionError(f'no {executable} process in domain {domain}')
 
 
-def test_a_lockstep_graph_whose_supervisor_and_recorder_stop_for_seconds_loses_nothing_and_trips_nothing(
+def test_a_lockstep_graph_whose_supervisor_and_recorder_stop_loses_nothing_and_trips_nothing(
         tmp_path: Path) -> None:
     """The supervisor and the recorder SIGSTOPped (:data:`STALL_S`) from the profile's start while lockstep runs on:
     the run finishes, no trip, the monitor's trace and the bag hold every sample. Before, stopped 3 s: the bag

@@ -216,7 +216,7 @@ print(json.dumps({'got': got, 'threads': {k: sorted(v) for k, v in threads.items
 def test_the_lockstep_clock_owner_asks_for_no_real_time_settings(monkeypatch) -> None:
     """membrane_sim in lockstep publishes /clock on the wall clock (use_sim_time false) but steps on sim time: like
     every lockstep node it asks for nothing (it ran at SCHED_FIFO 50 in lockstep until 2026-12-25, against
-    docs/graph.md "Real-time settings"); in real time it asks for its settings."""
+    docs/graph.md "Real-time settings"); in real time it is a real-time node like the controller."""
     from graph_util import private_rclpy
     from rclpy.parameter import Parameter
 
