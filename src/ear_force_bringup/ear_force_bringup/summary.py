@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ear_force_common import interfaces as itf
+from force_analysis.analyze import missing_in_span
 from force_analysis.bags import BagReadError, read_run
 from force_analysis.metrics import error_stats
 from force_analysis.paper import PAPER
@@ -138,13 +139,13 @@ def missing_in_bag(bag: Path, trace: dict[str, np.ndarray]) -> dict[str, int]:
     stamps = trace['stamp_ns']
     if not stamps.size:
         return {}
-    want = np.arange(int(stamps[0]), int(stamps[-1]) + 1, itf.SAMPLE_TIME_NS, dtype=np.int64)
+    lo, hi = itf.sample_index(int(stamps[0])), itf.sample_index(int(stamps[-1]))
     run = read_run(bag)
     out = {}
     for field_name, topic in BAG_STREAMS.items():
         have = getattr(run, field_name)
         have = have if isinstance(have, np.ndarray) else have.stamps
-        out[topic.recorded] = int(want.size - np.count_nonzero(np.isin(want, have)))
+        out[topic.recorded] = missing_in_span(np.unique(itf.sample_index(np.asarray(have))), lo, hi)
     return out
 
 

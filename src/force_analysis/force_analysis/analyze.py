@@ -90,9 +90,15 @@ def missing_by_stream(run: RunData) -> dict[str, int]:
     ks = {role: np.unique(itf.sample_index(np.asarray(s.stamps))) for role, s in streams.items() if len(s)}
     lo = max(int(k[0]) for k in ks.values())
     hi = max(int(k[-1]) for k in ks.values()) - 2
+    return {role: missing_in_span(k, lo, hi) for role, k in ks.items()}
+
+
+def missing_in_span(k: np.ndarray, lo: int, hi: int) -> int:
+    """How many of the sample numbers ``lo`` .. ``hi`` (inclusive; 0 if ``hi < lo``) are not among the unique, sorted
+    sample numbers ``k`` (:func:`ear_force_common.interfaces.sample_index` of a stream's stamps)."""
     if hi < lo:
-        return {role: 0 for role in ks}
-    return {role: int(hi - lo + 1 - np.count_nonzero((k >= lo) & (k <= hi))) for role, k in ks.items()}
+        return 0
+    return int(hi - lo + 1 - np.count_nonzero((k >= lo) & (k <= hi)))
 
 
 def analyse_run(run: RunData, options: RunOptions | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
