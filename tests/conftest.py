@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import pytest
+from attack_table import collect_worker_table, print_tables
 
 from membrane_sim.plant import PlantParams
 from trajectory_server.profiles import RaisedCosineSine, SCurve
@@ -51,3 +53,16 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     both = [i.nodeid for i in items if i.get_closest_marker('serial') and i.get_closest_marker('parallel_safe')]
     if both:
         raise pytest.UsageError(f'marked both serial and parallel_safe: {", ".join(both)}')
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node: Any, error: Any) -> None:
+    """pytest-xdist, on the controller: a worker ended; keep the attack table it ran (tests/attack_table.py)."""
+    output = getattr(node, 'workeroutput', None)
+    if output:
+        collect_worker_table(node.config, output)
+
+
+def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pytest.Config) -> None:
+    """The attack suite's table of cases, from this process and from every xdist worker."""
+    print_tables(config, terminalreporter.write_line)

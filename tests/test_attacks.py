@@ -30,8 +30,10 @@ The graph runs its nodes as processes through :class:`ear_force_bringup.graph.Gr
 in the launcher's place (:class:`attack_util.AttackGraph`): a trip does not end the run there, which the
 cases after an e-stop need. The malformed-message cases run under the launcher itself.
 
-Each case adds a row (case, mode, force peak, outcome) to a table that is printed at the end of the
-module and written to ``<pytest tmp>/attacks.json``.
+Each case adds a row (case, mode, force peak, outcome) to a table that is written to ``<pytest tmp>/attacks.json``
+and printed in the session's summary (tests/attack_table.py). The lockstep cases and the node-alone ones are
+``parallel_safe`` (scripts/test.sh runs them on its two workers; their table comes first in its output), the
+real-time and hardware cases run one at a time after them (the second table).
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from attack_table import report_attack_table
 from attack_util import (
     FAULT_KEY,
     PEAK_LIMIT_N,
@@ -105,25 +108,20 @@ a fresh-clone CI run once ended before the round that named the refused input)."
 
 ROWS: list[dict[str, Any]] = []
 
+UNTIMED = pytest.mark.parallel_safe
+"""A case on sim time (lockstep) or a node alone: it times nothing on the wall clock, so scripts/test.sh runs it on
+its parallel workers (each worker has its own DDS domains); the real-time and hardware cases run one at a time."""
+
 
 @pytest.fixture(scope='module', autouse=True)
 def peak_table(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
-    """Print the table of cases (case, mode, force peak, outcome) after the module and write it to a JSON."""
+    """After the module: write the table of cases (case, mode, force peak, outcome) to a JSON and hand it to the
+    session's summary (conftest.py prints it there, for the cases of every pytest-xdist worker too)."""
     yield
     path = tmp_path_factory.getbasetemp() / 'attacks.json'
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(ROWS, indent=1))
-    lines = [f'{"case":<34} {"mode":<9} {"peak N":>8}  outcome']
-    for r in ROWS:
-        peak = '—' if r['peak_n'] is None or math.isnan(r['peak_n']) else f'{r["peak_n"]:.4f}'
-        lines.append(f'{r["case"]:<34} {r["mode"]:<9} {peak:>8}  {r["outcome"]}')
-    lines.append(f'(table written to {path})')
-    capture = request.config.pluginmanager.getplugin('capturemanager')
-    if capture is None:
-        print('\n'.join(lines))
-        return
-    with capture.global_and_fixture_disabled():          # shown even when pytest captures the output
-        print('\n' + '\n'.join(lines), flush=True)
+    report_attack_table(request.config, ROWS, path)
 
 
 @dataclass
@@ -455,6 +453,7 @@ COMMAND_PATH = {'foreign_commander': foreign_commander, 'foreign_tripped_false':
                 'foreign_reset_enable': foreign_reset_enable}
 
 
+@UNTIMED
 @pytest.mark.parametrize('case', list(COMMAND_PATH))
 def test_command_path_lockstep(tmp_path: Path, case: str) -> None:
     """Foreign commander, foreign Bool(false), foreign reset/enable, in lockstep."""
@@ -586,6 +585,7 @@ def foreign_clock(ag: AttackGraph, v: Verdict) -> None:
         v.failures.append(f'the supervisor did not trip foreign_clock first: {trips[:1] or "no trip"}')
 
 
+@UNTIMED
 def test_foreign_clock_writer_lockstep(tmp_path: Path) -> None:
     """A foreign /clock writer beside the lockstep sim: tripped and named, the force within the limit."""
     _run_case(tmp_path, 'lockstep', 'foreign_clock', foreign_clock)
@@ -664,6 +664,7 @@ def sensor_fault(fault: SensorFault) -> Callable[[AttackGraph, Verdict], None]:
     return body
 
 
+@UNTIMED
 @pytest.mark.parametrize('case', list(SENSOR_FAULTS))
 def test_broken_sensor_lockstep(tmp_path: Path, case: str) -> None:
     """Faulty force samples from a second writer: the supervisor trips foreign_sensor on the writer (its samples
@@ -733,6 +734,7 @@ def _close(a: Attacker, proc: subprocess.Popen) -> None:
         proc.wait(timeout=30)
 
 
+@UNTIMED
 @pytest.mark.parametrize('case', list(MALFORMED))
 def test_malformed_messages_under_the_launcher(tmp_path: Path, case: str) -> None:
     """Empty and short messages on every input topic: no node and not the launcher crashes, the force holds."""
@@ -822,6 +824,7 @@ PARAM_FILES = {
 }
 
 
+@UNTIMED
 @pytest.mark.parametrize('case', list(PARAM_FILES))
 def test_a_bad_parameter_file_is_refused_at_start(tmp_path: Path, case: str) -> None:
     """The node alone with a bad file: exit 1 with one line naming the file, the node and the key; no traceback."""
