@@ -190,6 +190,26 @@ def test_stale_force_trips_after_its_timeout_only_once_armed() -> None:
     assert sup.check(1.0 + timeout + TS).reason == 'force_stale'   # the next sample is
 
 
+def test_a_stream_the_caller_knows_to_be_delivering_is_exempt_from_its_watchdog() -> None:
+    """On sim time the node passes the streams that still deliver by the wall clock (SafetySupervisorNode.delivering):
+    stale by the clock alone, they do not trip; the others still do, and a held stream trips once it is not passed."""
+    sup = Supervisor(DEFAULTS)
+    timeout = DEFAULTS['force_timeout_s']
+    sup.on_force(0.1, 1.0)
+    sup.on_position(0.0, 0.0, 1.0)
+    assert sup.fresh_samples == {'force': 1, 'position': 1, 'command': 0}
+    late = 1.0 + timeout + 0.2
+    assert sup.check(late, delivering={'force', 'position'}) is None
+    assert sup.counters['stale_while_delivering'] == 1
+    trip = sup.check(late, delivering={'force'})          # the encoder is not delivering: it trips
+    assert trip is not None and trip.reason == 'position_stale'
+    held = Supervisor(DEFAULTS)
+    held.on_force(0.1, 1.0)
+    assert held.check(late, delivering={'force'}) is None
+    assert held.check(late + 0.001).reason == 'force_stale'                 # no longer delivering
+    assert held.timeout_s('force') == timeout and held.timeout_s('command') == DEFAULTS['command_trip_timeout_s']
+
+
 def test_watchdogs_armed_from_the_start_when_configured() -> None:
     sup = Supervisor({**DEFAULTS, 'arm_on_first_sample': False})
     assert sup.check(5.0) is None                         # the first call starts the clock
@@ -626,8 +646,10 @@ def test_supervisor_watchdog_runs_on_sim_time(monkeypatch) -> None:
 def test_a_sim_time_supervisor_seconds_behind_its_readers_judges_each_sample_at_its_own_clock(monkeypatch) -> None:
     """Lockstep on a loaded machine: the supervisor's executor falls 1.5 s of samples behind (more than the streams'
     1000-sample QoS depth). It used to take rclpy's newest /clock against force samples still queued and trip
-    force_stale (age 0.501 s, CI 2026-12-25); it reads /clock itself, in order with its streams, and keeps every
-    sample. A force stream that stops while /clock goes on still trips, at its timeout of that clock."""
+    force_stale (age 0.501 s, CI 2026-12-25); it reads /clock itself and keeps every sample. Then /clock's backlog
+    read 0.7 s before the force stream's (each writer repairs its own losses; the graph stall test tripped so, CI
+    2026-12-25): the force stream is still delivering by the wall clock, so no trip. A force stream that stops while
+    /clock goes on still trips, once it has been silent for its timeout of that clock and of the wall's."""
     import rclpy
     from geometry_msgs.msg import WrenchStamped
     from graph_util import StallableSpinner, private_rclpy
@@ -661,17 +683,19 @@ def test_a_sim_time_supervisor_seconds_behind_its_readers_judges_each_sample_at_
         cmd = JointState(name=[itf.COMMAND_CHANNEL], position=[0.0])
         sent = {'force': 0}
 
-        def sample(k: int, with_force: bool = True) -> None:
+        def sample(k: int, with_force: bool = True, force_only: bool = False) -> None:
             sec, nsec = divmod(k * itf.SAMPLE_TIME_NS, 1_000_000_000)
             for stamp in (clock.clock, joint.header.stamp, force.header.stamp, cmd.header.stamp):
                 stamp.sec, stamp.nanosec = sec, nsec
-            p_clock.publish(clock)
-            p_joint.publish(joint)
+            if not force_only:
+                p_clock.publish(clock)
+                p_joint.publish(joint)
             if with_force:
                 force.wrench.force.z = 0.05
                 p_force.publish(force)
                 sent['force'] += 1
-            p_cmd.publish(cmd)
+            if not force_only:
+                p_cmd.publish(cmd)
 
         def processed() -> bool:
             return sup_node.sup.counters['force_samples'] >= sent['force'] or sup_node.sup.tripped is not None
@@ -698,15 +722,26 @@ def test_a_sim_time_supervisor_seconds_behind_its_readers_judges_each_sample_at_
                 p_clock.publish(back)
                 _wait(mine, lambda: sup_node.clocks_behind == 1, 20.0, 'the old /clock read')
                 assert sup_node.clock_ns == 1599 * itf.SAMPLE_TIME_NS and sup_node.sup.tripped is None
-                for k in range(1600, 2300):             # the force stream stops; /clock and the rest go on
+                for k in range(1600, 2300):             # /clock and the rest 0.7 s ahead of the force stream
+                    sample(k, with_force=False)
+                for k in range(1600, 2300):             # whose samples come right after (by the wall clock)
+                    sample(k, force_only=True)
+                _wait(mine, processed, 30.0, 'the force stream caught up')
+                assert sup_node.sup.tripped is None, sup_node.sup.tripped.describe()
+                assert sup_node.sup.counters['stale_while_delivering'] > 0     # it was stale on the sim clock alone
+                last_force = time.monotonic()           # about when the last force sample was read
+                for k in range(2300, 3000):             # the force stream stops; /clock and the rest go on
                     sample(k, with_force=False)
                 _wait(mine, lambda: sup_node.sup.tripped is not None, 30.0, 'force_stale')
+                silent_s = time.monotonic() - last_force
         finally:
             for n in (sim, ctl):
                 n.destroy_node()
         trip = sup_node.sup.tripped
         assert trip.reason == 'force_stale', trip.describe()
-        assert 1.599 + timeout_s - 1e-9 <= trip.time_s <= 1.599 + timeout_s + 0.001 + 1e-9, trip.time_s   # at 0.5 s
+        assert 2.299 + timeout_s - 1e-9 <= trip.time_s <= 2.999 + 1e-9, trip.time_s      # past 0.5 s of sim time
+        assert trip.values['age_s'] > timeout_s
+        assert silent_s > timeout_s, silent_s                                          # and of wall time
         sup_node.destroy_node()
 
 def test_no_topic_or_service_string_is_repeated() -> None:

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -223,10 +223,12 @@ class Supervisor:
         self.tripped: Trip | None = None
         self.counters: dict[str, int] = {f'{s}_samples': 0 for s in STREAMS}
         self.counters.update({f'nonfinite_{s}': 0 for s in STREAMS})
-        self.counters.update(trips=0, resets=0, resets_refused=0, commands_over_limit=0)
+        self.counters.update(trips=0, resets=0, resets_refused=0, commands_over_limit=0, stale_while_delivering=0)
         self._nonfinite_since_reset = dict.fromkeys(STREAMS, 0)
         self._last_s: dict[str, float | None] = dict.fromkeys(STREAMS)      # last finite sample's time
         self._last_finite = dict.fromkeys(STREAMS, True)                     # the latest sample was finite
+        self.fresh_samples = dict.fromkeys(STREAMS, 0)
+        """Per stream, the finite samples taken (a sim-time caller tells from it when a stream last delivered)."""
         self._start_s: float | None = None
         self.max_gap_s = dict.fromkeys(STREAMS, 0.0)
         """Per stream, the longest time between two finite samples (to size the timeouts on a given machine)."""
@@ -351,16 +353,26 @@ class Supervisor:
             self.counters['commands_over_limit'] += 1
         return None
 
-    def check(self, now_s: float) -> Trip | None:
-        """The watchdogs at ``now_s``: a stream without a finite sample for longer than its timeout trips."""
+    def check(self, now_s: float, delivering: Collection[str] = ()) -> Trip | None:
+        """The watchdogs at ``now_s``: a stream without a finite sample for longer than its timeout trips.
+
+        ``delivering``: streams whose samples the caller knows to be still arriving, exempt for this check (on sim
+        time, those with a finite sample within their timeout of wall time: a reader's backlog can be delivered
+        after /clock's, each writer repairing its own losses, docs/safety.md "Watchdogs on sim time"); counted in
+        ``stale_while_delivering``."""
         self._seen(now_s)
         if self.tripped is not None:
             return None
         stale = self._stale(now_s)
+        if stale and delivering:
+            held = [s for s in stale if s in delivering]
+            if held:
+                self.counters['stale_while_delivering'] += 1
+                stale = {s: a for s, a in stale.items() if s not in delivering}
         if not stale:
             return None
         stream, age = next(iter(stale.items()))
-        return self._trip(f'{stream}_stale', now_s, {'age_s': age, 'timeout_s': self._timeout(stream)})
+        return self._trip(f'{stream}_stale', now_s, {'age_s': age, 'timeout_s': self.timeout_s(stream)})
 
     def estop(self, now_s: float) -> Trip:
         """Trip at once (the e-stop service): the guards retract, then hold 0 V. Returns the latched trip."""
@@ -390,7 +402,7 @@ class Supervisor:
         """The trip causes that hold at ``now_s`` (what a reset would be refused for), as sentences."""
         p, out = self.p, []
         for stream, age in self._stale(now_s).items():
-            out.append(f'{stream} stream stale ({age:.4g} s > {self._timeout(stream):g} s)')
+            out.append(f'{stream} stream stale ({age:.4g} s > {self.timeout_s(stream):g} s)')
         for stream in STREAMS:
             if not self._last_finite[stream]:
                 out.append(f'the last {stream} sample was not finite')
@@ -421,8 +433,10 @@ class Supervisor:
             self.max_gap_s[stream] = now_s - last
         self._last_s[stream] = now_s
         self._last_finite[stream] = True
+        self.fresh_samples[stream] += 1
 
-    def _timeout(self, stream: str) -> float:
+    def timeout_s(self, stream: str) -> float:
+        """The watchdog timeout of ``stream`` ('force', 'position' or 'command') [s]."""
         key = {'force': 'force_timeout_s', 'position': 'position_timeout_s', 'command': 'command_trip_timeout_s'}
         return self.p[key[stream]]
 
@@ -435,7 +449,7 @@ class Supervisor:
                     continue             # not armed: no finite sample of this stream yet
                 last = self._start_s
             age = now_s - last
-            if age > self._timeout(stream) + TIME_EPS_S:
+            if age > self.timeout_s(stream) + TIME_EPS_S:
                 out[stream] = age
         return out
 

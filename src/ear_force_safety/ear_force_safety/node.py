@@ -6,14 +6,16 @@ sensor streams must have one publisher each, a node their :mod:`interfaces` entr
 and its samples are not used;
 runs the watchdogs every ``check_period_s``: in real time on a timer, its
 times from the monotonic clock; on sim time (``use_sim_time``, lockstep) on
-the /clock messages it reads itself, in order with its streams to within a sample (all its
-readers as deep as the writers' sim-time histories), and its times are theirs.
-Not the node clock: rclpy's /clock reader keeps only the newest message, so a
-supervisor behind its queues judged force samples half a second old against
-the newest /clock and tripped force_stale (CI 2026-12-25). The lockstep
-supervisor is not in the loop; it judges the world as its readers deliver it,
-and a stream that stops while /clock goes on still trips. A trip is logged as an error and published latched
-on ``safety/tripped`` (Bool, false at start) and ``safety/status``
+the /clock messages it reads itself (all its readers as deep as the writers' sim-time
+histories), and its times are theirs. Not the node clock: rclpy's /clock reader keeps
+only the newest message, so a supervisor behind its queues judged force samples half
+a second old against the newest /clock and tripped force_stale (CI 2026-12-25). Its
+readers are not in order with each other after a stop, though (each writer repairs
+its own losses): a stream that still delivers, by the wall clock, is not stale
+however far /clock has gone, and one that stops trips once it has been silent for
+its timeout on both clocks (:meth:`SafetySupervisorNode.delivering`). The lockstep
+supervisor is not in the loop; it judges the world as its readers deliver it.
+A trip is logged as an error and published latched on ``safety/tripped`` (Bool, false at start) and ``safety/status``
 (DiagnosticStatus: reason and values). ``safety/estop`` (std_srvs/Trigger)
 trips at once, for anyone; it is served by a node of its own
 (``safety_supervisor_estop``) on an executor in its own thread, so that a
@@ -41,6 +43,8 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock as RclpyClock
+from rclpy.clock import ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -65,7 +69,7 @@ from ear_force_ros.wiring import (
 )
 
 from .command_gate import PublisherWatch
-from .core import NODE_SCHEMA, SAFETY_SCHEMA, Supervisor, Trip, resolve
+from .core import NODE_SCHEMA, SAFETY_SCHEMA, STREAMS, Supervisor, Trip, resolve
 from .operator import CONSOLE, TokenParameter
 from .status import status_message
 
@@ -73,6 +77,12 @@ NAMES_PERIOD_S = 0.02
 """How often the sensor streams' publishers are listed by name (~50 us each; 5 ms of CPU per second for both) besides
 every change of their count (read on every sample, a few us). A writer that takes the sensor's place between two
 listings, the count unchanged, has its samples used for at most this long."""
+
+
+SIM_RECHECK_S = 0.05
+"""On sim time, how often (wall time) the watchdogs run again at the newest /clock besides every ``check_period_s`` of
+it: a stream exempt while it was still delivering (:meth:`SafetySupervisorNode.delivering`) trips once it has been
+silent for its timeout on both clocks, even if /clock stopped meanwhile."""
 
 
 ESTOP_NODE_SUFFIX = '_estop'
@@ -164,10 +174,15 @@ class SafetySupervisorNode(Node):
         self._next_check_ns: int | None = None
         self.clocks_behind = 0
         """/clock messages older than the newest one read, ignored (in /diagnostics as ``clocks_behind``)."""
+        self._delivered: dict[str, tuple[int, float | None]] = {s: (0, None) for s in STREAMS}
+        """On sim time, per stream: (finite samples taken, when their count last grew on the monotonic clock)."""
         if self.sim_time:
-            # The watchdogs run on that /clock (every check_period_s of it), not on a timer of the node clock.
+            # The watchdogs run on that /clock (every check_period_s of it), not on a timer of the node clock, and
+            # again every SIM_RECHECK_S of wall time (a steady timer) for the streams held as still delivering.
             self.create_subscription(Clock, itf.CLOCK_TOPIC.name, guarded(self, self.locked(self.on_clock)),
                                      qos(itf.CLOCK_TOPIC, min_depth=depth(itf.CLOCK_TOPIC)))
+            self.create_timer(SIM_RECHECK_S, guarded(self, self.locked(self.on_recheck)),
+                              clock=RclpyClock(clock_type=ClockType.STEADY_TIME))
         else:
             self.create_timer(self.check_period_s, guarded(self, self.locked(self.on_check)))
         self.controller_enabled: bool | None = None
@@ -274,7 +289,33 @@ class SafetySupervisorNode(Node):
     def on_check(self) -> None:
         for topic in self.sources:              # a foreign writer that has not published yet trips too
             self.source(topic)
-        self.on_trip(self.sup.check(self.now_s()))
+        self.on_trip(self.sup.check(self.now_s(), self.delivering()))
+
+    def on_recheck(self) -> None:
+        """Sim time, on the wall clock: the watchdogs at the newest /clock (nothing before the first)."""
+        if self.clock_ns is not None:
+            self.on_check()
+
+    def delivering(self) -> set[str]:
+        """On sim time: the streams that took a finite sample within their timeout of wall time, which the watchdogs
+        do not trip however far /clock has gone (empty in real time, where the one clock is the wall's).
+
+        Each writer repairs the samples a reader lost (a full shared-memory port behind a supervisor stopped 0.8 s)
+        on its own heartbeat, so /clock's backlog can be read before the force stream's: the supervisor saw /clock
+        0.5 s past its last force sample while they were still coming and tripped force_stale (CI 2026-12-25). A
+        stream that stops trips once it has been silent for its timeout on both clocks."""
+        if not self.sim_time:
+            return set()
+        wall = time.monotonic()
+        out = set()
+        for stream, (seen, at) in self._delivered.items():
+            n = self.sup.fresh_samples[stream]
+            if n != seen:
+                self._delivered[stream] = (n, wall)
+                at = wall
+            if at is not None and wall - at <= self.sup.timeout_s(stream):
+                out.add(stream)
+        return out
 
     # -- trips --------------------------------------------------------------------------------------
     def on_trip(self, trip: Trip | None) -> None:
