@@ -4,9 +4,10 @@
 # Without arguments the suite runs in two phases. First, on $EAR_FORCE_TEST_WORKERS pytest-xdist workers (default 2,
 # one a core here; a file's tests stay on one worker, so a module fixture is built once): the tests that need no DDS
 # and time no fake device (not `ros`, not `serial`: the cores, the offline pipeline, the bags) and the graph tests
-# that time nothing on the wall clock (marker `parallel_safe`: lockstep runs, the workspace build; each worker takes
-# its own block of DDS domains, tests/graph_util.py). Then the other graph tests (marker `ros`) and the fake-device
-# tests (marker `serial`) one at a time: they time real processes and threads on wall time (the fake NI rig lost 6
+# that time nothing on the wall clock (marker `parallel_safe`: lockstep runs, the attack suite's lockstep cases, nodes
+# refusing a bad parameter file, the workspace build; each worker takes its own block of DDS domains,
+# tests/graph_util.py). Then the other graph tests (marker `ros`) and the fake-device tests (marker `serial`) one at a
+# time: they time real processes and threads on wall time (the fake NI rig lost 6
 # AI samples of 428 beside another worker, CI 2026-12-24), so nothing runs beside them.
 # EAR_FORCE_TEST_WORKERS=1 runs the whole suite in one serial pytest, as any run with arguments does.
 set -euo pipefail
