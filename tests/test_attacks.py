@@ -550,8 +550,7 @@ def use_sim_time_flip(ag: AttackGraph, v: Verdict) -> None:
     a.wait_sample_time(t + 500 * MS, WAIT_S, ag.alive)
 
 
-@WALL_CLOCK
-@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+@pytest.mark.parametrize('mode', [pytest.param('lockstep', marks=UNTIMED), pytest.param('realtime', marks=WALL_CLOCK)])
 def test_use_sim_time_flipped(tmp_path: Path, mode: str) -> None:
     """use_sim_time on the supervisor is fixed at start; in real time its watchdogs still see a stall."""
     over = STALL_CASE_WATCHDOGS if mode == 'realtime' else None
