@@ -722,14 +722,24 @@ def test_a_sim_time_supervisor_seconds_behind_its_readers_judges_each_sample_at_
                 p_clock.publish(back)
                 _wait(mine, lambda: sup_node.clocks_behind == 1, 20.0, 'the old /clock read')
                 assert sup_node.clock_ns == 1599 * itf.SAMPLE_TIME_NS and sup_node.sup.tripped is None
-                for k in range(1600, 2300):             # /clock and the rest 0.7 s ahead of the force stream
+                # /clock (and the rest) read 0.7 s ahead of the force stream, whose samples come right after by the
+                # wall clock: the supervisor's wall clock stands still meanwhile (read at any speed, the backlog is
+                # "right after"), then goes on from there.
+                paused = time.monotonic()
+                sup_node.wall_clock = lambda: paused
+                for k in range(1600, 2300):
                     sample(k, with_force=False)
-                for k in range(1600, 2300):             # whose samples come right after (by the wall clock)
+                _wait(mine, lambda: sup_node.clock_ns == 2299 * itf.SAMPLE_TIME_NS or sup_node.sup.tripped is not None,
+                      30.0, '/clock read 0.7 s ahead of the force stream')
+                assert sup_node.sup.tripped is None, sup_node.sup.tripped.describe()
+                assert sup_node.sup.counters['stale_while_delivering'] > 0     # it was stale on the sim clock alone
+                for k in range(1600, 2300):
                     sample(k, force_only=True)
                 _wait(mine, processed, 30.0, 'the force stream caught up')
                 assert sup_node.sup.tripped is None, sup_node.sup.tripped.describe()
-                assert sup_node.sup.counters['stale_while_delivering'] > 0     # it was stale on the sim clock alone
-                last_force = time.monotonic()           # about when the last force sample was read
+                offset = time.monotonic() - paused
+                sup_node.wall_clock = lambda: time.monotonic() - offset
+                last_force = time.monotonic()           # the supervisor's wall clock goes on from the last force sample
                 for k in range(2300, 3000):             # the force stream stops; /clock and the rest go on
                     sample(k, with_force=False)
                 _wait(mine, lambda: sup_node.sup.tripped is not None, 30.0, 'force_stale')

@@ -175,7 +175,9 @@ class SafetySupervisorNode(Node):
         self.clocks_behind = 0
         """/clock messages older than the newest one read, ignored (in /diagnostics as ``clocks_behind``)."""
         self._delivered: dict[str, tuple[int, float | None]] = {s: (0, None) for s in STREAMS}
-        """On sim time, per stream: (finite samples taken, when their count last grew on the monotonic clock)."""
+        """On sim time, per stream: (finite samples taken, when their count last grew on :attr:`wall_clock`)."""
+        self.wall_clock: Callable[[], float] = time.monotonic
+        """The wall clock of :meth:`delivering` [s] (monotonic; a test can hold it still)."""
         if self.sim_time:
             # The watchdogs run on that /clock (every check_period_s of it), not on a timer of the node clock, and
             # again every SIM_RECHECK_S of wall time (a steady timer) for the streams held as still delivering.
@@ -306,7 +308,7 @@ class SafetySupervisorNode(Node):
         stream that stops trips once it has been silent for its timeout on both clocks."""
         if not self.sim_time:
             return set()
-        wall = time.monotonic()
+        wall = self.wall_clock()
         out = set()
         for stream, (seen, at) in self._delivered.items():
             n = self.sup.fresh_samples[stream]
