@@ -21,6 +21,9 @@ from ear_force_common.params import ParamError, read_param_file, section_matches
 from ear_force_ros.wiring import command_line_overrides, ros_arguments
 
 ROOT = Path(__file__).resolve().parents[1]
+UNTIMED = pytest.mark.parallel_safe
+"""A node (a process, or built in this one) or the launcher up to its one-line error: nothing timed on the wall clock,
+so scripts/test.sh runs it on its parallel workers."""
 SAFETY = 'safety_supervisor'
 
 
@@ -116,7 +119,7 @@ def started(tmp_path_factory) -> dict[str, tuple[subprocess.Popen, Path]]:
 
 
 @pytest.mark.ros
-@pytest.mark.parallel_safe        # a node alone or the launcher to its one-line error: nothing timed on the wall clock
+@UNTIMED
 @pytest.mark.parametrize('case', list(BAD))
 def test_bad_parameter_file_is_one_line_and_exit_1(started, case: str) -> None:
     proc, path = started[case]
@@ -136,7 +139,7 @@ def test_bad_parameter_file_is_one_line_and_exit_1(started, case: str) -> None:
 
 
 @pytest.mark.ros
-@pytest.mark.parallel_safe        # a node alone or the launcher to its one-line error: nothing timed on the wall clock
+@UNTIMED
 def test_good_file_starts_and_stops_on_sigint() -> None:
     """config/safety.yaml (and a -p for a declared parameter) start the supervisor; SIGINT ends it with 0."""
     from graph_util import ros_env
@@ -188,7 +191,7 @@ def ctx(monkeypatch):
 
 
 @pytest.mark.ros
-@pytest.mark.parallel_safe        # a node alone or the launcher to its one-line error: nothing timed on the wall clock
+@UNTIMED
 def test_check_overrides_on_built_nodes(ctx, tmp_path) -> None:
     """Programmatic overrides and a params file the process got: an unknown name is refused with a hint."""
     from rclpy.parameter import Parameter
@@ -215,7 +218,7 @@ def test_check_overrides_on_built_nodes(ctx, tmp_path) -> None:
 
 
 @pytest.mark.ros
-@pytest.mark.parallel_safe        # a node alone or the launcher to its one-line error: nothing timed on the wall clock
+@UNTIMED
 def test_use_sim_time_refused_at_runtime(ctx) -> None:
     """start_checks (what run_nodes does for every node, composed ones too) fixes use_sim_time: refused locally and
     through the parameter service, with a reason; the clock stays on wall time. Other parameters are not frozen."""
@@ -321,7 +324,7 @@ def test_node_error_about_the_overrides_file_names_the_option(tmp_path) -> None:
 
 
 @pytest.mark.ros
-@pytest.mark.parallel_safe        # a node alone or the launcher to its one-line error: nothing timed on the wall clock
+@UNTIMED
 def test_launcher_reports_a_nodes_one_line_error(tmp_path) -> None:
     """A typo in --set reaches the node's own check; the launcher names the option and exits 1."""
     from graph_util import launch

@@ -364,11 +364,9 @@ class Supervisor:
         if self.tripped is not None:
             return None
         stale = self._stale(now_s)
-        if stale and delivering:
-            held = [s for s in stale if s in delivering]
-            if held:
-                self.counters['stale_while_delivering'] += 1
-                stale = {s: a for s, a in stale.items() if s not in delivering}
+        judged = {s: a for s, a in stale.items() if s not in delivering}
+        self.counters['stale_while_delivering'] += len(judged) < len(stale)
+        stale = judged
         if not stale:
             return None
         stream, age = next(iter(stale.items()))
