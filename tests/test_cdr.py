@@ -107,6 +107,84 @@ def test_big_endian_messages_decode_too() -> None:
     assert (dw.wrench.force.z, dw.wrench.torque.z, dw.header.frame_id) == (0.125, 3.0, 'tool')
 
 
+def _rosbags():  # noqa: ANN202 - rosbags' typestore
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def test_the_writers_bytes_are_rosbags_bytes_and_rclpy_reads_them_back() -> None:
+    """The 1 kHz writers (issue 9) against both serializers.
+
+    Byte for byte against rosbags' (it zeroes the padding; rclpy's ``serialize_message`` leaves whatever its buffer
+    held in the padding and sizes the buffer a few bytes past the message, so against rclpy the check is what its
+    deserializer reads back, bit for bit).
+    """
+    import numpy as np
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    ts = _rosbags()
+    Time, Header, JS = (ts.types[t] for t in ('builtin_interfaces/msg/Time', 'std_msgs/msg/Header',
+                                              'sensor_msgs/msg/JointState'))
+    rng = random.Random(20261225)
+    for _ in range(500):
+        frame, names = _text(rng), tuple(_text(rng) for _ in range(rng.choice([0, 1, 1, 2, 15])))
+        pos, vel, eff = _floats(rng), _floats(rng), _floats(rng)
+        sec, nsec = rng.randint(-2**31, 2**31 - 1), rng.randint(0, 10**9 - 1)
+        raw = cdr.joint_state_writer(frame, names, len(pos), len(vel), len(eff)).pack(sec, nsec, *pos, *vel, *eff)
+        want = JS(header=Header(stamp=Time(sec=sec, nanosec=nsec), frame_id=frame), name=list(names),
+                  position=np.array(pos, dtype=np.float64), velocity=np.array(vel, dtype=np.float64),
+                  effort=np.array(eff, dtype=np.float64))
+        assert raw == bytes(ts.serialize_cdr(want, 'sensor_msgs/msg/JointState'))
+        m = deserialize_message(raw, JointState)
+        assert (m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id) == (sec, nsec, frame)
+        assert list(m.name) == list(names)
+        for got, values in ((m.position, pos), (m.velocity, vel), (m.effort, eff)):
+            assert len(got) == len(values) and all(_same(a, b) for a, b in zip(got, values, strict=True))
+        _check_joint_state(cdr.decode_joint_state(raw), m)
+
+
+def test_the_wrench_and_clock_writers_against_both_serializers() -> None:
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.serialization import deserialize_message
+    from rosgraph_msgs.msg import Clock
+
+    ts = _rosbags()
+    Time, Header, WS, Wrench, V3, ClockB = (ts.types[t] for t in (
+        'builtin_interfaces/msg/Time', 'std_msgs/msg/Header', 'geometry_msgs/msg/WrenchStamped',
+        'geometry_msgs/msg/Wrench', 'geometry_msgs/msg/Vector3', 'rosgraph_msgs/msg/Clock'))
+    rng = random.Random(25)
+    for _ in range(300):
+        frame = _text(rng)
+        sec, nsec = rng.randint(-2**31, 2**31 - 1), rng.randint(0, 10**9 - 1)
+        v = [rng.choice([rng.uniform(-1e6, 1e6), math.nan, -math.inf, -0.0]) for _ in range(6)]
+        raw = cdr.wrench_stamped_writer(frame).pack(sec, nsec, *v)
+        want = WS(header=Header(stamp=Time(sec=sec, nanosec=nsec), frame_id=frame),
+                  wrench=Wrench(force=V3(x=v[0], y=v[1], z=v[2]), torque=V3(x=v[3], y=v[4], z=v[5])))
+        assert raw == bytes(ts.serialize_cdr(want, 'geometry_msgs/msg/WrenchStamped'))
+        m = deserialize_message(raw, WrenchStamped)
+        f, t = m.wrench.force, m.wrench.torque
+        assert (m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id) == (sec, nsec, frame)
+        assert all(_same(a, b) for a, b in zip((f.x, f.y, f.z, t.x, t.y, t.z), v, strict=True))
+        raw = cdr.clock_writer().pack(sec, nsec)
+        assert raw == bytes(ts.serialize_cdr(ClockB(clock=Time(sec=sec, nanosec=nsec)), 'rosgraph_msgs/msg/Clock'))
+        c = deserialize_message(raw, Clock)
+        assert (c.clock.sec, c.clock.nanosec) == (sec, nsec)
+
+
+def test_a_writer_refuses_a_wrong_count_or_type_of_values() -> None:
+    w = cdr.joint_state_writer('', ('voltage_v',), n_position=1)
+    assert w.fields == ('sec', 'nanosec', 'position[0]')
+    with pytest.raises(TypeError, match=r'3 values \(sec, nanosec, position\[0\]\), got 2'):
+        w.pack(1, 2)
+    with pytest.raises(struct.error):
+        w.pack(1, 2, 'x')
+    with pytest.raises(struct.error):
+        w.pack(2**31, 0, 1.0)        # a stamp past int32 seconds, as rclpy refuses it
+    assert cdr.decode_joint_state(w.pack(1, 2, 0.5)).position == (0.5,)    # and the writer still works after
+
+
 def test_every_truncation_and_a_foreign_encoding_are_refused() -> None:
     from geometry_msgs.msg import WrenchStamped
     from rclpy.serialization import serialize_message

@@ -199,3 +199,118 @@ def decode_wrench_stamped(buf: bytes) -> WrenchStamped:
 
 DECODERS = {'sensor_msgs/msg/JointState': decode_joint_state, 'geometry_msgs/msg/WrenchStamped': decode_wrench_stamped}
 """The message types read here, by their ROS type name."""
+
+
+# -- writing ----------------------------------------------------------------------------------------------------
+# Why by hand (issue 9), like the reading above: rclpy publishes a message by converting it to C through the
+# generated class (and assigning a list to a float64[] field runs the class's checking setter over every
+# element first). Measured 2026-12-24: a one-joint JointState published typed 23.8 us of CPU, its bytes packed
+# with struct 12.1 us. The graph's 1 kHz writers (membrane_sim's /clock, encoder and force; the controller's
+# command and state; the desired force) publish the bytes of a fixed layout: frame, names and sequence lengths
+# are set once, so a message is one ``struct.pack`` of the stamp and the numbers (little endian, as rmw_fastrtps
+# writes on these machines; rclpy's readers take either byte order). Tested byte for byte against rclpy's
+# ``serialize_message`` in tests/test_cdr.py.
+
+def _string(text: str) -> tuple[str, list[bytes]]:
+    """A CDR string's format and constant arguments: uint32 length (with the NUL), the bytes, the NUL."""
+    raw = text.encode('utf-8') + b'\x00'
+    return f'I{len(raw)}s', [len(raw), raw]
+
+
+class _Layout:
+    """A struct format built field by field, its offsets counted from the end of the encapsulation header."""
+
+    def __init__(self) -> None:
+        self.fmt = ['<4s']
+        self.args: list[object] = [LITTLE + b'\x00\x00']
+        self.slots: list[int] = []
+        """Where each variable value goes in ``args``."""
+        self.size = 0
+
+    def align(self, n: int) -> None:
+        pad = -self.size % n
+        if pad:
+            self.fmt.append(f'{pad}x')
+            self.size += pad
+
+    def const(self, fmt: str, values: list[object], size: int, align: int) -> None:
+        self.align(align)
+        self.fmt.append(fmt)
+        self.args.extend(values)
+        self.size += size
+
+    def string(self, text: str) -> None:
+        fmt, values = _string(text)
+        self.const(fmt, values, 4 + len(values[1]), 4)
+
+    def var(self, code: str, n: int, size: int) -> None:
+        """``n`` variable values of struct code ``code`` (``size`` bytes each, aligned to it)."""
+        if n:
+            self.align(size)
+            self.fmt.append(f'{n}{code}')
+            self.slots.extend(range(len(self.args), len(self.args) + n))
+            self.args.extend([0] * n)
+            self.size += n * size
+
+    def writer(self) -> tuple[struct.Struct, list[object], list[int]]:
+        return struct.Struct(''.join(self.fmt)), self.args, self.slots
+
+
+class Writer:
+    """The CDR bytes of one fixed-layout message: ``pack(values)`` fills the stamp (or the time) and the numbers."""
+
+    __slots__ = ('_pack', '_args', '_slots', 'fields')
+
+    def __init__(self, layout: _Layout, fields: tuple[str, ...]) -> None:
+        s, self._args, self._slots = layout.writer()
+        self._pack = s.pack
+        self.fields = fields
+        """The values ``pack`` takes, in order."""
+
+    def pack(self, *values: float | int) -> bytes:
+        """The message's bytes with these values (as many as :attr:`fields`; struct raises on a wrong type)."""
+        if len(values) != len(self._slots):
+            raise TypeError(f'{len(self._slots)} values ({", ".join(self.fields)}), got {len(values)}')
+        args = self._args
+        for slot, value in zip(self._slots, values, strict=True):
+            args[slot] = value
+        return self._pack(*args)
+
+
+def joint_state_writer(frame_id: str = '', names: tuple[str, ...] = (), n_position: int = 0, n_velocity: int = 0,
+                       n_effort: int = 0) -> Writer:
+    """``sensor_msgs/JointState`` with this frame, these names and sequence lengths.
+
+    ``pack(sec, nanosec, *position, *velocity, *effort)``.
+    """
+    lay = _Layout()
+    lay.var('i', 1, 4)
+    lay.var('I', 1, 4)
+    lay.string(frame_id)
+    lay.const('I', [len(names)], 4, 4)
+    for name in names:
+        lay.string(name)
+    fields = ['sec', 'nanosec']
+    for label, n in (('position', n_position), ('velocity', n_velocity), ('effort', n_effort)):
+        lay.const('I', [n], 4, 4)
+        lay.var('d', n, 8)
+        fields += [f'{label}[{i}]' for i in range(n)]
+    return Writer(lay, tuple(fields))
+
+
+def wrench_stamped_writer(frame_id: str = '') -> Writer:
+    """``geometry_msgs/WrenchStamped`` with this frame: ``pack(sec, nanosec, fx, fy, fz, tx, ty, tz)``."""
+    lay = _Layout()
+    lay.var('i', 1, 4)
+    lay.var('I', 1, 4)
+    lay.string(frame_id)
+    lay.var('d', 6, 8)
+    return Writer(lay, ('sec', 'nanosec', 'force.x', 'force.y', 'force.z', 'torque.x', 'torque.y', 'torque.z'))
+
+
+def clock_writer() -> Writer:
+    """``rosgraph_msgs/Clock``: ``pack(sec, nanosec)``."""
+    lay = _Layout()
+    lay.var('i', 1, 4)
+    lay.var('I', 1, 4)
+    return Writer(lay, ('sec', 'nanosec'))

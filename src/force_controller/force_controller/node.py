@@ -55,6 +55,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 from std_srvs.srv import SetBool, Trigger
 
+from ear_force_common import cdr
 from ear_force_common import interfaces as itf
 from ear_force_common.decimation import Decimator
 from ear_force_common.params import ParamError, ParamSpec, Schema
@@ -167,13 +168,14 @@ class ForceControllerNode(Node):
         """Why the controller disabled itself on its inputs (None: it did not)."""
         self.faults_reported = 0
 
-        self.cmd_msg = JointState(name=[itf.COMMAND_CHANNEL], position=[0.0])
-        self.state_msg = JointState(name=list(itf.STATE_CHANNELS), position=[0.0] * len(itf.STATE_CHANNELS))
+        # The 1 kHz messages are written as their CDR bytes (ear_force_common.cdr: half a typed publish's CPU).
+        self.cmd_writer = cdr.joint_state_writer('', (itf.COMMAND_CHANNEL,), n_position=1)
+        self.state_writer = cdr.joint_state_writer('', itf.STATE_CHANNELS, n_position=len(itf.STATE_CHANNELS))
         sim_time = bool(self.get_parameter('use_sim_time').value)         # lockstep: deep histories (writer_depth)
         self.pub_cmd = self.create_publisher(JointState, itf.COMMAND.name, qos(itf.COMMAND, sim_time=sim_time))
         self.pub_state = self.create_publisher(JointState, itf.CONTROLLER_STATE.name,
                                                qos(itf.CONTROLLER_STATE, sim_time=sim_time))
-        self.view_msg = JointState(name=list(itf.VIEW_CHANNELS), position=[0.0] * len(itf.VIEW_CHANNELS))
+        self.view_writer = cdr.joint_state_writer('', itf.VIEW_CHANNELS, n_position=len(itf.VIEW_CHANNELS))
         self.pub_view = (self.create_publisher(JointState, itf.CONTROLLER_VIEW.name,
                                                qos(itf.CONTROLLER_VIEW, sim_time=sim_time))
                          if self.view is not None else None)
@@ -400,10 +402,7 @@ class ForceControllerNode(Node):
         if consume:
             self.last_step_ns = ns
         self.held += 1
-        cmd = self.cmd_msg
-        cmd.header.stamp.sec, cmd.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-        cmd.position[0] = self.last_u if self.enabled else 0.0
-        self.pub_cmd.publish(cmd)
+        self.pub_cmd.publish(self.cmd_writer.pack(*divmod(ns, 1_000_000_000), self.last_u if self.enabled else 0.0))
 
     def _step(self, ns: int, f_n: float, x_m: float, desired: tuple[int, float, float] | None) -> None:
         period = self.rate.tick()
@@ -431,26 +430,20 @@ class ForceControllerNode(Node):
         self.last_step_ns = ns
         self.steps += 1
         sec, nsec = divmod(ns, 1_000_000_000)
-        cmd, state = self.cmd_msg, self.state_msg      # built once, refilled (see membrane_sim.node)
-        cmd.header.stamp.sec, cmd.header.stamp.nanosec = sec, nsec
-        cmd.position[0] = float(u)
-        self.pub_cmd.publish(cmd)
+        self.pub_cmd.publish(self.cmd_writer.pack(sec, nsec, float(u)))
         lateness = (self.get_clock().now().nanoseconds - ns) * 1e-9
         st = self.law.state()
-        state.header.stamp.sec, state.header.stamp.nanosec = sec, nsec
-        state.position = [
+        values = [
             float(st.get('e_f', m.desired_force_n - f_n)), float(st.get('e_f_dot', NAN)), float(st.get('s', NAN)),
             float(st.get('lambda_hat', NAN)), float(st.get('m_hat', NAN)), float(st.get('b_hat', NAN)),
             float(st.get('k_hat', NAN)), float(u), 1.0 if self.enabled else 0.0, period, compute, lateness,
             f_n, desired[1] if desired else NAN, x_m]                   # itf.STEP_INPUTS
-        self.pub_state.publish(state)
+        self.pub_state.publish(self.state_writer.pack(sec, nsec, *values))
         if self.view is not None and self.view.take(ns):
             # After the command and the state: the loop's latency does not wait for the viewers' message.
-            view = self.view_msg
-            view.header.stamp.sec, view.header.stamp.nanosec = sec, nsec
-            view.position = [f_n, m.desired_force_n, m.desired_force_rate_n_per_s, x_m, self.joint_velocity,
-                             *state.position[:N_STEP]]
-            self.pub_view.publish(view)
+            self.pub_view.publish(self.view_writer.pack(
+                sec, nsec, f_n, m.desired_force_n, m.desired_force_rate_n_per_s, x_m, self.joint_velocity,
+                *values[:N_STEP]))
         if self.realtime_loop:
             self.loop.step(period, lateness)
 

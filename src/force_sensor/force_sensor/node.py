@@ -40,6 +40,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from std_srvs.srv import Trigger
 
+from ear_force_common import cdr
 from ear_force_common import interfaces as itf
 from ear_force_common.daq import import_nidaqmx
 from ear_force_common.params import ParamError, find_config
@@ -121,9 +122,8 @@ class ForceSensorNode(LifecycleNode):
         self.max_gap_ns = 0                          # longest wait between two batches since the last report
         self.window = (time.monotonic(), 0, 0, 0)   # (t, samples, losses, published) at the last report
         self.reader_cpu = (time.monotonic(), 0.0)    # (t, the reader thread's CPU time) at the last report
-        msg = WrenchStamped()
-        msg.header.frame_id = itf.TOOL_FRAME
-        self.msg = msg
+        # Written as its CDR bytes at 1 kHz (ear_force_common.cdr: half a typed publish's CPU).
+        self.writer = cdr.wrench_stamped_writer(itf.TOOL_FRAME)
         if self.get_parameter('autostart').value:
             for name, trigger in (('configure', self.trigger_configure), ('activate', self.trigger_activate)):
                 if trigger() != TransitionCallbackReturn.SUCCESS:
@@ -280,8 +280,7 @@ class ForceSensorNode(LifecycleNode):
     def _read_loop(self) -> None:
         if self.io_priority > 0:
             boost_io_thread(None, self.io_priority, self.get_logger().warning)
-        backend, pipeline, msg = self.backend, self.pipeline, self.msg
-        stamp, force = msg.header.stamp, msg.wrench.force
+        backend, pipeline, pack, publish = self.backend, self.pipeline, self.writer.pack, self.pub.publish
         last = time.monotonic_ns()
         while not self.stop_reading.is_set():
             try:
@@ -303,9 +302,7 @@ class ForceSensorNode(LifecycleNode):
                         if ns < start:
                             self.dropped_before_active += 1
                             continue
-                        stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
-                        force.z = f
-                        self.pub.publish(msg)
+                        publish(pack(*divmod(ns, 1_000_000_000), 0.0, 0.0, f, 0.0, 0.0, 0.0))
                         self.published += 1
             if out.fault is not None:
                 return               # the watchdog makes the error transition

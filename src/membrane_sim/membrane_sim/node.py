@@ -65,6 +65,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
+from ear_force_common import cdr
 from ear_force_common import interfaces as itf
 from ear_force_common.params import find_config
 from ear_force_ros.wiring import (
@@ -153,10 +154,13 @@ class MembraneSimNode(Node):
         self.resets = 0
         self.last_publish = 0.0
         self.last_sample_ns = -1
-        js = JointState(name=[itf.STAGE_JOINT], position=[0.0], velocity=[0.0])
-        w = WrenchStamped()
-        w.header.frame_id = itf.TOOL_FRAME
-        self._sample: tuple[Clock, JointState, WrenchStamped] = (Clock(), js, w)
+        # The 1 kHz messages are written as their CDR bytes (ear_force_common.cdr: half a typed publish's CPU).
+        self._w_clock = cdr.clock_writer()
+        self._w_joint = cdr.joint_state_writer('', (itf.STAGE_JOINT,), n_position=1, n_velocity=1)
+        self._w_wrench = cdr.wrench_stamped_writer(itf.TOOL_FRAME)
+        self._meas: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        """The last published sample's encoder position [m], velocity [m/s] and force [N] (what the guard sees)."""
+        self._sample: tuple[bytes, bytes, bytes] = self._pack(0, 0)
 
         # Lockstep: 30 s of history per writer, so a reader stopped for seconds loses nothing (Topic.writer_depth).
         lockstep = self.mode == 'lockstep'
@@ -220,19 +224,19 @@ class MembraneSimNode(Node):
     # -- sample publication -------------------------------------------------------------------------
     def publish_sample(self, stamp_ns_: int) -> None:
         """Read the sensors (one noise draw) and publish clock (lockstep), encoder and force at a stamp."""
-        # The outgoing messages are built once and refilled: rclpy serialises on publish, and a
-        # rosidl message costs ~20 us to construct in Python (a fifth of a sample's budget here).
-        clock, js, w = self._sample
-        sec, nsec = divmod(stamp_ns_, 1_000_000_000)
         x_m, f_n = self.plant.measure()
         v = 0.0 if self.prev_x_m is None else (x_m - self.prev_x_m) / self.params.timing_sample_time_s
         self.prev_x_m = x_m
-        for stamp in (clock.clock, js.header.stamp, w.header.stamp):
-            stamp.sec, stamp.nanosec = sec, nsec
-        js.position[0], js.velocity[0] = x_m, v
-        w.wrench.force.z = f_n
+        self._meas = (x_m, v, f_n)
+        self._sample = self._pack(*divmod(stamp_ns_, 1_000_000_000))
         self.rate.tick()
         self._send()
+
+    def _pack(self, sec: int, nsec: int) -> tuple[bytes, bytes, bytes]:
+        """The bytes of /clock, the encoder and the force sample at this stamp, from :attr:`_meas`."""
+        x_m, v, f_n = self._meas
+        return (self._w_clock.pack(sec, nsec), self._w_joint.pack(sec, nsec, x_m, v),
+                self._w_wrench.pack(sec, nsec, 0.0, 0.0, f_n, 0.0, 0.0, 0.0))
 
     def _send(self) -> None:
         """Publish the current sample's messages (again, for a late joiner at start-up)."""
@@ -279,8 +283,8 @@ class MembraneSimNode(Node):
 
         0 V while the arm state holds the guard (before the supervisor's cleared state was seen).
         """
-        _, js, w = self._sample
-        u = self.guard.output(self._guard_time(), js.position[0], js.velocity[0], w.wrench.force.z)
+        x_m, v, f_n = self._meas
+        u = self.guard.output(self._guard_time(), x_m, v, f_n)
         tripped = self.guard.tripped
         if tripped is not None:
             self.arm.sync(tripped.reason)         # the guard's own trip needs a re-arm too
@@ -291,7 +295,7 @@ class MembraneSimNode(Node):
         """Apply the arm state's decision to the guard: a trip (0 V, or a retract), or a re-arm."""
         if d.trip is not None:
             first = self.guard.tripped is None
-            self.guard.trip(d.trip, self._guard_time(), self._sample[1].position[0])
+            self.guard.trip(d.trip, self._guard_time(), self._meas[0])
             if first:
                 self.get_logger().warning(f'guard tripped ({d.trip}): holding 0 V; {self.arm.describe()}')
         if d.rearm:

@@ -37,6 +37,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from ear_force_common import cdr
 from ear_force_common import interfaces as itf
 from ear_force_common.params import ParamError
 from ear_force_ros.wiring import (
@@ -90,7 +91,8 @@ class TrajectoryServerNode(Node):
         self.start_ns = 0
         self.pending_start = self.autostart
         self.samples = 0
-        self.msg = JointState(name=[itf.DESIRED_CHANNEL], position=[0.0], velocity=[0.0])
+        # Written as its CDR bytes at 1 kHz (ear_force_common.cdr: half a typed publish's CPU).
+        self.writer = cdr.joint_state_writer('', (itf.DESIRED_CHANNEL,), n_position=1, n_velocity=1)
         self.period_ns = itf.SAMPLE_TIME_NS
         self.last_ns = -1
         self.resent = 0
@@ -210,10 +212,7 @@ class TrajectoryServerNode(Node):
             fd, fd_dot = self.profile.evaluate(t)
             if self.status == 'running' and t >= self.profile.duration_s and not resend:
                 self._set_status('finished')
-        msg = self.msg                      # built once, refilled (see membrane_sim.node)
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-        msg.position[0], msg.velocity[0] = fd, fd_dot
-        self.pub.publish(msg)
+        self.pub.publish(self.writer.pack(*divmod(ns, 1_000_000_000), fd, fd_dot))
         if resend:
             self.resent += 1
             return

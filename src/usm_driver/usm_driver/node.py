@@ -61,6 +61,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
+from ear_force_common import cdr
 from ear_force_common import interfaces as itf
 from ear_force_common.daq import import_nidaqmx
 from ear_force_common.params import ParamError, Schema
@@ -181,7 +182,8 @@ class UsmDriverNode(LifecycleNode):
         are built, and the loop's samples would wait in its other nodes' queues meanwhile."""
         self.dropped_before_spin = 0
         self.spinning = Spinning(self, self._first_spin)
-        self._js = JointState(name=[itf.STAGE_JOINT], position=[0.0], velocity=[0.0])
+        # Written as its CDR bytes at 1 kHz (ear_force_common.cdr: half a typed publish's CPU).
+        self._js = cdr.joint_state_writer('', (itf.STAGE_JOINT,), n_position=1, n_velocity=1)
         self.pub_joint = self.create_publisher(JointState, itf.JOINT_STATES.name, qos(itf.JOINT_STATES))
         self.pub_armed = self.create_publisher(Bool, itf.GUARD_ARMED.name, qos(itf.GUARD_ARMED))
         self._armed_published = False
@@ -338,10 +340,8 @@ class UsmDriverNode(LifecycleNode):
         if sample.stamp_ns < self.publish_from_ns:
             self.dropped_before_spin += 1
             return
-        js = self._js
-        js.header.stamp.sec, js.header.stamp.nanosec = divmod(sample.stamp_ns, 1_000_000_000)
-        js.position[0], js.velocity[0] = sample.position_m, sample.velocity_m_per_s
-        self.pub_joint.publish(js)
+        self.pub_joint.publish(self._js.pack(*divmod(sample.stamp_ns, 1_000_000_000), sample.position_m,
+                                             sample.velocity_m_per_s))
 
     def on_command_with_info(self, msg: JointState, info: dict) -> None:
         """stage/command with its message info (SingleThreadedExecutor): the sequence number is checked too."""
