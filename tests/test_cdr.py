@@ -147,7 +147,7 @@ def test_the_writers_bytes_are_rosbags_bytes_and_rclpy_reads_them_back() -> None
 
 def test_the_wrench_and_clock_writers_against_both_serializers() -> None:
     from geometry_msgs.msg import WrenchStamped
-    from rclpy.serialization import deserialize_message
+    from rclpy.serialization import deserialize_message, serialize_message
     from rosgraph_msgs.msg import Clock
 
     ts = _rosbags()
@@ -171,6 +171,13 @@ def test_the_wrench_and_clock_writers_against_both_serializers() -> None:
         assert raw == bytes(ts.serialize_cdr(ClockB(clock=Time(sec=sec, nanosec=nsec)), 'rosgraph_msgs/msg/Clock'))
         c = deserialize_message(raw, Clock)
         assert (c.clock.sec, c.clock.nanosec) == (sec, nsec)
+        typed = Clock()
+        typed.clock.sec, typed.clock.nanosec = sec, nsec
+        d = cdr.decode_clock(bytes(serialize_message(typed)))              # what rclpy's writers send
+        assert (d.clock.sec, d.clock.nanosec) == (sec, nsec)
+    big = bytes(ts.serialize_cdr(ClockB(clock=Time(sec=-3, nanosec=9)), 'rosgraph_msgs/msg/Clock', little_endian=False))
+    d = cdr.decode_clock(big)
+    assert big[:2] == cdr.BIG and (d.clock.sec, d.clock.nanosec) == (-3, 9)
 
 
 def test_a_writer_refuses_a_wrong_count_or_type_of_values() -> None:
@@ -194,8 +201,11 @@ def test_every_truncation_and_a_foreign_encoding_are_refused() -> None:
     m.header.frame_id = 'base'
     w = WrenchStamped()
     w.header.frame_id = 'tool'
+    from rosgraph_msgs.msg import Clock
+
     for decode, raw in ((cdr.decode_joint_state, bytes(serialize_message(m))),
-                        (cdr.decode_wrench_stamped, bytes(serialize_message(w)))):
+                        (cdr.decode_wrench_stamped, bytes(serialize_message(w))),
+                        (cdr.decode_clock, bytes(serialize_message(Clock())))):
         decode(raw)
         for n in range(len(raw)):
             with pytest.raises(cdr.CdrError):
@@ -209,7 +219,7 @@ def test_random_bytes_decode_or_are_refused_never_anything_else() -> None:
     rng = random.Random(11)
     for _ in range(20000):
         raw = cdr.LITTLE + b'\x00\x00' + bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 80)))
-        for decode in (cdr.decode_joint_state, cdr.decode_wrench_stamped):
+        for decode in (cdr.decode_joint_state, cdr.decode_wrench_stamped, cdr.decode_clock):
             try:
                 decode(raw)
             except cdr.CdrError:

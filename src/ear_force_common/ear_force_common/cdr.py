@@ -1,4 +1,5 @@
-"""The 1 kHz messages read from their CDR bytes: ``sensor_msgs/JointState`` and ``geometry_msgs/WrenchStamped``.
+"""The 1 kHz messages read from (and written as) their CDR bytes: ``sensor_msgs/JointState``,
+``geometry_msgs/WrenchStamped`` and ``rosgraph_msgs/Clock``.
 
 Why by hand (issue 9): rclpy turns a received message into Python through the generated message
 class, attribute by attribute through its checking property setters. Measured on 2026-12-24 (2
@@ -197,7 +198,31 @@ def decode_wrench_stamped(buf: bytes) -> WrenchStamped:
     return WrenchStamped(Header(Time(sec, nanosec), frame_id), Wrench(Vector3(fx, fy, fz), Vector3(tx, ty, tz)))
 
 
-DECODERS = {'sensor_msgs/msg/JointState': decode_joint_state, 'geometry_msgs/msg/WrenchStamped': decode_wrench_stamped}
+class Clock:
+    """``rosgraph_msgs/Clock`` as decoded here."""
+
+    __slots__ = ('clock',)
+
+    def __init__(self, clock: Time) -> None:
+        self.clock = clock
+
+
+def decode_clock(buf: bytes) -> Clock:
+    """A ``rosgraph_msgs/Clock`` from its CDR bytes (lockstep's /clock, 1 kHz of sim time).
+
+    Raises:
+        CdrError: not plain CDR, or fewer than its 12 bytes.
+    """
+    kind = _kind(buf)
+    try:
+        sec, nanosec = _T[kind](buf, 4)
+    except struct.error as exc:
+        raise CdrError(f'the message ends at byte {len(buf)}: {exc}') from None
+    return Clock(Time(sec, nanosec))
+
+
+DECODERS = {'sensor_msgs/msg/JointState': decode_joint_state, 'geometry_msgs/msg/WrenchStamped': decode_wrench_stamped,
+            'rosgraph_msgs/msg/Clock': decode_clock}
 """The message types read here, by their ROS type name."""
 
 

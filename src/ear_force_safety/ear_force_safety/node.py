@@ -181,8 +181,8 @@ class SafetySupervisorNode(Node):
         if self.sim_time:
             # The watchdogs run on that /clock (every check_period_s of it), not on a timer of the node clock, and
             # again every SIM_RECHECK_S of wall time (a steady timer) for the streams held as still delivering.
-            self.create_subscription(Clock, itf.CLOCK_TOPIC.name, guarded(self, self.locked(self.on_clock)),
-                                     qos(itf.CLOCK_TOPIC, min_depth=depth(itf.CLOCK_TOPIC)))
+            subscribe(self, itf.CLOCK_TOPIC, guarded(self, self.locked(self.on_clock)),
+                      qos(itf.CLOCK_TOPIC, min_depth=depth(itf.CLOCK_TOPIC)))      # raw, decoded (cdr)
             self.create_timer(SIM_RECHECK_S, guarded(self, self.locked(self.on_recheck)),
                               clock=RclpyClock(clock_type=ClockType.STEADY_TIME))
         else:

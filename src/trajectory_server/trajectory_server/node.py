@@ -52,6 +52,7 @@ from ear_force_ros.wiring import (
     read_schema,
     run_nodes,
     stamp_ns,
+    subscribe,
 )
 
 from .profiles import LIMITS_SCHEMA, PROFILE_SCHEMA, Profile, ProfileError, check_limits, make_profile
@@ -106,7 +107,7 @@ class TrajectoryServerNode(Node):
         self.create_service(Trigger, itf.SRV_TRAJ_START, guarded(self, self.on_start))
         self.create_service(Trigger, itf.SRV_TRAJ_STOP, guarded(self, self.on_stop))
         if self.sync == 'clock':
-            self.create_subscription(Clock, itf.CLOCK_TOPIC.name, guarded(self, self.on_clock), qos(itf.CLOCK_TOPIC))
+            subscribe(self, itf.CLOCK_TOPIC, guarded(self, self.on_clock), qos(itf.CLOCK_TOPIC))   # raw, decoded
         else:
             self.create_timer(1.0 / rate_hz, guarded(self, self.on_timer))
         self.diag = Diagnostics(self)
