@@ -45,3 +45,41 @@ def test_pairs_need_the_live_view_and_two_of_them(argv: list[str], capsys: pytes
         main(argv)
     assert exc.value.code == 2
     assert '--pairs N needs --live and N >= 2' in capsys.readouterr().err
+
+
+def test_a_lockstep_row_reads_against_its_floor() -> None:
+    from ear_force_bringup.benchmark import _row
+
+    s = {'exit': 0, 'steps_per_wall_s': 1200.0, 'cpu_percent_graph': 110.0}
+    assert '| 1200 (25 % of the floor) | 0 |' in _row('lockstep', 'one process per node', 'events', s, 4800.0)
+    assert '| 1200 | 0 |' in _row('lockstep', 'one process per node', 'events', s, None)   # the floor failed
+    assert 'of the floor' not in _row('realtime', 'one process', 'events', dict(s, timing={}), 4800.0)
+
+
+@pytest.mark.parametrize('argv, message', [(['1'], 'usage:'), (['1', 'pong'], 'usage:'),
+                                           (['x', 'one'], "SECONDS = 'x' is not a positive number"),
+                                           (['-1', 'one'], "SECONDS = '-1' is not a positive number"),
+                                           (['nan', 'ping'], "SECONDS = 'nan' is not a positive number")])
+def test_the_pingpong_floor_refuses_bad_arguments(argv: list[str], message: str,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    from ear_force_bringup import pingpong
+
+    assert pingpong.main(argv) == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.ros
+@pytest.mark.parallel_safe
+@pytest.mark.parametrize('processes', [1, 2])
+def test_the_pingpong_floor_round_trips(processes: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Lockstep's floor, as the benchmark runs it: every answer comes back, in order (the count, not its rate)."""
+    from graph_util import ros_env
+
+    from ear_force_bringup.benchmark import pingpong_floor
+
+    for key, value in ros_env().items():
+        monkeypatch.setenv(key, value)
+    result = pingpong_floor(1.0, processes)
+    assert 'error' not in result, result
+    assert result['round_trips'] > 0 and result['seconds'] >= 1.0
+    assert result['round_trips_per_s'] == pytest.approx(result['round_trips'] / result['seconds'])

@@ -5,7 +5,8 @@ Usage::
     python -m ear_force_bringup.benchmark [--seconds 10] [--out docs/benchmarks-graph.md] [--live [--pairs N]]
 
 First the machine's floor (a bare Python 1 kHz loop on absolute deadlines, with the default
-scheduler and with SCHED_FIFO + a frozen gc), then the launcher for every combination; prints
+scheduler and with SCHED_FIFO + a frozen gc; for the lockstep rows also a bare rclpy ping-pong,
+:mod:`ear_force_bringup.pingpong`, in one process and in two), then the launcher for every combination; prints
 (and with ``--out`` writes) a Markdown table: in real time the share of controller steps on time (gap
 <= 1.5 ms), sensor-to-command latency p50/p99, CPU of the whole graph; in
 lockstep the steps per wall second. ``--live``: each graph row once more with the live view serving
@@ -104,6 +105,29 @@ def floor(seconds: float, rt: bool) -> dict:
     return json.loads(proc.stdout) if proc.returncode == 0 else {'error': proc.stderr[-300:]}
 
 
+def pingpong_floor(seconds: float, processes: int) -> dict:
+    """:mod:`ear_force_bringup.pingpong` for ``seconds``, both ends in one process or in two; its round trips per
+    wall second (lockstep's floor: a step is a round trip)."""
+    cmd = [sys.executable, '-m', 'ear_force_bringup.pingpong', f'{seconds:g}']
+    echo = subprocess.Popen([*cmd, 'echo'], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True) if processes == 2 else None
+    try:
+        proc = subprocess.run([*cmd, 'ping' if echo else 'one'], capture_output=True, text=True,
+                              timeout=seconds + 60)
+    finally:
+        if echo is not None:
+            echo.terminate()
+            try:
+                echo.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                echo.kill()
+                echo.wait()
+    try:
+        return json.loads(proc.stdout.strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        return {'error': (proc.stderr or proc.stdout)[-300:] or f'exit {proc.returncode}'}
+
+
 PAIRED = (('steps on time [points]', lambda s: 100 * s['timing']['on_time_fraction']),
           ('latency p99 [ms]', lambda s: s['timing']['latency_p99_ms']),
           ('graph CPU [% of a core]', lambda s: s['cpu_percent_graph']))
@@ -174,6 +198,18 @@ def main(argv: list[str] | None = None) -> int:
                         f'{100 * f["on_time_fraction"]:.2f} % | {f["gaps"]} | wake-up {f["wake_p50_ms"]:.3f} / '
                         f'{f["wake_p99_ms"]:.3f} / {f["wake_max_ms"]:.1f} | — | — | 0 |')
         print(rows[-1], flush=True)
+    floors: dict[bool, float] = {}
+    """Lockstep's floor, round trips per wall second, by layout (True: one process)."""
+    if only is None or any(o[0] == 'lockstep' for o in only):
+        for compose in (True, False):
+            f = pingpong_floor(args.seconds, 1 if compose else 2)
+            label = f'lockstep: bare rclpy ping-pong, {"one process" if compose else "two processes"}'
+            if 'error' in f:
+                rows.append(f'| floor | {label} | events | failed: {f["error"][-100:]!r} | | | | | |')
+            else:
+                floors[compose] = f['round_trips_per_s']
+                rows.append(f'| floor | {label} | events | — | — | — | — | {f["round_trips_per_s"]:.0f} | 0 |')
+            print(rows[-1], flush=True)
     summary: dict[str, list[str]] = {}
     for mode in ('realtime', 'lockstep'):
         for compose in (True, False):
@@ -196,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
                                        f'{", " + s["live_error"][:60] if s.get("live_error") else ""})')
                         if args.pairs:
                             layout += f', pair {i + 1}'
-                        rows.append(_row(mode, layout, executor, s))
+                        rows.append(_row(mode, layout, executor, s, floors.get(compose)))
                         print(rows[-1], flush=True)
                     pairs.append(pair)
                 if args.pairs:
@@ -212,8 +248,9 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _row(mode: str, layout: str, executor: str, s: dict) -> str:
-    """One graph row of the table from a run's summary."""
+def _row(mode: str, layout: str, executor: str, s: dict, floor_steps: float | None = None) -> str:
+    """One graph row of the table from a run's summary; ``floor_steps``: lockstep's floor for its layout (round
+    trips per wall second), the steps read as a share of it."""
     if 'error' in s:
         return f'| {mode} | {layout} | {executor} | failed: {s["error"][-120:]!r} | | | | | |'
     t = s.get('timing') or {}
@@ -221,8 +258,10 @@ def _row(mode: str, layout: str, executor: str, s: dict) -> str:
     gaps = str(t.get('gaps_over_1.5ms', '—')) if t else '—'
     lat = f'{t["latency_p50_ms"]:.2f} / {t["latency_p99_ms"]:.2f} / {t["latency_max_ms"]:.1f}' if t else '—'
     cpu = f'{s.get("cpu_percent_graph", float("nan")):.0f}'
+    steps = s.get('steps_per_wall_s', 0)
+    share = f' ({100 * steps / floor_steps:.0f} % of the floor)' if mode == 'lockstep' and floor_steps else ''
     return (f'| {mode} | {layout} | {executor} | {on_time} | {gaps} | {lat} | {cpu} | '
-            f'{s.get("steps_per_wall_s", 0):.0f} | {s["exit"]}'
+            f'{steps:.0f}{share} | {s["exit"]}'
             + (f' ({str(s.get("end", ""))[:90]})' if s['exit'] else '') + ' |')
 
 
