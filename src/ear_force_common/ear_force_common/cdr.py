@@ -233,8 +233,10 @@ DECODERS = {'sensor_msgs/msg/JointState': decode_joint_state, 'geometry_msgs/msg
 # with struct 12.1 us. The graph's 1 kHz writers (membrane_sim's /clock, encoder and force; the controller's
 # command and state; the desired force) publish the bytes of a fixed layout: frame, names and sequence lengths
 # are set once, so a message is one ``struct.pack`` of the stamp and the numbers (little endian, as rmw_fastrtps
-# writes on these machines; rclpy's readers take either byte order). Tested byte for byte against rclpy's
-# ``serialize_message`` in tests/test_cdr.py.
+# writes on these machines; rclpy's readers take either byte order). Measured again 2026-12-25 (no reader): the
+# controller's 15-channel state 12.9 us typed, 6.4 us as bytes. Tested in tests/test_cdr.py byte for byte against
+# rosbags' serializer and read back through rclpy's deserializer (rclpy's own ``serialize_message`` leaves its
+# padding bytes as its buffer held them).
 
 def _string(text: str) -> tuple[str, list[bytes]]:
     """A CDR string's format and constant arguments: uint32 length (with the NUL), the bytes, the NUL."""
