@@ -195,14 +195,13 @@ def test_a_writer_refuses_a_wrong_count_or_type_of_values() -> None:
 def test_every_truncation_and_a_foreign_encoding_are_refused() -> None:
     from geometry_msgs.msg import WrenchStamped
     from rclpy.serialization import serialize_message
+    from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
     m = JointState(name=['stage', 'b'], position=[1.0, 2.0], velocity=[3.0], effort=[4.0])
     m.header.frame_id = 'base'
     w = WrenchStamped()
     w.header.frame_id = 'tool'
-    from rosgraph_msgs.msg import Clock
-
     for decode, raw in ((cdr.decode_joint_state, bytes(serialize_message(m))),
                         (cdr.decode_wrench_stamped, bytes(serialize_message(w))),
                         (cdr.decode_clock, bytes(serialize_message(Clock())))):

@@ -72,7 +72,8 @@ def test_the_pingpong_floor_refuses_bad_arguments(argv: list[str], message: str,
 @pytest.mark.parallel_safe
 @pytest.mark.parametrize('processes', [1, 2])
 def test_the_pingpong_floor_round_trips(processes: int, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Lockstep's floor, as the benchmark runs it: every answer comes back, in order (the count, not its rate)."""
+    """Lockstep's floor, as the benchmark runs it: answers come back, and the rate is their count over the time (the
+    count, not its rate: no timing asserted)."""
     from graph_util import ros_env
 
     from ear_force_bringup.benchmark import pingpong_floor
